@@ -1,0 +1,1 @@
+"""The SHAD paper's diagrams, studies and the ``shad-blocks`` command line."""

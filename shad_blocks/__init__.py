@@ -1,0 +1,20 @@
+"""shad-blocks: a fixed-step block-diagram toolkit for the SHAD hand-guided robot.
+
+>>> import control, shad_blocks as sb
+>>> d = sb.Diagram("admittance_1d", dt=1e-3)
+>>> _ = d.add("force", sb.Step(amplitude=10.0, t_step=1.0))
+>>> _ = d.add("adm", sb.TransferFunction(control.tf([1.0], [100.0, 100.0])))
+>>> _ = d.add("pos", sb.Integrator())
+>>> d.connect("force", "adm"); d.connect("adm", "pos")
+>>> res = d.simulate(t_end=20.0)
+>>> round(float(res["pos"][-1]), 3)
+1.8
+"""
+
+from ._version import __version__
+from .blocks import *  # noqa: F403
+from .blocks import __all__ as _blocks_all
+from .core import *  # noqa: F403
+from .core import __all__ as _core_all
+
+__all__ = ["__version__", *_core_all, *_blocks_all]

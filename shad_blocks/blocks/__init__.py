@@ -1,0 +1,15 @@
+"""The general block library (sources, math, routing, memory, LTI, noise, user functions)."""
+
+from .discrete import Integrator, RateLimiter, UnitDelay, ZeroOrderHold
+from .function import Function
+from .lti import StateSpace, TransferFunction
+from .math import DeadZone, Gain, Product, Quantizer, Saturation, Sum
+from .noise import BandLimitedNoise, WhiteNoise
+from .routing import Demux, Mux
+from .sources import Chirp, Constant, FromArray, Ramp, Sine, Step
+
+__all__ = [
+    "BandLimitedNoise", "Chirp", "Constant", "DeadZone", "Demux", "FromArray", "Function", "Gain",
+    "Integrator", "Mux", "Product", "Quantizer", "RateLimiter", "Ramp", "Saturation", "Sine",
+    "StateSpace", "Step", "Sum", "TransferFunction", "UnitDelay", "WhiteNoise", "ZeroOrderHold",
+]

@@ -1,0 +1,30 @@
+"""Small helpers shared by the block implementations."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..core.block import Batch
+
+
+def value_shape(value: Any) -> tuple[int, ...]:
+    """Shape of one member's value (drops the batch axis of a Batch)."""
+    if isinstance(value, Batch):
+        return tuple(value.values.shape[1:])
+    return tuple(np.shape(value))
+
+
+def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Batched M @ v for M (B, p, n), v (B', n): same arithmetic for any B, B'.
+
+    Written as multiply-and-reduce rather than matmul so a batched run and
+    the N single runs round identically (BLAS kernels may differ by size).
+    """
+    return (M * v[:, None, :]).sum(axis=-1)
+
+
+def per_member(p: np.ndarray, ndim: int) -> np.ndarray:
+    """Reshape a parameter (B, *pshape) to broadcast against signals (B, *shape)."""
+    return p.reshape(p.shape + (1,) * (ndim - p.ndim))

@@ -1,0 +1,178 @@
+"""Linear time-invariant blocks built on python-control.
+
+A continuous system is discretised at the block's sample period with
+``control.sample_system`` (method ``"zoh"`` by default); a discrete one must
+already have that sample period. Batched systems (a ``Batch`` of systems,
+all of one order) run as one stacked state-space model.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Any
+
+import control
+import numpy as np
+
+from ..core.block import Batch, Block, ParamView
+from ..core.errors import ParameterError, SampleTimeError
+from ._util import matvec
+
+_METHODS = ("zoh", "foh", "tustin", "bilinear", "euler", "backward_diff", "impulse")
+
+
+def _as_ss(sys: Any, who: str) -> control.StateSpace:
+    if isinstance(sys, control.TransferFunction):
+        for i in range(sys.noutputs):
+            for j in range(sys.ninputs):
+                num = np.trim_zeros(np.atleast_1d(sys.num[i][j]), "f")
+                den = np.trim_zeros(np.atleast_1d(sys.den[i][j]), "f")
+                if len(den) == 0:
+                    raise ParameterError(f"{who}: transfer function has a zero denominator")
+                if len(num) > len(den):
+                    raise ParameterError(
+                        f"{who}: improper transfer function (numerator degree {len(num) - 1} > "
+                        f"denominator degree {len(den) - 1}) cannot be simulated"
+                    )
+        return control.ss(sys)
+    if isinstance(sys, control.StateSpace):
+        return sys
+    raise ParameterError(f"{who}: expected a python-control TransferFunction or StateSpace, got {type(sys).__name__}")
+
+
+def _discretise(sys: control.StateSpace, dt: float, method: str, who: str) -> tuple[np.ndarray, ...]:
+    if sys.isctime(strict=True):
+        d = control.sample_system(sys, dt, method=method)
+    else:
+        sys_dt = sys.dt
+        if sys_dt is True:  # discrete with unspecified period: take the block's
+            d = sys
+        elif not np.isclose(float(sys_dt), dt, rtol=1e-9, atol=0.0):
+            raise SampleTimeError(
+                f"{who}: discrete system has dt = {sys_dt!r} s but the block runs every {dt!r} s; "
+                "resample it or set the block's sample_period to match"
+            )
+        else:
+            d = sys
+    return tuple(np.asarray(m, dtype=float) for m in (d.A, d.B, d.C, d.D))
+
+
+class StateSpace(Block):
+    """A linear system ``x[k+1] = A x + B u``, ``y = C x + D u``.
+
+    Parameters
+    ----------
+    sys : control.StateSpace or control.TransferFunction, or Batch of them
+        Continuous (discretised here) or discrete (its dt must match).
+    method : str
+        Discretisation method for continuous systems (``"zoh"`` default;
+        also ``"foh"``, ``"tustin"``, ``"euler"``, ``"backward_diff"``, ...).
+    x0 : array_like, optional
+        Initial state of the discretised realisation (default zeros).
+    sample_period : float, optional
+        Run every ``sample_period`` seconds (a multiple of the diagram step).
+
+    Ports
+    -----
+    u : in, scalar for one input, else (m,)
+    y : out, scalar for one output, else (p,); feeds through from u only if D != 0.
+    """
+
+    def __init__(self, sys: Any, method: str = "zoh", x0: Any = None, sample_period: float | None = None,
+                 unit_in: str = "", unit_out: str = "") -> None:
+        super().__init__()
+        who = type(self).__name__
+        if method not in _METHODS:
+            raise ParameterError(f"{who}: method must be one of {list(_METHODS)}, got {method!r}")
+        members = list(sys.values) if isinstance(sys, Batch) else [sys]
+        sss = [_as_ss(s, who) for s in members]
+        shapes = {(s.nstates, s.ninputs, s.noutputs) for s in sss}
+        if len(shapes) != 1:
+            raise ParameterError(f"{who}: batched systems must share state, input and output sizes, got {sorted(shapes)}")
+        nx, m, p = shapes.pop()
+        self.method = method
+        self.m, self.p = m, p
+        self.declare_parameter("sys", sys, numeric=False)
+        self.declare_parameter("x0", np.zeros(nx) if x0 is None else x0)
+        self.declare_input("u", () if m == 1 else (m,), unit_in)
+        has_d = any(np.any(np.asarray(s.D) != 0) for s in sss)
+        # A continuous system discretised by zoh keeps D; tustin/foh may add one
+        if method not in ("zoh", "euler", "impulse") and any(s.isctime(strict=True) for s in sss):
+            has_d = True
+        self.declare_output("y", () if p == 1 else (p,), unit_out, feedthrough=("u",) if has_d else ())
+        self.declare_state(nx)
+        self.sample_period = sample_period
+        if nx == 1 and m == 1 and p == 1:  # first-order SISO: plain elementwise arithmetic
+            self.output = self._output_siso_d if has_d else self._output_siso  # type: ignore[method-assign]
+            self.update = self._update_siso  # type: ignore[method-assign]
+
+    @staticmethod
+    def _output_siso(t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+        return (c.cc * x[:, 0],)
+
+    @staticmethod
+    def _output_siso_d(t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+        return (c.cc * x[:, 0] + c.d * u[0],)
+
+    @staticmethod
+    def _update_siso(t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+        return c.a * x + c.b * u[0][:, None]
+
+    def setup(self, par: ParamView, n_batch: int, dt: float) -> Any:
+        who = type(self).__name__
+        mats = [_discretise(_as_ss(s, who), dt, self.method, who) for s in par.sys]
+        A, B, C, D = (np.stack([mm[i] for mm in mats]) for i in range(4))
+        nx = A.shape[1]
+        scalar = nx == 1 and self.m == 1 and self.p == 1
+        c = SimpleNamespace(A=A, B=B, C=C, D=D, x0=par.x0.reshape(par.x0.shape[0], -1), scalar=scalar,
+                            has_d=bool(np.any(D != 0)))
+        if scalar:  # first-order SISO: plain elementwise arithmetic
+            c.a, c.b, c.cc, c.d = A[:, 0, :], B[:, 0, :], C[:, 0, 0], D[:, 0, 0]
+        return c
+
+    def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
+        if c.x0.shape[1] != self.num_states:
+            raise ParameterError(f"x0 must have {self.num_states} elements, got {c.x0.shape[1]}")
+        return c.x0
+
+    def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+        uu = u[0].reshape(u[0].shape[0], -1)
+        y = matvec(c.C, x)
+        if c.has_d:
+            y = y + matvec(c.D, uu)
+        return (y[:, 0] if self.p == 1 else y,)
+
+    def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+        uu = u[0].reshape(u[0].shape[0], -1)
+        return matvec(c.A, x) + matvec(c.B, uu)
+
+
+class TransferFunction(StateSpace):
+    """A transfer function, simulated through its state-space realisation.
+
+    Parameters
+    ----------
+    sys : control.TransferFunction (or Batch of them), or ``(num, den)``
+        Proper; continuous ones are discretised at the block's period.
+    method : str
+        Discretisation method (``"zoh"`` default).
+    sample_period : float, optional
+
+    Ports
+    -----
+    u : in, scalar (SISO) or (m,)
+    y : out, scalar (SISO) or (p,); feeds through only for a biproper system.
+
+    Examples
+    --------
+    >>> import control, shad_blocks as sb
+    >>> adm = sb.TransferFunction(control.tf([1.0], [100.0, 100.0]))
+    >>> adm.num_states
+    1
+    """
+
+    def __init__(self, sys: Any, method: str = "zoh", sample_period: float | None = None,
+                 unit_in: str = "", unit_out: str = "") -> None:
+        if isinstance(sys, tuple) and len(sys) == 2:
+            sys = control.tf(*sys)
+        super().__init__(sys, method=method, sample_period=sample_period, unit_in=unit_in, unit_out=unit_out)

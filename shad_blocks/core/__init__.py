@@ -1,0 +1,37 @@
+"""The framework: blocks, diagrams, compilation, contexts and results."""
+
+from .block import ALL_INPUTS, Batch, Block, InputPort, OutputPort, Param, ParamView
+from .compile import CompiledDiagram
+from .context import Context
+from .diagram import Diagram
+from .errors import (
+    AlgebraicLoopError,
+    BatchSizeError,
+    DiagramError,
+    ParameterError,
+    SampleTimeError,
+    SimulationError,
+    WiringError,
+)
+from .results import Results
+
+__all__ = [
+    "ALL_INPUTS",
+    "AlgebraicLoopError",
+    "Batch",
+    "BatchSizeError",
+    "Block",
+    "CompiledDiagram",
+    "Context",
+    "Diagram",
+    "DiagramError",
+    "InputPort",
+    "OutputPort",
+    "Param",
+    "ParamView",
+    "ParameterError",
+    "Results",
+    "SampleTimeError",
+    "SimulationError",
+    "WiringError",
+]

@@ -1,0 +1,370 @@
+"""The leaf block: declared ports, parameters and state; pure update functions.
+
+A block object holds only its *declaration* (ports, parameter defaults, state
+size, sample period). Everything that changes while a diagram runs (state,
+held outputs, the tick count) lives in a :class:`~shad_blocks.core.context.Context`,
+so one block can serve many runs, a run can be snapshotted by copying its
+context, and a batch of runs is one array with a leading batch axis.
+
+Block authors implement
+
+* ``setup(p, n_batch, dt) -> c``: turn parameters into the constants the hot
+  loop needs (discretised matrices, broadcast gains). Called once per run,
+  never per step.
+* ``output(t, x, u, c) -> tuple``: outputs from state ``x`` (shape
+  ``(B, num_states)``) and inputs ``u`` (a tuple, each ``(B, *shape)``).
+* ``update(t, x, u, c) -> x_next`` for blocks with state.
+* ``source_output(ticks, dt, c) -> tuple`` instead of ``output`` for source
+  blocks (no inputs, no state): evaluated vectorised over a chunk of ticks.
+
+``B`` is the batch size N, or 1 where nothing in the block is batched;
+numpy broadcasting between 1 and N is relied upon everywhere.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import ParameterError, suggest
+
+Shape = tuple[int, ...]
+
+#: Marker for "this output feeds through from every input".
+ALL_INPUTS = "__all__"
+
+
+def as_shape(shape: int | Sequence[int]) -> Shape:
+    """Normalise a port shape: ``3 -> (3,)``, ``() -> ()`` (scalar)."""
+    if isinstance(shape, (int, np.integer)):
+        return (int(shape),) if shape != 0 else ()
+    out = tuple(int(s) for s in shape)
+    if any(s <= 0 for s in out):
+        raise ValueError(f"port shape {out} has a non-positive dimension")
+    return out
+
+
+def shape_str(shape: Shape) -> str:
+    """Human form of a port shape, as used in error messages."""
+    return "scalar" if shape == () else "x".join(str(s) for s in shape)
+
+
+@dataclass(frozen=True)
+class InputPort:
+    """Declaration of an input port: name, shape and unit."""
+
+    name: str
+    shape: Shape
+    unit: str = ""
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class OutputPort:
+    """Declaration of an output port and the inputs it feeds through from."""
+
+    name: str
+    shape: Shape
+    unit: str = ""
+    description: str = ""
+    feedthrough: tuple[str, ...] = ()
+
+
+class Batch:
+    """Mark a parameter value as a batch: its first axis runs over N members.
+
+    ``sb.Gain(k=sb.Batch([1.0, 2.0, 3.0]))`` simulates three runs at once,
+    one per gain. Without the wrapper ``[1, 2, 3]`` would be a vector gain.
+
+    Parameters
+    ----------
+    values : array_like or sequence
+        The per-member values; ``len(values)`` is the batch size N.
+    """
+
+    def __init__(self, values: Any) -> None:
+        if isinstance(values, Batch):
+            values = values.values
+        if isinstance(values, np.ndarray) and values.dtype != object:
+            arr = values
+        else:
+            items = list(values)
+            try:
+                arr = np.asarray(items, dtype=float)
+            except (TypeError, ValueError):
+                arr = np.empty(len(items), dtype=object)
+                arr[:] = items
+        if arr.ndim == 0 or len(arr) == 0:
+            raise ParameterError("Batch(...) needs a non-empty sequence over the batch axis")
+        self.values = arr
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def __repr__(self) -> str:
+        return f"Batch(N={len(self)})"
+
+
+@dataclass
+class Param:
+    """A declared block parameter and its validation rule."""
+
+    name: str
+    value: Any
+    check: Callable[[np.ndarray], str | None] | None = None
+    numeric: bool = True
+    doc: str = ""
+    tunable: bool = True
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class ParamView:
+    """Read-only view of a block's parameters for :meth:`Block.setup`.
+
+    Numeric parameters come back as float arrays with a leading batch axis of
+    length B (N when the parameter is batched, else 1). Non-numeric ones come
+    back as a list of length B.
+    """
+
+    def __init__(self, values: dict[str, Any], batched: set[str], path: str = "", base_dt: float = 1.0) -> None:
+        self._values = values
+        self._batched = batched
+        #: the block's path in the flattened diagram (seeds noise streams)
+        self.path = path
+        #: the diagram's base step (the block's own step is passed to setup)
+        self.base_dt = base_dt
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self._values[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def is_batched(self, name: str) -> bool:
+        """Whether parameter ``name`` was given as a :class:`Batch`."""
+        return name in self._batched
+
+    def scalar(self, name: str) -> Any:
+        """The unbatched value of a parameter (error if it is batched)."""
+        if name in self._batched:
+            raise ParameterError(f"parameter {name!r} cannot be batched")
+        return self._values[name][0]
+
+
+def positive(v: np.ndarray) -> str | None:
+    """Check rule: every element > 0."""
+    return None if np.all(v > 0) else "must be > 0"
+
+
+def non_negative(v: np.ndarray) -> str | None:
+    """Check rule: every element >= 0."""
+    return None if np.all(v >= 0) else "must be >= 0"
+
+
+class Block:
+    """Base class of every leaf block.
+
+    Subclasses declare their interface in ``__init__`` with
+    :meth:`declare_input`, :meth:`declare_output`, :meth:`declare_parameter`,
+    :meth:`declare_state` and optionally :attr:`sample_period`, then implement
+    the pure functions described in the module docstring.
+    """
+
+    #: Whether the block provides a C implementation for code generation.
+    c_support: bool = False
+
+    def __init__(self) -> None:
+        self._inputs: dict[str, InputPort] = {}
+        self._outputs: dict[str, OutputPort] = {}
+        self._params: dict[str, Param] = {}
+        self._num_states = 0
+        #: Sample period in seconds; ``None`` runs at the diagram's base step.
+        self.sample_period: float | None = None
+
+    # -- declarations ---------------------------------------------------
+    def declare_input(
+        self, name: str, shape: int | Sequence[int] = (), unit: str = "", description: str = ""
+    ) -> None:
+        """Declare an input port of the given shape (``()`` is a scalar)."""
+        self._check_name(name, "input port")
+        if name in self._inputs:
+            raise ValueError(f"{type(self).__name__}: input port {name!r} declared twice")
+        self._inputs[name] = InputPort(name, as_shape(shape), unit, description)
+
+    def declare_output(
+        self,
+        name: str,
+        shape: int | Sequence[int] = (),
+        unit: str = "",
+        description: str = "",
+        feedthrough: Iterable[str] | str = ALL_INPUTS,
+    ) -> None:
+        """Declare an output port.
+
+        ``feedthrough`` lists the inputs whose *current* value the output
+        depends on. The default, every input, is the safe assumption; blocks
+        whose output depends only on state (integrators, delays, strictly
+        proper systems) declare ``feedthrough=()`` so they can break loops.
+        """
+        self._check_name(name, "output port")
+        if name in self._outputs:
+            raise ValueError(f"{type(self).__name__}: output port {name!r} declared twice")
+        if feedthrough == ALL_INPUTS:
+            ft: tuple[str, ...] = (ALL_INPUTS,)
+        else:
+            ft = tuple(feedthrough)  # type: ignore[arg-type]
+        self._outputs[name] = OutputPort(name, as_shape(shape), unit, description, ft)
+
+    def declare_parameter(
+        self,
+        name: str,
+        value: Any,
+        check: Callable[[np.ndarray], str | None] | None = None,
+        numeric: bool = True,
+        doc: str = "",
+        tunable: bool = True,
+    ) -> None:
+        """Declare a parameter with its default value and an optional check.
+
+        Numeric values are checked for NaN/inf and by ``check`` at once, so a
+        bad value fails where it is written, not deep inside a run.
+        """
+        self._check_name(name, "parameter")
+        self._params[name] = Param(name, value, check, numeric, doc, tunable)
+        self._validate_param(self._params[name], value, where=type(self).__name__)
+
+    def declare_state(self, size: int) -> None:
+        """Declare the number of discrete states (flat, per batch member)."""
+        if size < 0:
+            raise ValueError("state size must be >= 0")
+        self._num_states = int(size)
+
+    # -- introspection ----------------------------------------------------
+    @property
+    def inputs(self) -> dict[str, InputPort]:
+        """Declared input ports, in declaration order."""
+        return dict(self._inputs)
+
+    @property
+    def outputs(self) -> dict[str, OutputPort]:
+        """Declared output ports, in declaration order."""
+        return dict(self._outputs)
+
+    @property
+    def params(self) -> dict[str, Param]:
+        """Declared parameters."""
+        return dict(self._params)
+
+    @property
+    def num_states(self) -> int:
+        """Number of discrete states per batch member."""
+        return self._num_states
+
+    @property
+    def is_source(self) -> bool:
+        """True when the block has no inputs, no state and a vectorised source_output."""
+        return (
+            not self._inputs
+            and self._num_states == 0
+            and type(self).source_output is not Block.source_output
+        )
+
+    def feedthrough_inputs(self) -> set[str]:
+        """Inputs that feed through to at least one output."""
+        out: set[str] = set()
+        for port in self._outputs.values():
+            if ALL_INPUTS in port.feedthrough:
+                return set(self._inputs)
+            out.update(port.feedthrough)
+        return out
+
+    def get_param(self, name: str) -> Any:
+        """Current default value of a parameter."""
+        try:
+            return self._params[name].value
+        except KeyError:
+            raise ParameterError(
+                f"{type(self).__name__} has no parameter {name!r}." + suggest(name, self._params)
+            ) from None
+
+    def set_param(self, name: str, value: Any) -> None:
+        """Change the default value of a parameter (validated)."""
+        if name not in self._params:
+            raise ParameterError(
+                f"{type(self).__name__} has no parameter {name!r}." + suggest(name, self._params)
+            )
+        self._validate_param(self._params[name], value, where=type(self).__name__)
+        self._params[name].value = value
+
+    # -- behaviour, overridden by subclasses --------------------------------
+    def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
+        """Precompute run constants from parameters (default: the view itself)."""
+        return p
+
+    def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
+        """Initial state, shape ``(B, num_states)`` (default zeros)."""
+        return np.zeros((1, self._num_states))
+
+    def output(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple:
+        """Outputs at time t, as a tuple in port declaration order."""
+        raise NotImplementedError(f"{type(self).__name__} does not implement output()")
+
+    def update(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
+        """Next state x[k+1] from x[k] and u[k]."""
+        raise NotImplementedError(f"{type(self).__name__} does not implement update()")
+
+    def source_output(self, ticks: np.ndarray, dt: float, c: Any) -> tuple:
+        """Outputs of a source block over ``ticks``: each ``(len(ticks), B, *shape)``.
+
+        ``ticks`` counts base steps; ``dt`` is the base step.
+        """
+        raise NotImplementedError
+
+    # -- helpers -------------------------------------------------------------
+    @staticmethod
+    def _check_name(name: str, what: str) -> None:
+        if not name or not name.replace("_", "a").isalnum() or name[0].isdigit():
+            raise ValueError(f"invalid {what} name {name!r}: use letters, digits and '_'")
+
+    def _validate_param(self, param: Param, value: Any, where: str) -> None:
+        validate_param_value(param, value, where)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+def validate_param_value(param: Param, value: Any, where: str) -> None:
+    """Raise :class:`ParameterError` naming ``where.param`` if ``value`` is invalid."""
+    if not param.numeric:
+        return
+    raw = value.values if isinstance(value, Batch) else value
+    try:
+        arr = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(
+            f"{where}: parameter {param.name!r} must be numeric, got {type(raw).__name__}"
+        ) from None
+    if not np.all(np.isfinite(arr)):
+        raise ParameterError(f"{where}: parameter {param.name!r} contains NaN or inf")
+    if param.check is not None:
+        problem = param.check(arr)
+        if problem:
+            raise ParameterError(f"{where}: parameter {param.name!r} {problem} (got {_brief(arr)})")
+
+
+def _brief(arr: np.ndarray) -> str:
+    if arr.size <= 6:
+        return np.array2string(arr, separator=", ")
+    return f"array of shape {arr.shape}"
+
+
+def is_integer_multiple(period: float, dt: float) -> int | None:
+    """Return n when ``period == n * dt`` (relative tolerance 1e-9), else None."""
+    n = round(period / dt)
+    if n >= 1 and math.isclose(n * dt, period, rel_tol=1e-9, abs_tol=0.0):
+        return int(n)
+    return None

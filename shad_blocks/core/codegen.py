@@ -1,0 +1,116 @@
+"""Generate the run loop of a compiled diagram as Python source.
+
+One function per diagram structure and log selection: every signal is a
+local variable, every block's functions and constants are bound once, and
+multi-rate blocks are guarded by ``k % n``. Parameters enter only through
+the constants list, so changing them never regenerates code. The same
+schedule walk emits C for the FMU export and the compiled mode.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Callable
+
+from .errors import SimulationError
+
+if TYPE_CHECKING:
+    from .compile import CompiledDiagram, Entry
+
+
+def generate_source(cd: CompiledDiagram, entries: list[Entry], table_sigs: list[int], log_sig: list[int],
+                    decimated: bool = True) -> str:
+    """Python source of ``run(k0, k1, kup, dt, S, X, C, T, L, li, dec) -> li``.
+
+    ``entries`` are the blocks run per tick, ``table_sigs`` the signals read
+    per tick from the precomputed chunk tables ``T``.
+    """
+    w: list[str] = []
+    emit = w.append
+    emit("def run(k0, k1, kup, dt, S, X, C, T, L, li, dec):")
+    used = sorted({j for e in entries for j in e.in_idx + e.out_idx} | set(table_sigs) | set(log_sig))
+    for j in used:
+        emit(f"    s{j} = S[{j}]")
+    for e in entries:
+        if e.stateful:
+            emit(f"    x{e.index} = X[{e.index}]")
+        emit(f"    c{e.index} = C[{e.index}]")
+    for ti in range(len(table_sigs)):
+        emit(f"    T{ti} = T[{ti}]")
+    for m in range(len(log_sig)):
+        emit(f"    L{m} = L[{m}]")
+    emit("    b = -1")
+    emit("    k = k0")
+    emit("    try:")
+    emit("        for k in range(k0, k1):")
+    emit("            t = k * dt")
+    if table_sigs:
+        emit("            j = k - k0")
+    for ti, j in enumerate(table_sigs):
+        emit(f"            s{j} = T{ti}[j]")
+    for e in entries:
+        if not e.out_idx:
+            continue
+        ind = "            "
+        if e.period > 1:
+            emit(f"{ind}if k % {e.period} == 0:")
+            ind += "    "
+        outs = "".join(f"s{j}, " for j in e.out_idx)
+        ins = "(" + "".join(f"s{j}, " for j in e.in_idx) + ")"
+        x = f"x{e.index}" if e.stateful else "None"
+        emit(f"{ind}b = {e.index}")
+        emit(f"{ind}{outs}= O{e.index}(t, {x}, {ins}, c{e.index})")
+    if log_sig and decimated:
+        emit("            if k % dec == 0:")
+        for m, j in enumerate(log_sig):
+            emit(f"                L{m}[li] = s{j}")
+        emit("                li += 1")
+    elif log_sig:
+        for m, j in enumerate(log_sig):
+            emit(f"            L{m}[li] = s{j}")
+        emit("            li += 1")
+    stateful = [e for e in entries if e.stateful]
+    if stateful:
+        emit("            if k < kup:")
+        for e in stateful:
+            ind = "                "
+            if e.period > 1:
+                emit(f"{ind}if k % {e.period} == 0:")
+                ind += "    "
+            ins = "(" + "".join(f"s{j}, " for j in e.in_idx) + ")"
+            emit(f"{ind}b = {e.index}")
+            emit(f"{ind}x{e.index} = U{e.index}(t, x{e.index}, {ins}, c{e.index})")
+    emit("    except Exception as exc:")
+    emit("        raise FAIL(b, k, dt, exc) from exc")
+    for j in used:
+        emit(f"    S[{j}] = s{j}")
+    for e in stateful:
+        emit(f"    X[{e.index}] = x{e.index}")
+    emit("    return li")
+    return "\n".join(w) + "\n"
+
+
+def make_runner(cd: CompiledDiagram, loop: list[Entry], table_sigs: list[int], log_sig: list[int],
+                decimated: bool = True) -> Callable[..., int]:
+    """Compile the generated source into a function bound to the blocks."""
+    src = generate_source(cd, loop, table_sigs, log_sig, decimated)
+    entries = cd.entries
+
+    def fail(b: int, k: int, dt: float, exc: Exception) -> Exception:
+        if isinstance(exc, SimulationError) or b < 0:
+            return exc
+        e = entries[b]
+        return SimulationError(
+            f"block {e.path!r} ({type(e.block).__name__}) raised {type(exc).__name__}: {exc} "
+            f"at tick {k} (t = {k * dt:g} s)"
+        )
+
+    env: dict[str, Any] = {"FAIL": fail}
+    for e in loop:
+        env[f"O{e.index}"] = e.block.output
+        if e.stateful:
+            env[f"U{e.index}"] = e.block.update
+    code = compile(src, f"<shad_blocks run loop of {cd.diagram.name}>", "exec")
+    exec(code, env)
+    run = env["run"]
+    run.__source__ = src  # kept for inspection and debugging
+    return run  # type: ignore[no-any-return]

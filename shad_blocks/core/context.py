@@ -1,0 +1,74 @@
+"""Run state kept outside the blocks.
+
+A :class:`Context` is everything that changes while a diagram runs: the tick
+count, each leaf block's state, the current signal values (multi-rate blocks
+hold theirs between samples) and the per-run constants made from the
+parameters. Copying a context is a snapshot; restoring it replays the run
+bit for bit.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class Context:
+    """State of one (possibly batched) run of a compiled diagram."""
+
+    #: base steps taken so far; time is ``tick * dt`` (never accumulated)
+    tick: int
+    dt: float
+    n_batch: int
+    batched: bool
+    #: state arrays of shape (n_batch, num_states), one per scheduled block
+    states: list[np.ndarray]
+    #: current value of every signal, shape (B, *port shape)
+    signals: list[np.ndarray]
+    #: per-block run constants from Block.setup
+    consts: list[Any]
+    #: resolved parameter values, {leaf path: {name: value}}
+    params: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: handles to external resources (FMU instances, devices); not copied
+    resources: dict[str, Any] = field(default_factory=dict)
+    #: whether the first tick ran through the checking interpreter
+    checked: bool = False
+    #: scheduled blocks evaluated per chunk instead of per tick (see CompiledDiagram._hoist)
+    hoisted: tuple[int, ...] = ()
+
+    @property
+    def time(self) -> float:
+        """Current time ``tick * dt`` in seconds."""
+        return self.tick * self.dt
+
+    def snapshot(self) -> Context:
+        """A deep copy of the changing parts (state, signals, tick)."""
+        return Context(
+            tick=self.tick,
+            dt=self.dt,
+            n_batch=self.n_batch,
+            batched=self.batched,
+            states=[s.copy() for s in self.states],
+            signals=[np.array(s, copy=True) for s in self.signals],
+            consts=self.consts,
+            params=copy.deepcopy(self.params),
+            resources=self.resources,
+            checked=self.checked,
+            hoisted=self.hoisted,
+        )
+
+    def restore(self, snap: Context) -> None:
+        """Overwrite tick, states and signals with those of ``snap``."""
+        self.tick = snap.tick
+        self.states = [s.copy() for s in snap.states]
+        self.signals = [np.array(s, copy=True) for s in snap.signals]
+
+    def state_vector(self) -> np.ndarray:
+        """All states concatenated, shape (n_batch, total states)."""
+        if not self.states:
+            return np.zeros((self.n_batch, 0))
+        return np.concatenate([np.broadcast_to(s, (self.n_batch, s.shape[1])) for s in self.states], axis=1)

@@ -1,0 +1,46 @@
+"""Exceptions raised by the framework.
+
+Every error names the thing at fault (block path, port, parameter) so that a
+user can fix the diagram without reading a traceback.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable
+
+
+class DiagramError(ValueError):
+    """Base class of every wiring, parameter and compile error."""
+
+
+class WiringError(DiagramError):
+    """A connection is wrong: unknown port, shape mismatch, driven twice, unconnected."""
+
+
+class AlgebraicLoopError(DiagramError):
+    """A cycle of direct-feedthrough ports: the outputs cannot be ordered."""
+
+
+class ParameterError(DiagramError):
+    """A block parameter is invalid (NaN, wrong sign, improper system, ...)."""
+
+
+class BatchSizeError(ParameterError):
+    """Batched parameters disagree on the batch size."""
+
+
+class SampleTimeError(ParameterError):
+    """A sample time is non-positive or not an integer multiple of the base step."""
+
+
+class SimulationError(RuntimeError):
+    """A block raised while the diagram was running; names the block and the time."""
+
+
+def suggest(name: str, candidates: Iterable[str]) -> str:
+    """Return a ' Did you mean ...?' hint with the closest candidates, or ''."""
+    close = difflib.get_close_matches(name, list(candidates), n=3, cutoff=0.5)
+    if not close:
+        return ""
+    return " Did you mean " + " or ".join(repr(c) for c in close) + "?"

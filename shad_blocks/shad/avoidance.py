@@ -1,0 +1,593 @@
+"""Null-space obstacle avoidance of the SHAD robot (paper Sec. 3.3, eq. 4-8).
+
+The human operator is modelled as a circle in the x-y plane
+(:class:`Obstacle`). For each planar link ``i`` (base->joint 3, joint 3->joint
+4, joint 4->end effector) a clearance ``D_i`` is computed, combined into the
+subtask function ``y_a = exp(-gamma sum_i U_i D_i)`` (eq. 7b), and its gradient
+``J_s = dy_a/dq`` drives the null-space term (eq. 6b, 7a)::
+
+    g = -k_g (J_s (I - J* J))^T y_a,    f = (I - J* J) g,
+    w_CMD = J* (V_d + K_p e) + f                                   (eq. 6a)
+
+so that ``J f = 0``: the avoidance never disturbs the task (eq. 5b).
+
+Clearance models (``mode``)
+---------------------------
+``"segment"`` (default, geometrically correct)
+    ``D_i = dist(c, segment_i) - (r + R_A / 2)``: the distance from the
+    obstacle centre ``c`` to the link *segment*, minus the obstacle radius
+    ``r`` and half the link width ``R_A``. ``D_i < 0`` means the link body
+    overlaps the obstacle.
+``"paper"`` (reproduction of eq. 8 as printed)
+    ``D_i = dist(c, line_i) - (r - R_A / 2)`` with the distance to the
+    *infinite line* through the link end points. It has two defects
+    (NOTES.md sec. 3): the line extends beyond the link, so a link that merely
+    points at the obstacle from afar reports a collision; and it *adds* half
+    the link width instead of subtracting it, so it is lenient by ``R_A`` and
+    can report a positive clearance while the link body penetrates the
+    obstacle. Eq. 8 is also written with the slope
+    ``(y_{i+1} - y_i) / (x_{i+1} - x_i)``, which divides by zero for a
+    vertical link; here the equivalent cross-product form
+    ``|d x (c - p_i)| / |d|`` is used, which is finite for every link.
+
+Gradients
+---------
+Both clearances are a distance ``|c - p(t*)|`` from ``c`` to the closest point
+``p(t*) = p_i + t* (p_{i+1} - p_i)`` of the link (``t*`` clipped to [0, 1] for
+the segment, unclipped for the line). Whether ``t*`` is interior (the envelope
+theorem: ``dt*`` does not contribute because the error is normal to the link)
+or clamped to an end point (``t*`` is locally constant), the gradient is that
+of a point rigidly attached to the link at ``p(t*)``::
+
+    dD_i/dth_j = -n_i . (e_z x (p(t*) - p_j)) = -(p(t*) - p_j) x n_i,   j <= i
+
+with ``n_i`` the unit vector from ``p(t*)`` to ``c`` and ``p_j`` the axis of
+revolute joint ``j``; the s1 column is zero. The three regimes (closest point
+at the start point, interior, end point) are thus handled by one formula.
+At the regime switches ``D_i`` is C^1 for the segment (the one-sided
+gradients agree), so nothing jumps. Where ``c`` lies exactly on the link (or
+on its line, for ``"paper"``) the distance has a kink and no gradient; there
+``n_i`` is taken as the left normal ``e_z x d / |d|`` of the link direction
+``d``, i.e. the limit of the gradient as ``c`` approaches from the left of the
+link, so the avoidance still pushes (the link to its right) deterministically.
+
+Subtasks
+--------
+:func:`subtask` is the paper's eq. 7b. Because it weighs the *sum* of the
+clearances, a link far from the obstacle can mask a close one (increasing a
+large ``D_j`` lowers ``y_a`` as much as increasing the critical one).
+:func:`soft_min_subtask` replaces the sum by a smooth soft-min so that the
+closest link dominates the gradient.
+
+Default gains
+-------------
+The paper does not give ``gamma``, ``k_g``, ``U_i`` or ``K_p``. Defaults here:
+``gamma = 3 /m`` (``y_a`` changes by a factor e per 1/3 m of summed
+clearance, so it stays sensitive over the 0.1-1 m clearances of the Sec. 4.1
+scene), ``k_g = 1`` and ``U_i = 1``. For the sum subtask with the exact
+pseudo-inverse, ``|f| = k_g gamma y_a^2 |P dS/dq|`` with ``S = sum U_i D_i``
+and ``P = I - J*J``: the term grows as ``exp(-2 gamma S)`` when links close
+in, and vanishes where ``S`` is already stationary along the self-motion.
+They are starting points; tune them with the scenario.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .kinematics import (
+    LINKS,
+    _as_batch,
+    _check_choice,
+    _positive,
+    forward_kinematics,
+    jacobian,
+    joint_points,
+    null_space_projector,
+    pseudo_inverse,
+)
+
+__all__ = [
+    "DEFAULT_GAMMA",
+    "DEFAULT_KG",
+    "DEFAULT_BETA",
+    "Obstacle",
+    "link_clearances",
+    "link_clearance_jacobian",
+    "subtask",
+    "soft_min_subtask",
+    "avoidance_velocity",
+    "velocity_command",
+]
+
+#: Default subtask exponent gamma (1/m); not given in the paper.
+DEFAULT_GAMMA: float = 3.0
+#: Default subtask gain k_g; not given in the paper.
+DEFAULT_KG: float = 1.0
+#: Default soft-min sharpness beta (1/m): the soft-min is within ln(3)/beta (~22 mm) of the min.
+DEFAULT_BETA: float = 50.0
+
+_MODES = ("segment", "paper")
+_SUBTASK_FORMS = ("sum", "softmin")
+
+Mode = Literal["segment", "paper"]
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A circular obstacle (the human operator) in the x-y plane.
+
+    Parameters
+    ----------
+    center : tuple of float, optional
+        Centre ``(x_obs, y_obs)`` in m; default ``(0.75, 0.0)`` (Sec. 4.1).
+    radius : float, optional
+        Radius in m, > 0; default 0.275 (the paper's "diameter R_obs = 550 mm"
+        read as a diameter, see NOTES.md sec. 3).
+    link_width : float, optional
+        Width ``R_A`` of the links in m, >= 0; default 0.09 (Sec. 4.1).
+
+    Raises
+    ------
+    ValueError
+        If a field is not finite or out of range; the message names the field.
+    """
+
+    center: tuple[float, float] = (0.75, 0.0)
+    radius: float = 0.275
+    link_width: float = 0.09
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.center, dtype=float)
+        if c.shape != (2,) or not np.all(np.isfinite(c)):
+            raise ValueError(f"Obstacle.center must be two finite numbers (x, y) in m; got {self.center!r}")
+        if not (math.isfinite(float(self.radius)) and float(self.radius) > 0.0):
+            raise ValueError(f"Obstacle.radius must be finite and > 0 (m); got {self.radius!r}")
+        if not (math.isfinite(float(self.link_width)) and float(self.link_width) >= 0.0):
+            raise ValueError(f"Obstacle.link_width must be finite and >= 0 (m); got {self.link_width!r}")
+        # Store plain floats so the frozen instance is hashable and prints cleanly.
+        object.__setattr__(self, "center", (float(c[0]), float(c[1])))
+        object.__setattr__(self, "radius", float(self.radius))
+        object.__setattr__(self, "link_width", float(self.link_width))
+
+
+# --------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------
+def _check_obstacle(obstacle: Obstacle) -> Obstacle:
+    if not isinstance(obstacle, Obstacle):
+        raise TypeError(f"obstacle must be an Obstacle; got {type(obstacle).__name__}")
+    return obstacle
+
+
+def _weights(weights: ArrayLike) -> NDArray[np.float64]:
+    w = np.asarray(weights, dtype=float)
+    if w.ndim < 1 or w.shape[-1] != 3:
+        raise ValueError(f"weights (U_1, U_2, U_3) must have shape (3,) or (..., 3); got shape {w.shape}")
+    if not np.all(np.isfinite(w)) or np.any(w < 0.0):
+        raise ValueError(f"weights (U_1, U_2, U_3) must be finite and >= 0; got {w.tolist()}")
+    return w
+
+
+def _cross(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """z component of the planar cross product ``u x v``."""
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def _closest(
+    q: ArrayLike, obstacle: Obstacle, mode: str, a: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Clearances and the geometry their gradient needs.
+
+    Returns ``(D, pts, foot, n)``: clearances (..., 3), joint points (..., 4, 2),
+    the closest point of each link to the centre (..., 3, 2) and the unit
+    vector from it to the centre (..., 3, 2).
+    """
+    _check_obstacle(obstacle)
+    _check_choice("mode", mode, _MODES)
+    pts = joint_points(q, a)
+    start = pts[..., :3, :]
+    d = pts[..., 1:, :] - start
+    c = np.asarray(obstacle.center)
+    to_c = c - start
+    length = np.hypot(d[..., 0], d[..., 1])  # > 0: link lengths are validated positive
+    t = np.sum(to_c * d, axis=-1) / length**2
+    if mode == "segment":
+        t = np.clip(t, 0.0, 1.0)
+    foot = start + t[..., None] * d
+    v = c - foot
+    dist_foot = np.hypot(v[..., 0], v[..., 1])
+    if mode == "segment":
+        D = dist_foot - (obstacle.radius + 0.5 * obstacle.link_width)
+    else:
+        # Cross-product form of eq. 8's point-line distance: finite for vertical links.
+        D = np.abs(_cross(d, to_c)) / length - (obstacle.radius - 0.5 * obstacle.link_width)
+    # On the link (or its line) the distance has no gradient: use the link normal.
+    normal = np.stack((-d[..., 1], d[..., 0]), axis=-1) / length[..., None]
+    on = dist_foot == 0.0
+    n = np.where(on[..., None], normal, v / np.where(on, 1.0, dist_foot)[..., None])
+    return D, pts, foot, n
+
+
+def _clearance_jacobian(
+    pts: NDArray[np.float64], foot: NDArray[np.float64], n: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """dD_i/dq from the closest points; see the module docstring."""
+    # Lever from revolute axis j (rows 0..2 of pts) to the closest point of link i.
+    lever = foot[..., :, None, :] - pts[..., None, :3, :]
+    dD = -_cross(lever, n[..., :, None, :])
+    JD = np.zeros(pts.shape[:-2] + (3, 4))
+    # Joint j moves link i only if it sits at or before the link's start (j <= i).
+    JD[..., 1:] = dD * np.tril(np.ones((3, 3)))
+    return JD
+
+
+# --------------------------------------------------------------------------
+# public API
+# --------------------------------------------------------------------------
+def link_clearances(
+    q: ArrayLike, obstacle: Obstacle, *, mode: Mode = "segment", a: ArrayLike = LINKS
+) -> NDArray[np.float64]:
+    """Clearances ``D_i`` between the three planar links and the obstacle.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Joint coordinates ``[s1, th2, th3, th4]``.
+    obstacle : Obstacle
+        The circle to avoid, with the link width.
+    mode : {"segment", "paper"}, optional
+        ``"segment"`` (default): ``dist(centre, link segment) - (radius +
+        link_width / 2)``. ``"paper"``: eq. 8 as printed, ``dist(centre,
+        infinite line through the link) - (radius - link_width / 2)``; see the
+        module docstring for its defects.
+    a : array_like, shape (3,), optional
+        Link lengths ``(a2, a3, a4)`` in m.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 3)
+        ``D_1, D_2, D_3`` in m for base->joint 3, joint 3->joint 4 and
+        joint 4->end effector. Negative means overlap (``"segment"``).
+
+    Raises
+    ------
+    ValueError
+        If ``mode`` is unknown, or ``q`` / ``a`` is malformed.
+    TypeError
+        If ``obstacle`` is not an :class:`Obstacle`.
+    """
+    return _closest(q, obstacle, mode, a)[0]
+
+
+def link_clearance_jacobian(
+    q: ArrayLike, obstacle: Obstacle, *, mode: Mode = "segment", a: ArrayLike = LINKS
+) -> NDArray[np.float64]:
+    """Analytic gradient ``dD_i/dq`` of :func:`link_clearances`.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Joint coordinates ``[s1, th2, th3, th4]``.
+    obstacle : Obstacle
+        The circle to avoid.
+    mode : {"segment", "paper"}, optional
+        Clearance model, as in :func:`link_clearances`.
+    a : array_like, shape (3,), optional
+        Link lengths ``(a2, a3, a4)`` in m.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 3, 4)
+        Row ``i`` is ``dD_i/dq``; column 0 (s1) is zero, and ``dD_i/dth_j = 0``
+        for joints beyond link ``i``. Closest point at either end point or in
+        the interior are all covered (module docstring).
+
+    Raises
+    ------
+    ValueError
+        If ``mode`` is unknown, or ``q`` / ``a`` is malformed.
+    TypeError
+        If ``obstacle`` is not an :class:`Obstacle`.
+    """
+    _, pts, foot, n = _closest(q, obstacle, mode, a)
+    return _clearance_jacobian(pts, foot, n)
+
+
+def subtask(
+    q: ArrayLike,
+    obstacle: Obstacle,
+    *,
+    gamma: float,
+    weights: ArrayLike = (1.0, 1.0, 1.0),
+    mode: Mode = "segment",
+    a: ArrayLike = LINKS,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Paper subtask function ``y_a = exp(-gamma sum_i U_i D_i)`` (eq. 7b) and ``J_s``.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Joint coordinates ``[s1, th2, th3, th4]``.
+    obstacle : Obstacle
+        The circle to avoid.
+    gamma : float
+        Exponent rate in 1/m, > 0.
+    weights : array_like, shape (3,) or (..., 3), optional
+        Link priorities ``U_i`` >= 0; default ``(1, 1, 1)``.
+    mode : {"segment", "paper"}, optional
+        Clearance model, as in :func:`link_clearances`.
+    a : array_like, shape (3,), optional
+        Link lengths ``(a2, a3, a4)`` in m.
+
+    Returns
+    -------
+    ya : numpy.ndarray, shape (...)
+        Subtask value (dimensionless, > 0).
+    Js : numpy.ndarray, shape (..., 4)
+        ``dy_a/dq = -gamma y_a sum_i U_i dD_i/dq``.
+
+    Raises
+    ------
+    ValueError
+        If ``gamma`` <= 0, ``weights`` are negative or malformed, ``mode`` is
+        unknown, or ``q`` / ``a`` is malformed.
+    TypeError
+        If ``obstacle`` is not an :class:`Obstacle`.
+    """
+    gamma = _positive("gamma", gamma)
+    U = _weights(weights)
+    D, pts, foot, n = _closest(q, obstacle, mode, a)
+    JD = _clearance_jacobian(pts, foot, n)
+    ya = np.exp(-gamma * np.sum(U * D, axis=-1))
+    Js = -gamma * ya[..., None] * np.einsum("...i,...ij->...j", np.broadcast_to(U, D.shape), JD)
+    return ya, Js
+
+
+def soft_min_subtask(
+    q: ArrayLike,
+    obstacle: Obstacle,
+    *,
+    gamma: float,
+    beta: float = DEFAULT_BETA,
+    weights: ArrayLike = (1.0, 1.0, 1.0),
+    mode: Mode = "segment",
+    a: ArrayLike = LINKS,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Alternative subtask ``y_a = exp(-gamma m)`` with a smooth soft-min ``m`` of the ``D_i``.
+
+    ``m = -(1/beta) ln(sum_i U_i exp(-beta D_i))``. With unit weights,
+    ``min_i D_i - ln(3)/beta <= m <= min_i D_i``: it never overstates the
+    smallest clearance and its gradient ``sum_i p_i dD_i/dq`` (``p_i`` the
+    softmax weights, summing to 1) is dominated by the closest link, so a
+    link with a large margin cannot mask a close one as in eq. 7b's sum.
+    ``U_i = 0`` removes a link; ``U_i > 1`` makes a link count as
+    ``ln(U_i)/beta`` closer than it is.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Joint coordinates ``[s1, th2, th3, th4]``.
+    obstacle : Obstacle
+        The circle to avoid.
+    gamma : float
+        Exponent rate in 1/m, > 0.
+    beta : float, optional
+        Soft-min sharpness in 1/m, > 0; default :data:`DEFAULT_BETA`.
+    weights : array_like, shape (3,) or (..., 3), optional
+        ``U_i`` >= 0, at least one > 0; default ``(1, 1, 1)``.
+    mode : {"segment", "paper"}, optional
+        Clearance model, as in :func:`link_clearances`.
+    a : array_like, shape (3,), optional
+        Link lengths ``(a2, a3, a4)`` in m.
+
+    Returns
+    -------
+    ya : numpy.ndarray, shape (...)
+        Subtask value.
+    Js : numpy.ndarray, shape (..., 4)
+        ``dy_a/dq = -gamma y_a sum_i p_i dD_i/dq``.
+
+    Raises
+    ------
+    ValueError
+        If ``gamma`` or ``beta`` <= 0, all ``weights`` are zero or any is
+        negative, ``mode`` is unknown, or ``q`` / ``a`` is malformed.
+    TypeError
+        If ``obstacle`` is not an :class:`Obstacle`.
+    """
+    gamma = _positive("gamma", gamma)
+    beta = _positive("beta", beta)
+    U = _weights(weights)
+    if np.any(np.all(U == 0.0, axis=-1)):
+        raise ValueError("weights (U_1, U_2, U_3) must have at least one entry > 0 for soft_min_subtask")
+    D, pts, foot, n = _closest(q, obstacle, mode, a)
+    JD = _clearance_jacobian(pts, foot, n)
+    # Log-sum-exp with the largest exponent factored out, so large beta*D cannot overflow.
+    with np.errstate(divide="ignore"):
+        z = -beta * D + np.log(U)
+    zmax = np.max(z, axis=-1, keepdims=True)
+    ez = np.exp(z - zmax)
+    total = np.sum(ez, axis=-1, keepdims=True)
+    m = -(zmax[..., 0] + np.log(total[..., 0])) / beta
+    p = ez / total  # dm/dD_i
+    ya = np.exp(-gamma * m)
+    Js = -gamma * ya[..., None] * np.einsum("...i,...ij->...j", p, JD)
+    return ya, Js
+
+
+def avoidance_velocity(
+    q: ArrayLike,
+    J: ArrayLike,
+    J_pinv: ArrayLike,
+    obstacle: Obstacle,
+    *,
+    gamma: float,
+    kg: float,
+    weights: ArrayLike = (1.0, 1.0, 1.0),
+    mode: Mode = "segment",
+    subtask_form: Literal["sum", "softmin"] = "sum",
+    beta: float = DEFAULT_BETA,
+    a: ArrayLike = LINKS,
+) -> NDArray[np.float64]:
+    """Null-space avoidance term ``f = (I - J*J) g``, ``g = -k_g (J_s (I - J*J))^T y_a``.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Joint coordinates ``[s1, th2, th3, th4]``.
+    J : array_like, shape (..., 3, 4)
+        Task Jacobian at ``q``.
+    J_pinv : array_like, shape (..., 4, 3)
+        Its pseudo-inverse. With the exact one ``J f = 0`` to round-off;
+        with the damped one only approximately.
+    obstacle : Obstacle
+        The circle to avoid.
+    gamma : float
+        Subtask exponent rate in 1/m, > 0.
+    kg : float
+        Subtask gain, >= 0 (0 disables the term).
+    weights : array_like, shape (3,) or (..., 3), optional
+        ``U_i`` >= 0; default ``(1, 1, 1)``.
+    mode : {"segment", "paper"}, optional
+        Clearance model, as in :func:`link_clearances`.
+    subtask_form : {"sum", "softmin"}, optional
+        ``"sum"`` (default): the paper's eq. 7b (:func:`subtask`);
+        ``"softmin"``: :func:`soft_min_subtask`.
+    beta : float, optional
+        Soft-min sharpness (1/m), used by ``"softmin"`` only.
+    a : array_like, shape (3,), optional
+        Link lengths ``(a2, a3, a4)`` in m.
+
+    Returns
+    -------
+    numpy.ndarray, shape (..., 4)
+        Joint velocity ``f`` (m/s for s1, rad/s for th2..th4).
+
+    Raises
+    ------
+    ValueError
+        If ``gamma`` <= 0, ``kg`` < 0, ``subtask_form`` or ``mode`` is
+        unknown, or an array is malformed.
+    TypeError
+        If ``obstacle`` is not an :class:`Obstacle`.
+    """
+    kg = _positive("kg", kg, allow_zero=True)
+    _check_choice("subtask_form", subtask_form, _SUBTASK_FORMS)
+    P = null_space_projector(J, J_pinv)
+    if subtask_form == "sum":
+        ya, Js = subtask(q, obstacle, gamma=gamma, weights=weights, mode=mode, a=a)
+    else:
+        ya, Js = soft_min_subtask(q, obstacle, gamma=gamma, beta=beta, weights=weights, mode=mode, a=a)
+    g = -kg * ya[..., None] * np.einsum("...i,...ij->...j", Js, P)
+    return np.einsum("...ij,...j->...i", P, g)
+
+
+def velocity_command(
+    q: ArrayLike,
+    X_d: ArrayLike,
+    V_d: ArrayLike,
+    Kp: ArrayLike,
+    *,
+    obstacle: Obstacle | None = None,
+    gamma: float = DEFAULT_GAMMA,
+    kg: float = DEFAULT_KG,
+    weights: ArrayLike = (1.0, 1.0, 1.0),
+    mode: Mode = "segment",
+    subtask_form: Literal["sum", "softmin"] = "sum",
+    beta: float = DEFAULT_BETA,
+    pinv_method: Literal["exact", "damped"] = "exact",
+    damping: float = 1e-3,
+    min_manipulability: float = 1e-6,
+    a: ArrayLike = LINKS,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Joint speed command of eq. 4 (no obstacle) or eq. 6a (with avoidance).
+
+    ``e = X_d - FK(q)`` (eq. 3), ``w_CMD = J* (V_d + K_p e) + f`` with
+    ``f = 0`` when ``obstacle`` is None and :func:`avoidance_velocity`
+    otherwise.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4)
+        Measured joint coordinates ``[s1, th2, th3, th4]``.
+    X_d : array_like, shape (..., 3)
+        Desired end-effector position in m.
+    V_d : array_like, shape (..., 3)
+        Desired end-effector velocity in m/s.
+    Kp : array_like, shape (3,) or (..., 3)
+        Diagonal of the task-space gain ``K_p`` in 1/s, every entry > 0.
+    obstacle : Obstacle or None, optional
+        Obstacle to avoid; None (default) gives eq. 4.
+    gamma : float, optional
+        Subtask exponent rate in 1/m, > 0; default :data:`DEFAULT_GAMMA`.
+    kg : float, optional
+        Subtask gain, >= 0; default :data:`DEFAULT_KG`.
+    weights : array_like, shape (3,) or (..., 3), optional
+        ``U_i`` >= 0; default ``(1, 1, 1)``.
+    mode : {"segment", "paper"}, optional
+        Clearance model, as in :func:`link_clearances`.
+    subtask_form : {"sum", "softmin"}, optional
+        Subtask, as in :func:`avoidance_velocity`.
+    beta : float, optional
+        Soft-min sharpness (1/m), for ``"softmin"`` only.
+    pinv_method : {"exact", "damped"}, optional
+        Passed to :func:`pseudo_inverse` as ``method``.
+    damping : float, optional
+        Passed to :func:`pseudo_inverse`.
+    min_manipulability : float, optional
+        Passed to :func:`pseudo_inverse`.
+    a : array_like, shape (3,), optional
+        Link lengths ``(a2, a3, a4)`` in m.
+
+    Returns
+    -------
+    w_cmd : numpy.ndarray, shape (..., 4)
+        Joint speed command (m/s for s1, rad/s for th2..th4).
+    f : numpy.ndarray, shape (..., 4)
+        Its null-space part (zeros when ``obstacle`` is None).
+
+    Raises
+    ------
+    SingularConfigurationError
+        ``pinv_method="exact"`` at a stretched or folded configuration.
+    ValueError
+        If ``Kp`` has an entry <= 0, ``gamma`` <= 0, ``kg`` < 0, a method or
+        mode is unknown, or an array is malformed.
+    TypeError
+        If ``obstacle`` is neither None nor an :class:`Obstacle`.
+    """
+    Kp = _as_batch("Kp", Kp, 3)
+    if np.any(Kp <= 0.0):
+        raise ValueError(f"Kp (diagonal of K_p) must be > 0 in every entry; got {Kp.tolist()}")
+    # Checked even without an obstacle, so a bad setting fails before the obstacle appears.
+    _positive("gamma", gamma)
+    _positive("kg", kg, allow_zero=True)
+    X_d = _as_batch("X_d", X_d, 3)
+    V_d = _as_batch("V_d", V_d, 3)
+    J = jacobian(q, a)
+    J_pinv = pseudo_inverse(J, method=pinv_method, damping=damping, min_manipulability=min_manipulability)
+    e = X_d - forward_kinematics(q, a)
+    w = np.einsum("...ij,...j->...i", J_pinv, V_d + Kp * e)
+    if obstacle is None:
+        f = np.zeros_like(w)
+    else:
+        f = avoidance_velocity(
+            q,
+            J,
+            J_pinv,
+            obstacle,
+            gamma=gamma,
+            kg=kg,
+            weights=weights,
+            mode=mode,
+            subtask_form=subtask_form,
+            beta=beta,
+            a=a,
+        )
+    return w + f, f
