@@ -59,6 +59,8 @@ def generate_source(cd: CompiledDiagram, entries: list[Entry], table_sigs: list[
         x = f"x{e.index}" if e.stateful else "None"
         emit(f"{ind}b = {e.index}")
         emit(f"{ind}{outs}= O{e.index}(t, {x}, {ins}, c{e.index})")
+    if log_sig:
+        emit("            b = -1")
     if log_sig and decimated:
         emit("            if k % dec == 0:")
         for m, j in enumerate(log_sig):

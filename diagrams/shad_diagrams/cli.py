@@ -1,0 +1,63 @@
+"""The ``shad-blocks`` command line.
+
+``shad-blocks reproduce STUDY --out DIR`` runs one of the paper's studies
+(or ``all``) with embedded defaults and writes JSON, CSV and PNG files.
+Errors are reported as one line naming what is wrong, with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+#: study name -> (module, function) running it into an output folder
+STUDIES: dict[str, tuple[str, str]] = {
+    "demo": ("shad_diagrams.demo", "run"),
+}
+
+
+def _study(name: str) -> Callable[[Path], dict]:
+    module, fn = STUDIES[name]
+    return getattr(importlib.import_module(module), fn)  # type: ignore[no-any-return]
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    names = list(STUDIES) if args.study == "all" else [args.study]
+    out = Path(args.out)
+    for name in names:
+        t0 = time.perf_counter()
+        summary = _study(name)(out)
+        took = time.perf_counter() - t0
+        print(f"[{name}] done in {took:.1f} s -> {out}")
+        print(json.dumps(summary, indent=2)[:2000])
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (exposed for tests and docs)."""
+    p = argparse.ArgumentParser(prog="shad-blocks", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("reproduce", help="run a study of the paper with embedded defaults")
+    r.add_argument("study", choices=["all", *STUDIES], help="which study")
+    r.add_argument("--out", default="out", help="output folder (default: out)")
+    r.set_defaults(func=_reproduce)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (ValueError, RuntimeError, OSError) as exc:
+        print(f"shad-blocks: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
