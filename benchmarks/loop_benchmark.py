@@ -84,8 +84,10 @@ def main() -> None:
     db.compile()
     wall_b, res_b = best_of(lambda: db.simulate(T_END, log=["x"]), repeats=2)
     per_member = steps * n / wall_b
-    print(f"batch of {n}, interpreted: {per_member:12,.0f} steps/s per member  ({wall_b:.2f} s; "
-          f"{per_member / (steps / wall):.0f}x the single-run throughput)")
+    print(
+        f"batch of {n}, interpreted: {per_member:12,.0f} steps/s per member  ({wall_b:.2f} s; "
+        f"{per_member / (steps / wall):.0f}x the single-run throughput)"
+    )
     i5 = int(np.argmin(abs(kps - 5.0)))
     single = float(build(float(kps[i5])).simulate(T_END, log=["x"])["x"][-1])
     print(f"batch member Kp={kps[i5]:.4f} equals its single run exactly: {float(res_b['x'][i5, -1]) == single}")

@@ -47,9 +47,16 @@ class Integrator(Block):
     y : out, shape ``shape``; feeds through from u except for forward Euler.
     """
 
-    def __init__(self, x0: Any = 0.0, method: str = "forward_euler", gain: float = 1.0,
-                 shape: int | Sequence[int] | None = None, sample_period: float | None = None,
-                 unit_in: str = "", unit_out: str = "") -> None:
+    def __init__(
+        self,
+        x0: Any = 0.0,
+        method: str = "forward_euler",
+        gain: float = 1.0,
+        shape: int | Sequence[int] | None = None,
+        sample_period: float | None = None,
+        unit_in: str = "",
+        unit_out: str = "",
+    ) -> None:
         super().__init__()
         if method not in _INTEGRATOR_METHODS:
             raise ParameterError(f"Integrator: method must be one of {sorted(_INTEGRATOR_METHODS)}, got {method!r}")
@@ -57,6 +64,8 @@ class Integrator(Block):
         self.c = _INTEGRATOR_METHODS[method]
         sh = as_shape(shape) if shape is not None else value_shape(x0)
         self.shape = sh
+        if value_shape(gain) not in ((), sh):
+            raise ParameterError(f"Integrator: gain of shape {value_shape(gain)} does not fit the signal shape {sh}")
         self.declare_parameter("x0", x0)
         self.declare_parameter("gain", gain)
         self.declare_input("u", sh, unit_in)
@@ -80,7 +89,9 @@ class Integrator(Block):
         return x + c.Tg * u[0][:, None]
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
-        return SimpleNamespace(cTg1=self.c * dt * p.gain.reshape(-1), Tg=dt * p.gain.reshape(-1, 1), x0=p.x0, cTg=self.c * dt * p.gain.reshape(-1, 1))
+        # gains as (B, 1) or (B, num_states): reshape(-1, 1) would fold an elementwise gain into the batch axis
+        g = p.gain.reshape(p.gain.shape[0], -1)
+        return SimpleNamespace(cTg1=self.c * dt * g[:, 0], Tg=dt * g, x0=p.x0, cTg=self.c * dt * g)
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         x0 = np.broadcast_to(c.x0.reshape(c.x0.shape[0], -1), (c.x0.shape[0], self.num_states))
@@ -117,8 +128,13 @@ class UnitDelay(Block):
     y : out, shape ``shape``; no direct feedthrough (breaks algebraic loops).
     """
 
-    def __init__(self, x0: Any = 0.0, shape: int | Sequence[int] | None = None,
-                 sample_period: float | None = None, unit: str = "") -> None:
+    def __init__(
+        self,
+        x0: Any = 0.0,
+        shape: int | Sequence[int] | None = None,
+        sample_period: float | None = None,
+        unit: str = "",
+    ) -> None:
         super().__init__()
         sh = as_shape(shape) if shape is not None else value_shape(x0)
         self.shape = sh
@@ -190,8 +206,14 @@ class RateLimiter(Block):
     y : out, shape ``shape``; feeds through.
     """
 
-    def __init__(self, rising: float = 1.0, falling: float = -1.0, x0: float = 0.0,
-                 shape: int | Sequence[int] = (), unit: str = "") -> None:
+    def __init__(
+        self,
+        rising: float = 1.0,
+        falling: float = -1.0,
+        x0: float = 0.0,
+        shape: int | Sequence[int] = (),
+        unit: str = "",
+    ) -> None:
         super().__init__()
         self.declare_parameter("rising", rising, check=lambda v: None if np.all(v > 0) else "must be > 0")
         self.declare_parameter("falling", falling, check=lambda v: None if np.all(v < 0) else "must be < 0")
@@ -202,10 +224,14 @@ class RateLimiter(Block):
         self.declare_state(_flat_size(self.shape))
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
-        return SimpleNamespace(up=p.rising.reshape(-1, 1) * dt, down=p.falling.reshape(-1, 1) * dt, x0=p.x0)
+        # per member (B, 1) or (B, num_states): reshape(-1, 1) folded elementwise values into the batch axis
+        def flat(v: np.ndarray) -> np.ndarray:
+            return v.reshape(v.shape[0], -1)
+
+        return SimpleNamespace(up=flat(p.rising) * dt, down=flat(p.falling) * dt, x0=flat(p.x0))
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
-        return np.array(np.broadcast_to(c.x0.reshape(-1, 1), (c.x0.shape[0], self.num_states)))
+        return np.array(np.broadcast_to(c.x0, (c.x0.shape[0], self.num_states)))
 
     def _next(self, x: np.ndarray, u: np.ndarray, c: Any) -> np.ndarray:
         v = u.reshape(u.shape[0], -1)

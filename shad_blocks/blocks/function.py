@@ -36,9 +36,14 @@ class Function(Block):
 
     c_support = False
 
-    def __init__(self, fn: Callable[..., Any], inputs: Mapping[str, int | Sequence[int]] | None = None,
-                 outputs: Mapping[str, int | Sequence[int]] | None = None,
-                 feedthrough: bool | Iterable[str] = True, params: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        fn: Callable[..., Any],
+        inputs: Mapping[str, int | Sequence[int]] | None = None,
+        outputs: Mapping[str, int | Sequence[int]] | None = None,
+        feedthrough: bool | Iterable[str] = True,
+        params: Mapping[str, Any] | None = None,
+    ) -> None:
         super().__init__()
         if not callable(fn):
             raise TypeError(f"Function: fn must be callable, got {type(fn).__name__}")
@@ -47,7 +52,15 @@ class Function(Block):
             self.declare_input(name, shape)
         if not outputs:
             raise ValueError("Function: declare at least one output, e.g. outputs={'y': ()}")
-        ft: Iterable[str] | str = ALL_INPUTS if feedthrough is True else (() if feedthrough is False else tuple(feedthrough))
+        ft: Iterable[str] | str = (
+            ALL_INPUTS if feedthrough is True else (() if feedthrough is False else tuple(feedthrough))
+        )
+        # an unknown name would otherwise surface as a bare KeyError when the diagram is compiled
+        unknown = [] if ft == ALL_INPUTS else [name for name in ft if name not in self._inputs]
+        if unknown:
+            raise ValueError(
+                f"Function: feedthrough names unknown input(s) {unknown}; the inputs are {list(self._inputs)}"
+            )
         for name, shape in outputs.items():
             self.declare_output(name, shape, feedthrough=ft)
         for name, value in (params or {}).items():

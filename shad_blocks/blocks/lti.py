@@ -34,10 +34,21 @@ def _as_ss(sys: Any, who: str) -> control.StateSpace:
                         f"{who}: improper transfer function (numerator degree {len(num) - 1} > "
                         f"denominator degree {len(den) - 1}) cannot be simulated"
                     )
-        return control.ss(sys)
+        try:
+            return control.ss(sys)
+        except NotImplementedError as exc:  # MIMO tf2ss needs slycot: say so instead of leaking control's error
+            raise ParameterError(
+                f"{who}: cannot realise this {sys.noutputs}x{sys.ninputs} transfer function as a state-space "
+                f"system ({exc}); pass a control.StateSpace instead"
+            ) from None
     if isinstance(sys, control.StateSpace):
         return sys
     raise ParameterError(f"{who}: expected a python-control TransferFunction or StateSpace, got {type(sys).__name__}")
+
+
+def _x0_size(x0: Any) -> int:
+    v = x0.values[0] if isinstance(x0, Batch) else x0
+    return int(np.size(v))
 
 
 def _discretise(sys: control.StateSpace, dt: float, method: str, who: str) -> tuple[np.ndarray, ...]:
@@ -78,8 +89,15 @@ class StateSpace(Block):
     y : out, scalar for one output, else (p,); feeds through from u only if D != 0.
     """
 
-    def __init__(self, sys: Any, method: str = "zoh", x0: Any = None, sample_period: float | None = None,
-                 unit_in: str = "", unit_out: str = "") -> None:
+    def __init__(
+        self,
+        sys: Any,
+        method: str = "zoh",
+        x0: Any = None,
+        sample_period: float | None = None,
+        unit_in: str = "",
+        unit_out: str = "",
+    ) -> None:
         super().__init__()
         who = type(self).__name__
         if method not in _METHODS:
@@ -88,19 +106,25 @@ class StateSpace(Block):
         sss = [_as_ss(s, who) for s in members]
         shapes = {(s.nstates, s.ninputs, s.noutputs) for s in sss}
         if len(shapes) != 1:
-            raise ParameterError(f"{who}: batched systems must share state, input and output sizes, got {sorted(shapes)}")
+            raise ParameterError(
+                f"{who}: batched systems must share state, input and output sizes, got {sorted(shapes)}"
+            )
         nx, m, p = shapes.pop()
         self.method = method
         self.m, self.p = m, p
         self.declare_parameter("sys", sys, numeric=False)
+        if x0 is not None and _x0_size(x0) != nx:  # fail where it is written, not at run time
+            raise ParameterError(f"{who}: x0 must have {nx} elements (the number of states), got {_x0_size(x0)}")
         self.declare_parameter("x0", np.zeros(nx) if x0 is None else x0)
         self.declare_input("u", () if m == 1 else (m,), unit_in)
         has_d = any(np.any(np.asarray(s.D) != 0) for s in sss)
-        # A continuous system discretised by zoh keeps D; tustin/foh may add one
-        if method not in ("zoh", "euler", "impulse") and any(s.isctime(strict=True) for s in sss):
+        # A continuous system discretised by zoh or euler keeps D; tustin/foh/backward_diff may add one,
+        # and impulse invariance always does (D_d = C B T): it must not be dropped
+        if method not in ("zoh", "euler") and any(s.isctime(strict=True) for s in sss):
             has_d = True
         self.declare_output("y", () if p == 1 else (p,), unit_out, feedthrough=("u",) if has_d else ())
         self.declare_state(nx)
+        self.has_d = has_d
         self.sample_period = sample_period
         if nx == 1 and m == 1 and p == 1:  # first-order SISO: plain elementwise arithmetic
             self.output = self._output_siso_d if has_d else self._output_siso  # type: ignore[method-assign]
@@ -120,12 +144,31 @@ class StateSpace(Block):
 
     def setup(self, par: ParamView, n_batch: int, dt: float) -> Any:
         who = type(self).__name__
-        mats = [_discretise(_as_ss(s, who), dt, self.method, who) for s in par.sys]
+        sss = [_as_ss(s, who) for s in par.sys]
+        # the ports, state size and feedthrough were fixed at construction: a system given later
+        # (params={"blk.sys": ...}) must fit them, or the run would be silently wrong
+        for s in sss:
+            if (s.nstates, s.ninputs, s.noutputs) != (self.num_states, self.m, self.p):
+                raise ParameterError(
+                    f"parameter 'sys' must keep {self.num_states} states, {self.m} input(s) and {self.p} "
+                    f"output(s) (as built), got {s.nstates}, {s.ninputs} and {s.noutputs}"
+                )
+        mats = [_discretise(s, dt, self.method, who) for s in sss]
         A, B, C, D = (np.stack([mm[i] for mm in mats]) for i in range(4))
+        if np.any(D != 0) and not self.has_d:
+            raise ParameterError(
+                "parameter 'sys' has direct feedthrough (D != 0) but the block was built for a strictly "
+                "proper system (no feedthrough from u); build the block with this system instead"
+            )
+        if par.x0.reshape(par.x0.shape[0], -1).shape[1] != self.num_states:
+            raise ParameterError(
+                f"x0 must have {self.num_states} elements, got {par.x0.reshape(par.x0.shape[0], -1).shape[1]}"
+            )
         nx = A.shape[1]
         scalar = nx == 1 and self.m == 1 and self.p == 1
-        c = SimpleNamespace(A=A, B=B, C=C, D=D, x0=par.x0.reshape(par.x0.shape[0], -1), scalar=scalar,
-                            has_d=bool(np.any(D != 0)))
+        c = SimpleNamespace(
+            A=A, B=B, C=C, D=D, x0=par.x0.reshape(par.x0.shape[0], -1), scalar=scalar, has_d=bool(np.any(D != 0))
+        )
         if scalar:  # first-order SISO: plain elementwise arithmetic
             c.a, c.b, c.cc, c.d = A[:, 0, :], B[:, 0, :], C[:, 0, 0], D[:, 0, 0]
         return c
@@ -171,8 +214,9 @@ class TransferFunction(StateSpace):
     1
     """
 
-    def __init__(self, sys: Any, method: str = "zoh", sample_period: float | None = None,
-                 unit_in: str = "", unit_out: str = "") -> None:
+    def __init__(
+        self, sys: Any, method: str = "zoh", sample_period: float | None = None, unit_in: str = "", unit_out: str = ""
+    ) -> None:
         if isinstance(sys, tuple) and len(sys) == 2:
             sys = control.tf(*sys)
         super().__init__(sys, method=method, sample_period=sample_period, unit_in=unit_in, unit_out=unit_out)

@@ -34,12 +34,20 @@ class Gain(Block):
     #: a pure function of the inputs (no t, no state): may be evaluated over a chunk
     time_invariant = True
 
-    def __init__(self, k: Any = 1.0, shape: int | Sequence[int] | None = None, multiplication: str = "auto",
-                 unit_in: str = "", unit_out: str = "") -> None:
+    def __init__(
+        self,
+        k: Any = 1.0,
+        shape: int | Sequence[int] | None = None,
+        multiplication: str = "auto",
+        unit_in: str = "",
+        unit_out: str = "",
+    ) -> None:
         super().__init__()
         kshape = value_shape(k)
         if multiplication not in ("auto", "elementwise", "matrix"):
-            raise ParameterError(f"Gain: multiplication must be 'auto', 'elementwise' or 'matrix', got {multiplication!r}")
+            raise ParameterError(
+                f"Gain: multiplication must be 'auto', 'elementwise' or 'matrix', got {multiplication!r}"
+            )
         self.matrix = multiplication == "matrix" or (multiplication == "auto" and len(kshape) == 2)
         self.declare_parameter("k", k)
         if self.matrix:
@@ -213,7 +221,8 @@ class DeadZone(Block):
 
     def __init__(self, start: float = -0.5, end: float = 0.5, shape: int | Sequence[int] = ()) -> None:
         super().__init__()
-        if start > end:
+        # compare the member values (a Batch has no '>'), as Saturation does
+        if np.any(np.asarray(getattr(start, "values", start)) > np.asarray(getattr(end, "values", end))):
             raise ParameterError("DeadZone: parameter 'start' must be <= 'end'")
         self.declare_parameter("start", start)
         self.declare_parameter("end", end)
@@ -222,7 +231,10 @@ class DeadZone(Block):
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
         nd = 1 + len(self.inputs["u"].shape)
-        return SimpleNamespace(lo=per_member(p.start, nd), hi=per_member(p.end, nd))
+        lo, hi = per_member(p.start, nd), per_member(p.end, nd)
+        if np.any(lo > hi):  # overrides via params= bypass the constructor's check
+            raise ParameterError("parameter 'start' must be <= 'end'")
+        return SimpleNamespace(lo=lo, hi=hi)
 
     def output(self, t: float, x: None, u: tuple, c: Any) -> tuple:
         v = u[0]

@@ -46,8 +46,15 @@ class WhiteNoise(Block):
     y : out, shape ``shape``. No inputs.
     """
 
-    def __init__(self, std: Any = 1.0, mean: Any = 0.0, seed: Any = 0, shape: int | Sequence[int] = (),
-                 sample_period: float | None = None, unit: str = "") -> None:
+    def __init__(
+        self,
+        std: Any = 1.0,
+        mean: Any = 0.0,
+        seed: Any = 0,
+        shape: int | Sequence[int] = (),
+        sample_period: float | None = None,
+        unit: str = "",
+    ) -> None:
         super().__init__()
         self.shape = as_shape(shape)
         self.declare_parameter("std", std, check=non_negative)
@@ -96,8 +103,14 @@ class BandLimitedNoise(WhiteNoise):
     y : out, shape ``shape``. No inputs.
     """
 
-    def __init__(self, noise_power: Any = 1.0, sample_period: float = 1e-3, seed: Any = 0,
-                 shape: int | Sequence[int] = (), unit: str = "") -> None:
+    def __init__(
+        self,
+        noise_power: Any = 1.0,
+        sample_period: float = 1e-3,
+        seed: Any = 0,
+        shape: int | Sequence[int] = (),
+        unit: str = "",
+    ) -> None:
         if not (isinstance(sample_period, (int, float)) and sample_period > 0):
             raise ParameterError(f"BandLimitedNoise: sample_period must be > 0, got {sample_period!r}")
         super().__init__(std=1.0, mean=0.0, seed=seed, shape=shape, sample_period=float(sample_period), unit=unit)

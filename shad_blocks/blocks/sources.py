@@ -13,7 +13,7 @@ import numpy as np
 
 from ..core.block import Batch, Block, ParamView, positive
 from ..core.errors import ParameterError
-from ._util import value_shape
+from ._util import per_member, value_shape
 
 
 def _tick_of(t: np.ndarray, dt: float) -> np.ndarray:
@@ -68,14 +68,24 @@ class Step(Block):
         self.declare_parameter("amplitude", amplitude)
         self.declare_parameter("t_step", t_step)
         self.declare_parameter("initial", initial)
-        self.declare_output("y", value_shape(amplitude), unit)
+        # the output shape is that of the three broadcast together (an array `initial` with a scalar
+        # amplitude, or one switching time per element, used to produce a mis-shaped signal)
+        try:
+            shape = np.broadcast_shapes(value_shape(amplitude), value_shape(t_step), value_shape(initial))
+        except ValueError:
+            raise ParameterError(
+                f"Step: the shapes of amplitude {value_shape(amplitude)}, t_step {value_shape(t_step)} and "
+                f"initial {value_shape(initial)} do not broadcast together"
+            ) from None
+        self.declare_output("y", shape, unit)
 
     def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple:
-        shape = c.amplitude.shape[1:]
-        k_step = _tick_of(c.t_step.reshape(-1), dt)  # (B,)
-        on = (ticks[:, None] >= k_step[None, :]).astype(float)  # (T, B)
-        on = on.reshape(on.shape + (1,) * len(shape))
-        return (c.initial[None] + c.amplitude[None] * on,)
+        shape = self._outputs["y"].shape
+        nd = 1 + len(shape)
+        k_step = _tick_of(per_member(c.t_step, nd), dt)  # (B, *shape) up to broadcasting
+        on = (ticks.reshape((-1,) + (1,) * nd) >= k_step[None]).astype(float)
+        y = per_member(c.initial, nd)[None] + per_member(c.amplitude, nd)[None] * on
+        return (np.broadcast_to(y, y.shape[:2] + shape),)
 
 
 class Ramp(Block):
@@ -122,8 +132,9 @@ class Sine(Block):
     y : out, scalar. No inputs.
     """
 
-    def __init__(self, amplitude: float = 1.0, frequency: float = 1.0, phase: float = 0.0, bias: float = 0.0,
-                 unit: str = "") -> None:
+    def __init__(
+        self, amplitude: float = 1.0, frequency: float = 1.0, phase: float = 0.0, bias: float = 0.0, unit: str = ""
+    ) -> None:
         super().__init__()
         self.declare_parameter("amplitude", amplitude)
         self.declare_parameter("frequency", frequency)
@@ -155,8 +166,9 @@ class Chirp(Block):
     y : out, scalar. No inputs.
     """
 
-    def __init__(self, f0: float = 0.1, f1: float = 10.0, t1: float = 10.0, amplitude: float = 1.0,
-                 unit: str = "") -> None:
+    def __init__(
+        self, f0: float = 0.1, f1: float = 10.0, t1: float = 10.0, amplitude: float = 1.0, unit: str = ""
+    ) -> None:
         super().__init__()
         self.declare_parameter("f0", f0)
         self.declare_parameter("f1", f1)
@@ -189,8 +201,9 @@ class FromArray(Block):
     y : out, shape ``values.shape[1:]``. No inputs.
     """
 
-    def __init__(self, times: Any, values: Any, interpolation: str = "zoh", extrapolation: str = "hold",
-                 unit: str = "") -> None:
+    def __init__(
+        self, times: Any, values: Any, interpolation: str = "zoh", extrapolation: str = "hold", unit: str = ""
+    ) -> None:
         super().__init__()
         times_arr = np.asarray(times, dtype=float)
         if times_arr.ndim != 1 or len(times_arr) < 1 or np.any(np.diff(times_arr) <= 0):
@@ -216,7 +229,9 @@ class FromArray(Block):
         vals = c.values  # (B, T, *shape)
         t = ticks * dt
         if self.extrapolation == "error" and (t[0] < tt[0] - 1e-12 or t[-1] > tt[-1] + 1e-12):
-            raise ValueError(f"time {t[0]:g}..{t[-1]:g} s is outside the table ({tt[0]:g}..{tt[-1]:g} s)")
+            # name the first offending time (the chunk's range may well start inside the table)
+            bad = t[(t < tt[0] - 1e-12) | (t > tt[-1] + 1e-12)][0]
+            raise ValueError(f"t = {bad:g} s is outside the table ({tt[0]:g}..{tt[-1]:g} s) and extrapolation='error'")
         tc = np.clip(t, tt[0], tt[-1])
         i = np.clip(np.searchsorted(tt, tc + 1e-12 * max(1.0, abs(tt[-1])), side="right") - 1, 0, len(tt) - 1)
         y0 = np.moveaxis(vals[:, i], 1, 0)  # (len, B, *shape)

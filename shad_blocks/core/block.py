@@ -186,9 +186,7 @@ class Block:
         self.sample_period: float | None = None
 
     # -- declarations ---------------------------------------------------
-    def declare_input(
-        self, name: str, shape: int | Sequence[int] = (), unit: str = "", description: str = ""
-    ) -> None:
+    def declare_input(self, name: str, shape: int | Sequence[int] = (), unit: str = "", description: str = "") -> None:
         """Declare an input port of the given shape (``()`` is a scalar)."""
         self._check_name(name, "input port")
         if name in self._inputs:
@@ -267,11 +265,7 @@ class Block:
     @property
     def is_source(self) -> bool:
         """True when the block has no inputs, no state and a vectorised source_output."""
-        return (
-            not self._inputs
-            and self._num_states == 0
-            and type(self).source_output is not Block.source_output
-        )
+        return not self._inputs and self._num_states == 0 and type(self).source_output is not Block.source_output
 
     def feedthrough_inputs(self) -> set[str]:
         """Inputs that feed through to at least one output."""
@@ -294,9 +288,7 @@ class Block:
     def set_param(self, name: str, value: Any) -> None:
         """Change the default value of a parameter (validated)."""
         if name not in self._params:
-            raise ParameterError(
-                f"{type(self).__name__} has no parameter {name!r}." + suggest(name, self._params)
-            )
+            raise ParameterError(f"{type(self).__name__} has no parameter {name!r}." + suggest(name, self._params))
         self._validate_param(self._params[name], value, where=type(self).__name__)
         self._params[name].value = value
 
@@ -345,9 +337,7 @@ def validate_param_value(param: Param, value: Any, where: str) -> None:
     try:
         arr = np.asarray(raw, dtype=float)
     except (TypeError, ValueError):
-        raise ParameterError(
-            f"{where}: parameter {param.name!r} must be numeric, got {type(raw).__name__}"
-        ) from None
+        raise ParameterError(f"{where}: parameter {param.name!r} must be numeric, got {type(raw).__name__}") from None
     if not np.all(np.isfinite(arr)):
         raise ParameterError(f"{where}: parameter {param.name!r} contains NaN or inf")
     if param.check is not None:

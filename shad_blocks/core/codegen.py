@@ -9,7 +9,8 @@ schedule walk emits C for the FMU export and the compiled mode.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Callable
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from .errors import SimulationError
 
@@ -17,8 +18,9 @@ if TYPE_CHECKING:
     from .compile import CompiledDiagram, Entry
 
 
-def generate_source(cd: CompiledDiagram, entries: list[Entry], table_sigs: list[int], log_sig: list[int],
-                    decimated: bool = True) -> str:
+def generate_source(
+    cd: CompiledDiagram, entries: list[Entry], table_sigs: list[int], log_sig: list[int], decimated: bool = True
+) -> str:
     """Python source of ``run(k0, k1, kup, dt, S, X, C, T, L, li, dec) -> li``.
 
     ``entries`` are the blocks run per tick, ``table_sigs`` the signals read
@@ -91,8 +93,9 @@ def generate_source(cd: CompiledDiagram, entries: list[Entry], table_sigs: list[
     return "\n".join(w) + "\n"
 
 
-def make_runner(cd: CompiledDiagram, loop: list[Entry], table_sigs: list[int], log_sig: list[int],
-                decimated: bool = True) -> Callable[..., int]:
+def make_runner(
+    cd: CompiledDiagram, loop: list[Entry], table_sigs: list[int], log_sig: list[int], decimated: bool = True
+) -> Callable[..., int]:
     """Compile the generated source into a function bound to the blocks."""
     src = generate_source(cd, loop, table_sigs, log_sig, decimated)
     entries = cd.entries

@@ -117,13 +117,15 @@ class CompiledDiagram:
         table_sigs = {j for _, j in self.tables}
         self.hoistable: list[Entry] = []
         for e in self.entries:
-            if (not e.stateful and e.period == 1 and getattr(e.block, "time_invariant", False)
-                    and all(j in table_sigs for j in e.in_idx)):
+            if (
+                not e.stateful
+                and e.period == 1
+                and getattr(e.block, "time_invariant", False)
+                and all(j in table_sigs for j in e.in_idx)
+            ):
                 self.hoistable.append(e)
                 table_sigs.update(e.out_idx)
-        self.single_output = {
-            p: f"{p}.{next(iter(b.outputs))}" for p, b in flat.leaves.items() if len(b.outputs) == 1
-        }
+        self.single_output = {p: f"{p}.{next(iter(b.outputs))}" for p, b in flat.leaves.items() if len(b.outputs) == 1}
         self.aliases = dict(flat.aliases)
         for name, (leaf, port) in flat.ext_outputs.items():
             self.aliases.setdefault(name, f"{leaf}.{port}")
@@ -213,7 +215,7 @@ class CompiledDiagram:
         while True:
             node = next(u for u in deps[node] if u in set(remaining))
             if node in seen:
-                cycle = path[seen[node]:] + [node]
+                cycle = path[seen[node] :] + [node]
                 break
             seen[node] = len(path)
             path.append(node)
@@ -239,9 +241,7 @@ class CompiledDiagram:
         for key, value in (params or {}).items():
             path, _, pname = key.rpartition(".")
             if path not in self.leaves:
-                raise ParameterError(
-                    f"params: no block {path!r} for {key!r}." + suggest(path, self.leaves)
-                )
+                raise ParameterError(f"params: no block {path!r} for {key!r}." + suggest(path, self.leaves))
             block = self.leaves[path]
             if pname not in block.params:
                 raise ParameterError(
@@ -376,11 +376,15 @@ class CompiledDiagram:
                 "log fewer signals (log=[...]), decimate (decimation=...), or raise max_log_bytes"
             )
         buffers = [np.empty((n_log, ctx.n_batch, *self.signals[j].shape)) for j in log_sig]
-        li = self.advance(ctx, n, providers=providers, log=(log_sig, buffers, decimation), progress=progress, final_outputs=True)
+        li = self.advance(
+            ctx, n, providers=providers, log=(log_sig, buffers, decimation), progress=progress, final_outputs=True
+        )
         assert li == n_log, (li, n_log)
         t = np.arange(n_log) * decimation * self.dt
         data = {self.signals[j].name: buf for j, buf in zip(log_sig, buffers)}
-        return Results(t, data, ctx.batched, self.aliases, self.single_output, {"dt": self.dt, "diagram": self.diagram.name})
+        return Results(
+            t, data, ctx.batched, self.aliases, self.single_output, {"dt": self.dt, "diagram": self.diagram.name}
+        )
 
     def advance(
         self,
@@ -428,8 +432,19 @@ class CompiledDiagram:
                 ctx.checked = True
                 first = False
                 if k1 > k + 1:
-                    li = runner(k + 1, k1, k_up, self.dt, ctx.signals, ctx.states, ctx.consts,
-                                [tb[1:] for tb in tables], buffers, li, dec)
+                    li = runner(
+                        k + 1,
+                        k1,
+                        k_up,
+                        self.dt,
+                        ctx.signals,
+                        ctx.states,
+                        ctx.consts,
+                        [tb[1:] for tb in tables],
+                        buffers,
+                        li,
+                        dec,
+                    )
             else:
                 li = runner(k, k1, k_up, self.dt, ctx.signals, ctx.states, ctx.consts, tables, buffers, li, dec)
             if bar is not None:
@@ -473,7 +488,12 @@ class CompiledDiagram:
                     cache[src] = vals
                 port_i = list(self.leaves[src].outputs).index(sig.name.rpartition(".")[2])
                 arr = np.asarray(cache[src][port_i], dtype=float)
-            if arr.ndim != len(sig.shape) + 2 or arr.shape[0] != len(ticks) or arr.shape[2:] != sig.shape or arr.shape[1] not in (1, ctx.n_batch):
+            if (
+                arr.ndim != len(sig.shape) + 2
+                or arr.shape[0] != len(ticks)
+                or arr.shape[2:] != sig.shape
+                or arr.shape[1] not in (1, ctx.n_batch)
+            ):
                 raise DiagramError(
                     f"signal {sig.name!r}: got values of shape {arr.shape} for {len(ticks)} ticks; declared "
                     f"{shape_str(sig.shape)}, so expected {(len(ticks), ctx.n_batch, *sig.shape)} "
@@ -491,11 +511,22 @@ class CompiledDiagram:
                 raise _failure(self, e, k0, exc) from exc
             for j, v in zip(e.out_idx, vals):
                 v = np.asarray(v, dtype=float)
-                out[j] = np.broadcast_to(v, (len(ticks) * B, *self.signals[j].shape)).reshape(len(ticks), B, *self.signals[j].shape)
+                out[j] = np.broadcast_to(v, (len(ticks) * B, *self.signals[j].shape)).reshape(
+                    len(ticks), B, *self.signals[j].shape
+                )
         return out
 
-    def _checked_tick(self, ctx: Context, k: int, k_up: int, filled: dict[int, np.ndarray], log_sig: list[int],
-                      buffers: list[np.ndarray], dec: int, li: int) -> int:
+    def _checked_tick(
+        self,
+        ctx: Context,
+        k: int,
+        k_up: int,
+        filled: dict[int, np.ndarray],
+        log_sig: list[int],
+        buffers: list[np.ndarray],
+        dec: int,
+        li: int,
+    ) -> int:
         """Run one tick through the plain interpreter, checking every block's returns."""
         S, X, C = ctx.signals, ctx.states, ctx.consts
         t = k * self.dt
@@ -546,8 +577,9 @@ class CompiledDiagram:
                     X[e.index] = xn
         return li
 
-    def _runner(self, log_sig: tuple[int, ...], decimated: bool,
-                hoisted: tuple[int, ...]) -> tuple[Callable[..., int], list[int]]:
+    def _runner(
+        self, log_sig: tuple[int, ...], decimated: bool, hoisted: tuple[int, ...]
+    ) -> tuple[Callable[..., int], list[int]]:
         """The generated loop for this log selection and hoisting (cached)."""
         key = (log_sig, decimated, hoisted)
         if key not in self._runners:
@@ -586,14 +618,18 @@ class CompiledDiagram:
         return providers
 
 
-def input_provider(name: str, spec: Any, shape: tuple[int, ...], n: int, dt: float) -> Callable[[np.ndarray], np.ndarray]:
+def input_provider(
+    name: str, spec: Any, shape: tuple[int, ...], n: int, dt: float
+) -> Callable[[np.ndarray], np.ndarray]:
     """Turn a user's input value into ``f(ticks) -> (len, [B,] *shape)``."""
     if callable(spec):
+
         def from_fn(ticks: np.ndarray) -> np.ndarray:
             v = np.asarray(spec(ticks * dt), dtype=float)
             if v.shape == shape and len(ticks) != 1:
                 raise DiagramError(f"input {name!r}: the function must be vectorised over t (got shape {v.shape})")
             return v.reshape(len(ticks), *v.shape[1:]) if v.ndim else np.full((len(ticks), *shape), float(v))
+
         return from_fn
     arr = np.asarray(spec, dtype=float)
     if arr.shape == shape:

@@ -77,14 +77,10 @@ class Diagram(Block):
     def add(self, name: str, block: Block) -> Block:
         """Add ``block`` under ``name`` (unique in this diagram) and return it."""
         if not isinstance(block, Block):
-            raise WiringError(
-                f"Diagram {self.name!r}: add({name!r}, ...) needs a Block, "
-                f"got {type(block).__name__}"
-            )
+            raise WiringError(f"Diagram {self.name!r}: add({name!r}, ...) needs a Block, got {type(block).__name__}")
         if not name or "." in name or "/" in name:
             raise WiringError(
-                f"Diagram {self.name!r}: block name {name!r} must be non-empty "
-                "and contain neither '.' nor '/'"
+                f"Diagram {self.name!r}: block name {name!r} must be non-empty and contain neither '.' nor '/'"
             )
         if name in self._blocks:
             raise WiringError(f"Diagram {self.name!r} already has a block named {name!r}")
@@ -118,8 +114,7 @@ class Diagram(Block):
             )
         if sport.unit and dport.unit and sport.unit != dport.unit:
             raise WiringError(
-                f"Diagram {self.name!r}: unit mismatch connecting {sb}.{sp} [{sport.unit}] "
-                f"to {db}.{dp} [{dport.unit}]"
+                f"Diagram {self.name!r}: unit mismatch connecting {sb}.{sp} [{sport.unit}] to {db}.{dp} [{dport.unit}]"
             )
         self._check_not_driven(db, dp, f"{sb}.{sp}")
         self._connections[(db, dp)] = (sb, sp)

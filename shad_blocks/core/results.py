@@ -104,7 +104,9 @@ class Results:
         cols = self.columns()
         header = ",".join(cols)
         table = np.column_stack(list(cols.values()))
-        return _atomic_write(Path(path), lambda f: np.savetxt(f, table, delimiter=",", header=header, comments="", fmt="%.17g"))
+        return _atomic_write(
+            Path(path), lambda f: np.savetxt(f, table, delimiter=",", header=header, comments="", fmt="%.17g")
+        )
 
     def to_npz(self, path: str | os.PathLike[str]) -> Path:
         """Write ``t`` and every signal (batch axis first when batched) to an NPZ file."""

@@ -132,7 +132,9 @@ def test_algebraic_loop_reports_cycle_and_advice() -> None:
     d.connect("c", "s.u1")
     d.connect("s", "g")
     d.connect("g", "s.u2")
-    with pytest.raises(sb.AlgebraicLoopError, match=r"(s\.y -> g\.u, g\.y -> s\.u2|g\.y -> s\.u2, s\.y -> g\.u).*UnitDelay"):
+    with pytest.raises(
+        sb.AlgebraicLoopError, match=r"(s\.y -> g\.u, g\.y -> s\.u2|g\.y -> s\.u2, s\.y -> g\.u).*UnitDelay"
+    ):
         d.simulate(1.0)
 
 
@@ -203,7 +205,9 @@ def test_block_raising_is_reported_with_block_and_time() -> None:
     d.add("c", sb.Constant(1.0))
     d.add("f", sb.Function(boom, inputs={"u": ()}, outputs={"y": ()}))
     d.connect("c", "f")
-    with pytest.raises(sb.SimulationError, match=r"block 'f' \(Function\) raised RuntimeError: sensor unplugged at tick 5"):
+    with pytest.raises(
+        sb.SimulationError, match=r"block 'f' \(Function\) raised RuntimeError: sensor unplugged at tick 5"
+    ):
         d.simulate(1.0)
 
 
