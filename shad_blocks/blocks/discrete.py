@@ -40,6 +40,10 @@ class Integrator(Block):
     gain : float
     shape : int or tuple
         Signal shape (default: the shape of ``x0``).
+    sample_period : float, optional
+        Run every ``sample_period`` seconds (a multiple of the diagram step).
+    unit_in, unit_out : str
+        Units of the input and output ports ('' = unchecked).
 
     Ports
     -----
@@ -121,6 +125,8 @@ class UnitDelay(Block):
     shape : int or tuple
     sample_period : float, optional
         Delay of one sample period instead of one base step.
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----
@@ -164,6 +170,8 @@ class ZeroOrderHold(Block):
     sample_period : float
         Must be an integer multiple of the diagram step.
     shape : int or tuple
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----
@@ -199,6 +207,8 @@ class RateLimiter(Block):
     x0 : float
         Output before the first step.
     shape : int or tuple
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----

@@ -82,6 +82,8 @@ class StateSpace(Block):
         Initial state of the discretised realisation (default zeros).
     sample_period : float, optional
         Run every ``sample_period`` seconds (a multiple of the diagram step).
+    unit_in, unit_out : str
+        Units of the input and output ports ('' = unchecked).
 
     Ports
     -----
@@ -200,6 +202,8 @@ class TransferFunction(StateSpace):
     method : str
         Discretisation method (``"zoh"`` default).
     sample_period : float, optional
+    unit_in, unit_out : str
+        Units of the input and output ports ('' = unchecked).
 
     Ports
     -----

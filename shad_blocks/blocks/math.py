@@ -24,6 +24,8 @@ class Gain(Block):
         Input shape for a scalar gain (default scalar).
     multiplication : {"auto", "elementwise", "matrix"}
         ``"auto"``: matrix for a 2-D ``k``, elementwise otherwise.
+    unit_in, unit_out : str
+        Units of the input and output ports ('' = unchecked).
 
     Ports
     -----
@@ -82,6 +84,8 @@ class Sum(Block):
         One sign per input, e.g. ``"+-"``.
     shape : int or tuple
         Shape of every input and of the output.
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----
@@ -169,6 +173,8 @@ class Saturation(Block):
     lower, upper : float or array_like
         Limits, ``lower <= upper``.
     shape : int or tuple
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----
@@ -249,6 +255,8 @@ class Quantizer(Block):
     interval : float
         Quantisation step q > 0.
     shape : int or tuple
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----

@@ -40,6 +40,8 @@ class WhiteNoise(Block):
     shape : int or tuple
     sample_period : float, optional
         New sample every ``sample_period`` seconds (held in between).
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----
@@ -97,6 +99,8 @@ class BandLimitedNoise(WhiteNoise):
         Noise correlation time in seconds (> 0, a multiple of the diagram step).
     seed : int
     shape : int or tuple
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----

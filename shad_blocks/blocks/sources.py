@@ -28,6 +28,8 @@ class Constant(Block):
     ----------
     value : float or array_like
         The value; its shape is the output shape.
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----
@@ -57,6 +59,8 @@ class Step(Block):
     t_step : float
         Switching time in seconds.
     initial : float or array_like
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----
@@ -97,6 +101,8 @@ class Ramp(Block):
         Units per second.
     t_start : float
     initial : float
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----
@@ -126,6 +132,8 @@ class Sine(Block):
     phase : float
         In radians.
     bias : float
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----
@@ -160,6 +168,8 @@ class Chirp(Block):
     t1 : float
         Time at which ``f1`` is reached (> 0).
     amplitude : float
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----
@@ -195,6 +205,8 @@ class FromArray(Block):
         Hold the last sample, or interpolate linearly.
     extrapolation : {"hold", "error"}
         Outside ``times``: hold the end values, or raise.
+    unit : str
+        Unit of the signal, checked when ports are connected ('' = unchecked).
 
     Ports
     -----
