@@ -6,7 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from ..core.block import Batch
+from ..core.block import Batch, as_shape
+from ..core.errors import ParameterError
 
 
 def value_shape(value: Any) -> tuple[int, ...]:
@@ -14,6 +15,22 @@ def value_shape(value: Any) -> tuple[int, ...]:
     if isinstance(value, Batch):
         return tuple(value.values.shape[1:])
     return tuple(np.shape(value))
+
+
+def check_fits(who: str, shape: Any, **params: Any) -> None:
+    """Raise ParameterError unless each parameter is a scalar or has the signal ``shape``.
+
+    Those are the two layouts ``per_member`` broadcasts correctly; anything else used
+    to fail deep inside a run with a numpy broadcasting error (or a mis-shaped signal).
+    """
+    shape = as_shape(shape)
+    for name, value in params.items():
+        vs = value_shape(value)
+        if vs not in ((), shape):
+            raise ParameterError(
+                f"{who}: parameter {name!r} of shape {vs} does not fit the signal shape {shape} "
+                "(give a scalar or an array of the signal shape)"
+            )
 
 
 def matvec(M: np.ndarray, v: np.ndarray) -> np.ndarray:

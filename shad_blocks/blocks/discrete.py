@@ -10,7 +10,7 @@ import numpy as np
 
 from ..core.block import Block, ParamView, as_shape
 from ..core.errors import ParameterError, SampleTimeError
-from ._util import value_shape
+from ._util import check_fits, value_shape
 
 _INTEGRATOR_METHODS = {"forward_euler": 0.0, "backward_euler": 1.0, "trapezoidal": 0.5}
 
@@ -68,8 +68,7 @@ class Integrator(Block):
         self.c = _INTEGRATOR_METHODS[method]
         sh = as_shape(shape) if shape is not None else value_shape(x0)
         self.shape = sh
-        if value_shape(gain) not in ((), sh):
-            raise ParameterError(f"Integrator: gain of shape {value_shape(gain)} does not fit the signal shape {sh}")
+        check_fits("Integrator", sh, x0=x0, gain=gain)
         self.declare_parameter("x0", x0)
         self.declare_parameter("gain", gain)
         self.declare_input("u", sh, unit_in)
@@ -144,6 +143,7 @@ class UnitDelay(Block):
         super().__init__()
         sh = as_shape(shape) if shape is not None else value_shape(x0)
         self.shape = sh
+        check_fits("UnitDelay", sh, x0=x0)
         self.declare_parameter("x0", x0)
         self.declare_input("u", sh, unit)
         self.declare_output("y", sh, unit, feedthrough=())
@@ -229,6 +229,7 @@ class RateLimiter(Block):
         self.declare_parameter("falling", falling, check=lambda v: None if np.all(v < 0) else "must be < 0")
         self.declare_parameter("x0", x0)
         self.shape = as_shape(shape)
+        check_fits("RateLimiter", self.shape, rising=rising, falling=falling, x0=x0)
         self.declare_input("u", self.shape, unit)
         self.declare_output("y", self.shape, unit)
         self.declare_state(_flat_size(self.shape))

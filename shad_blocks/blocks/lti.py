@@ -22,6 +22,12 @@ _METHODS = ("zoh", "foh", "tustin", "bilinear", "euler", "backward_diff", "impul
 
 
 def _as_ss(sys: Any, who: str) -> control.StateSpace:
+    if isinstance(sys, (control.TransferFunction, control.StateSpace)) and sys.dt is None:
+        # neither continuous nor discrete: refuse instead of failing later with float(None)
+        raise ParameterError(
+            f"{who}: the system has an unspecified timebase (dt=None); "
+            "use dt=0 for a continuous system or its sample period for a discrete one"
+        )
     if isinstance(sys, control.TransferFunction):
         for i in range(sys.noutputs):
             for j in range(sys.ninputs):
@@ -176,9 +182,7 @@ class StateSpace(Block):
         return c
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
-        if c.x0.shape[1] != self.num_states:
-            raise ParameterError(f"x0 must have {self.num_states} elements, got {c.x0.shape[1]}")
-        return c.x0
+        return c.x0  # its size was checked in setup, where the error names the block
 
     def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
         uu = u[0].reshape(u[0].shape[0], -1)

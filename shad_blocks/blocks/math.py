@@ -8,9 +8,19 @@ from typing import Any
 
 import numpy as np
 
-from ..core.block import Block, ParamView, positive
+from ..core.block import Block, ParamView, as_shape, positive
 from ..core.errors import ParameterError
-from ._util import matvec, per_member, value_shape
+from ._util import check_fits, matvec, per_member, value_shape
+
+
+def _exceeds(a: Any, b: Any, shape: tuple[int, ...]) -> bool:
+    """Whether some member and element of ``a`` exceeds ``b`` (constructor values, Batch or not)."""
+    nd = 1 + len(shape)
+    x = per_member(np.asarray(getattr(a, "values", [a]), dtype=float), nd)
+    y = per_member(np.asarray(getattr(b, "values", [b]), dtype=float), nd)
+    if x.shape[0] != y.shape[0] and 1 not in (x.shape[0], y.shape[0]):
+        return False  # the batch sizes disagree: the compiler reports that as a BatchSizeError
+    return bool(np.any(x > y))
 
 
 class Gain(Block):
@@ -187,9 +197,10 @@ class Saturation(Block):
 
     def __init__(self, lower: Any = -1.0, upper: Any = 1.0, shape: int | Sequence[int] = (), unit: str = "") -> None:
         super().__init__()
+        check_fits("Saturation", shape, lower=lower, upper=upper)
         self.declare_parameter("lower", lower)
         self.declare_parameter("upper", upper)
-        if np.any(np.asarray(getattr(lower, "values", lower)) > np.asarray(getattr(upper, "values", upper))):
+        if _exceeds(lower, upper, as_shape(shape)):
             raise ParameterError("Saturation: parameter 'lower' must be <= 'upper'")
         self.declare_input("u", shape, unit)
         self.declare_output("y", shape, unit)
@@ -227,11 +238,12 @@ class DeadZone(Block):
 
     def __init__(self, start: float = -0.5, end: float = 0.5, shape: int | Sequence[int] = ()) -> None:
         super().__init__()
-        # compare the member values (a Batch has no '>'), as Saturation does
-        if np.any(np.asarray(getattr(start, "values", start)) > np.asarray(getattr(end, "values", end))):
-            raise ParameterError("DeadZone: parameter 'start' must be <= 'end'")
+        check_fits("DeadZone", shape, start=start, end=end)
         self.declare_parameter("start", start)
         self.declare_parameter("end", end)
+        # compare member by member (`start > end` raised TypeError for a Batch)
+        if _exceeds(start, end, as_shape(shape)):
+            raise ParameterError("DeadZone: parameter 'start' must be <= 'end'")
         self.declare_input("u", shape)
         self.declare_output("y", shape)
 
@@ -269,6 +281,7 @@ class Quantizer(Block):
 
     def __init__(self, interval: float = 1.0, shape: int | Sequence[int] = (), unit: str = "") -> None:
         super().__init__()
+        check_fits("Quantizer", shape, interval=interval)
         self.declare_parameter("interval", interval, check=positive)
         self.declare_input("u", shape, unit)
         self.declare_output("y", shape, unit)

@@ -19,6 +19,7 @@ import numpy as np
 from ..core.block import Block, ParamView, as_shape, non_negative, positive
 from ..core.errors import ParameterError
 from ..core.rng import standard_normal, stream_key
+from ._util import check_fits
 
 
 def _seed_check(v: np.ndarray) -> str | None:
@@ -59,6 +60,7 @@ class WhiteNoise(Block):
     ) -> None:
         super().__init__()
         self.shape = as_shape(shape)
+        check_fits(type(self).__name__, self.shape, std=std, mean=mean)
         self.declare_parameter("std", std, check=non_negative)
         self.declare_parameter("mean", mean)
         self.declare_parameter("seed", seed, check=_seed_check, tunable=False)
@@ -118,6 +120,7 @@ class BandLimitedNoise(WhiteNoise):
         if not (isinstance(sample_period, (int, float)) and sample_period > 0):
             raise ParameterError(f"BandLimitedNoise: sample_period must be > 0, got {sample_period!r}")
         super().__init__(std=1.0, mean=0.0, seed=seed, shape=shape, sample_period=float(sample_period), unit=unit)
+        check_fits("BandLimitedNoise", self.shape, noise_power=noise_power)
         self.declare_parameter("noise_power", noise_power, check=non_negative)
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:

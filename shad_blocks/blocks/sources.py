@@ -13,7 +13,7 @@ import numpy as np
 
 from ..core.block import Batch, Block, ParamView, positive
 from ..core.errors import ParameterError
-from ._util import per_member, value_shape
+from ._util import check_fits, per_member, value_shape
 
 
 def _tick_of(t: np.ndarray, dt: float) -> np.ndarray:
@@ -72,16 +72,15 @@ class Step(Block):
         self.declare_parameter("amplitude", amplitude)
         self.declare_parameter("t_step", t_step)
         self.declare_parameter("initial", initial)
-        # the output shape is that of the three broadcast together (an array `initial` with a scalar
-        # amplitude, or one switching time per element, used to produce a mis-shaped signal)
-        try:
-            shape = np.broadcast_shapes(value_shape(amplitude), value_shape(t_step), value_shape(initial))
-        except ValueError:
+        # the output has the shape of whichever of the three is an array (an array `initial` with a
+        # scalar amplitude, or one switching time per element, used to produce a mis-shaped signal)
+        shapes = {value_shape(v) for v in (amplitude, t_step, initial)} - {()}
+        if len(shapes) > 1:
             raise ParameterError(
                 f"Step: the shapes of amplitude {value_shape(amplitude)}, t_step {value_shape(t_step)} and "
-                f"initial {value_shape(initial)} do not broadcast together"
-            ) from None
-        self.declare_output("y", shape, unit)
+                f"initial {value_shape(initial)} differ (give scalars or arrays of one shape)"
+            )
+        self.declare_output("y", shapes.pop() if shapes else (), unit)
 
     def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple:
         shape = self._outputs["y"].shape
@@ -111,6 +110,7 @@ class Ramp(Block):
 
     def __init__(self, slope: float = 1.0, t_start: float = 0.0, initial: float = 0.0, unit: str = "") -> None:
         super().__init__()
+        check_fits("Ramp", (), slope=slope, t_start=t_start, initial=initial)  # a scalar signal
         self.declare_parameter("slope", slope)
         self.declare_parameter("t_start", t_start)
         self.declare_parameter("initial", initial)
@@ -144,6 +144,7 @@ class Sine(Block):
         self, amplitude: float = 1.0, frequency: float = 1.0, phase: float = 0.0, bias: float = 0.0, unit: str = ""
     ) -> None:
         super().__init__()
+        check_fits("Sine", (), amplitude=amplitude, frequency=frequency, phase=phase, bias=bias)  # a scalar signal
         self.declare_parameter("amplitude", amplitude)
         self.declare_parameter("frequency", frequency)
         self.declare_parameter("phase", phase)
@@ -180,6 +181,7 @@ class Chirp(Block):
         self, f0: float = 0.1, f1: float = 10.0, t1: float = 10.0, amplitude: float = 1.0, unit: str = ""
     ) -> None:
         super().__init__()
+        check_fits("Chirp", (), f0=f0, f1=f1, t1=t1, amplitude=amplitude)  # a scalar signal
         self.declare_parameter("f0", f0)
         self.declare_parameter("f1", f1)
         self.declare_parameter("t1", t1, check=positive)

@@ -277,13 +277,19 @@ class CompiledDiagram:
                     vals[name] = [value]
             try:
                 consts[path] = block.setup(ParamView(vals, bset, path, self.dt), N, self.dt * self.periods[path])
-            except (ParameterError, ValueError) as exc:
-                raise ParameterError(f"block {path!r} ({type(block).__name__}): {exc}") from exc
+            except ValueError as exc:
+                # keep the class (SampleTimeError, BatchSizeError, ...) and name the block
+                cls = type(exc) if isinstance(exc, ParameterError) else ParameterError
+                raise cls(f"block {path!r} ({type(block).__name__}): {exc}") from exc
 
         states = []
         for e in self.entries:
             if e.stateful:
-                x0 = np.asarray(e.block.initial_state(consts[e.path], N), dtype=float)
+                try:
+                    x0 = np.asarray(e.block.initial_state(consts[e.path], N), dtype=float)
+                except ValueError as exc:
+                    cls = type(exc) if isinstance(exc, ParameterError) else ParameterError
+                    raise cls(f"block {e.path!r} ({type(e.block).__name__}): initial state: {exc}") from exc
                 if x0.ndim != 2 or x0.shape[1] != e.block.num_states or x0.shape[0] not in (1, N):
                     raise DiagramError(
                         f"block {e.path!r}: initial_state returned shape {x0.shape}, expected "
@@ -363,6 +369,8 @@ class CompiledDiagram:
             Refuse runs whose log would exceed this many bytes.
         """
         n = _ticks(t_end, self.dt)
+        if n_batch is None:
+            n_batch = self._batch_of_inputs(inputs or {}, n)
         if not (isinstance(decimation, (int, np.integer)) and decimation >= 1):
             raise ParameterError(f"decimation must be a positive integer, got {decimation!r}")
         ctx = self.create_context(params, n_batch)
@@ -605,6 +613,19 @@ class CompiledDiagram:
                 raise WiringError(f"log: no signal {name!r}.{hint}" + suggest(name, known))
             out.append(by_name[full])
         return out
+
+    def _batch_of_inputs(self, inputs: Mapping[str, Any], n: int) -> int | None:
+        """Batch size implied by input arrays of shape (n+1, N, *shape), if any."""
+        sizes = set()
+        for name, spec in inputs.items():
+            if name in self.ext_sig and not callable(spec):
+                shape = self.signals[self.ext_sig[name]].shape
+                arr = np.asarray(spec)
+                if arr.ndim == len(shape) + 2 and arr.shape[0] == n + 1 and arr.shape[2:] == shape:
+                    sizes.add(arr.shape[1])
+        if len(sizes) > 1:
+            raise BatchSizeError(f"inputs: batched input arrays disagree on the batch size: {sorted(sizes)}")
+        return sizes.pop() if sizes else None
 
     def _input_providers(self, inputs: Mapping[str, Any], n: int, N: int) -> dict[str, Callable]:
         providers: dict[str, Callable] = {}

@@ -401,3 +401,19 @@ def test_structure_change_recompiles_but_parameter_change_does_not() -> None:
     d.add("extra", sb.Gain(1.0))
     d.connect("pos", "extra")
     assert d.compile() is not cd
+
+
+def test_batched_input_array_implies_the_batch_axis() -> None:
+    d = sb.Diagram("d", dt=0.1)
+    d.add("g", sb.Gain(3.0))
+    d.export_input("u", "g")
+    u = np.arange(22.0).reshape(11, 2)  # (ticks, N)
+    res = d.simulate(1.0, inputs={"u": u})
+    assert res["g"].shape == (2, 11)
+    np.testing.assert_array_equal(res["g"], 3.0 * u.T)
+    d2 = sb.Diagram("d2", dt=0.1)
+    d2.add("s", sb.Sum("++"))
+    d2.export_input("a", "s.u1")
+    d2.export_input("b", "s.u2")
+    with pytest.raises(sb.BatchSizeError, match=r"batched input arrays disagree on the batch size: \[2, 3\]"):
+        d2.simulate(1.0, inputs={"a": np.zeros((11, 2)), "b": np.zeros((11, 3))})
