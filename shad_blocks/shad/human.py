@@ -1,0 +1,275 @@
+"""A simulated human operator for the Sec. 4.2 hand-guiding task.
+
+The paper used ten people; a simulation needs a model of them. This one is
+built from three classic results, with one structure and one population for
+every admittance term (nothing is tuned per experiment):
+
+* **Planned movements** are rest-to-rest minimum-jerk profiles (Flash and
+  Hogan, 1985) between the current and the next target, started one
+  reaction time after the instruction.
+* **Visual feedback with delay, and gain adaptation** follow McRuer's
+  crossover model (McRuer and Jex, 1967): against a plant that behaves like
+  ``1/(B s)`` below its corner frequency the operator adopts a gain
+  ``K = w_co * B_hat`` so that the loop crosses over near ``w_co``. The
+  operator also feeds forward the force ``B_hat * v_planned`` that their
+  internal model of the felt damping says the planned speed needs; the
+  virtual *mass* is not compensated (people adapt poorly to inertia behind a
+  delay), which is what makes a heavy admittance hard to control.
+  ``B_hat`` is the felt damping, misjudged by a fixed per-subject factor.
+* **Neuromuscular dynamics and motor noise**: the commanded force passes a
+  first-order lag (time constant ``tau_n``), is limited to ``f_max``, and
+  carries signal-dependent noise (Harris and Wolpert, 1998):
+  ``std = c_sd |F| + c_0``.
+
+Because every force term scales with ``B_hat``, the closed loop depends on
+``B/M`` (the corner frequency) and the subject only, apart from the force
+limit and the noise floor: the model *predicts* the paper's finding that
+equal corner frequencies give about equal accuracy rather than being fitted
+to it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from ..core.block import Block, ParamView, non_negative, positive
+from ..core.rng import standard_normal, stream_key
+from .trajectory import minimum_jerk
+
+
+@dataclass(frozen=True)
+class TrialProcedure:
+    """The Sec. 4.2 procedure: hold, move +x, hold, move back, hold.
+
+    Parameters
+    ----------
+    hold : float
+        Duration of each of the three holds (s), 4 in the paper.
+    move : float
+        Time allowed for each move (s), 6 in the paper.
+    distance : float
+        Distance between the target centres along +x (m), 0.3 in the paper.
+    target_diameter : float
+        Diameter of the target circles (m). The paper prints 6 mm, most
+        likely a typo for 60 mm (a 6 mm circle is smaller than the handle
+        marker); 60 mm is the default.
+    """
+
+    hold: float = 4.0
+    move: float = 6.0
+    distance: float = 0.3
+    target_diameter: float = 0.06
+
+    @property
+    def duration(self) -> float:
+        """Total trial time (24 s for the paper's procedure)."""
+        return 3 * self.hold + 2 * self.move
+
+    @property
+    def phases(self) -> list[tuple[str, float, float, int]]:
+        """(instruction, start, end, target index 0 = lower / 1 = upper) per phase."""
+        h, m = self.hold, self.move
+        return [
+            ("hold", 0.0, h, 0),
+            ("move up", h, h + m, 1),
+            ("hold", h + m, 2 * h + m, 1),
+            ("move down", 2 * h + m, 2 * h + 2 * m, 0),
+            ("hold", 2 * h + 2 * m, 3 * h + 2 * m, 0),
+        ]
+
+    def target_index(self, t: np.ndarray) -> np.ndarray:
+        """Index of the current target (the one instructed) at times ``t``."""
+        t = np.asarray(t, dtype=float)
+        h, m = self.hold, self.move
+        return ((t >= h) & (t < 2 * h + m)).astype(int)  # upper from 'move up' until 'move down'
+
+    def target_x(self, t: np.ndarray, x_lower: float | np.ndarray) -> np.ndarray:
+        """Centre (x, m) of the current target at times ``t`` (members on the first axis)."""
+        return np.asarray(x_lower, dtype=float)[..., None] + self.distance * self.target_index(t)
+
+    def instruction(self, t: float) -> tuple[str, float]:
+        """The instruction shown at time ``t`` and the time left in its phase."""
+        for name, start, end, _ in self.phases:
+            if start <= t < end:
+                return name, end - t
+        return "done", 0.0
+
+
+#: The default seeded population: ten subjects (Sec. 4.2 had ten).
+POPULATION_SEED = 20230610
+
+
+def operator_population(n: int = 10, seed: int = POPULATION_SEED) -> dict[str, np.ndarray]:
+    """Per-subject parameters of ``n`` simulated operators, drawn reproducibly.
+
+    Distributions (documented assumptions, typical of the manual-control
+    literature): reaction delay N(0.20, 0.03) s, neuromuscular lag N(0.10,
+    0.02) s, crossover frequency N(2.0, 0.3) rad/s, derivative ratio N(0.4,
+    0.1), movement time U(2.0, 3.5) s, force limit N(80, 10) N, damping
+    misjudgement log-normal(0, 0.1), noise c_sd N(0.08, 0.02), c_0 = 0.5 N.
+    Each is clipped to a plausible range; the noise seed differs per subject.
+    """
+    rng = np.random.default_rng(seed)
+
+    def draw(mean: float, std: float, lo: float, hi: float) -> np.ndarray:
+        return np.clip(rng.normal(mean, std, n), lo, hi)
+
+    return {
+        "reaction_delay": draw(0.20, 0.03, 0.12, 0.30),
+        "tau_n": draw(0.10, 0.02, 0.05, 0.15),
+        "w_co": draw(2.0, 0.3, 1.2, 3.0),
+        "kd": draw(0.4, 0.1, 0.1, 0.7),
+        "move_time": rng.uniform(2.0, 3.5, n),
+        "f_max": draw(80.0, 10.0, 50.0, 110.0),
+        "b_hat_factor": np.exp(rng.normal(0.0, 0.1, n)),
+        "c_sd": draw(0.08, 0.02, 0.02, 0.15),
+        "c_0": np.full(n, 0.5),
+        "seed": np.arange(n, dtype=float) + 1000.0 * (seed % 1000),
+    }
+
+
+class SimulatedOperator(Block):
+    """A simulated subject pushing the handle along x (see the module docstring).
+
+    Parameters
+    ----------
+    B_felt : float
+        Damping of the admittance the subject feels (Ns/m); the subject's
+        model of it is ``B_felt * b_hat_factor``.
+    x_lower : float
+        Centre of the lower target (m): where the handle starts.
+    reaction_delay, tau_n, w_co, kd, move_time, f_max, b_hat_factor, c_sd, c_0 : float
+        Subject parameters, see :func:`operator_population` (all batchable).
+    seed : float
+        Seed of the subject's motor-noise stream.
+    procedure : TrialProcedure
+        The task (Sec. 4.2 by default).
+    max_delay : float
+        Longest reaction delay supported (sizes the delay line), s.
+    dt : float
+        The step the block runs at (sizes the delay line), s.
+
+    Ports
+    -----
+    x_handle : in, (3,), m. Handle position seen on the display (no feedthrough).
+    f_human : out, (3,), N. Force on the handle, along x only.
+    x_target : out, scalar, m. Centre of the current target (for the metrics).
+    """
+
+    def __init__(
+        self,
+        B_felt: Any = 100.0,
+        x_lower: Any = 1.3,
+        reaction_delay: Any = 0.2,
+        tau_n: Any = 0.1,
+        w_co: Any = 2.0,
+        kd: Any = 0.4,
+        move_time: Any = 2.5,
+        f_max: Any = 80.0,
+        b_hat_factor: Any = 1.0,
+        c_sd: Any = 0.08,
+        c_0: Any = 0.5,
+        seed: Any = 0.0,
+        procedure: TrialProcedure | None = None,
+        max_delay: float = 0.4,
+        dt: float = 1e-3,
+    ) -> None:
+        super().__init__()
+        self.procedure = procedure or TrialProcedure()
+        self.max_delay = float(max_delay)
+        self.declare_parameter("B_felt", B_felt, check=positive)
+        self.declare_parameter("x_lower", x_lower)
+        self.declare_parameter(
+            "reaction_delay",
+            reaction_delay,
+            check=lambda v: None if np.all((v > 0) & (v <= self.max_delay)) else f"must be in (0, max_delay={max_delay}]",
+        )
+        self.declare_parameter("tau_n", tau_n, check=positive)
+        self.declare_parameter("w_co", w_co, check=positive)
+        self.declare_parameter("kd", kd, check=non_negative)
+        self.declare_parameter(
+            "move_time",
+            move_time,
+            check=lambda v: None if np.all((v > 0) & (v <= self.procedure.move)) else "must be in (0, move]",
+        )
+        self.declare_parameter("f_max", f_max, check=positive)
+        self.declare_parameter("b_hat_factor", b_hat_factor, check=positive)
+        self.declare_parameter("c_sd", c_sd, check=non_negative)
+        self.declare_parameter("c_0", c_0, check=non_negative)
+        self.declare_parameter("seed", seed, check=non_negative, tunable=False)
+        self.declare_input("x_handle", (3,), "m")
+        self.declare_output("f_human", (3,), "N", feedthrough=())
+        self.declare_output("x_target", (), "m", feedthrough=())
+        self.dt = float(dt)
+        self.n_buf = int(np.ceil(self.max_delay / self.dt)) + 2
+        self.declare_state(self.n_buf + 1)  # [x_handle history, lagged force]
+
+    def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
+        if not np.isclose(dt, self.dt, rtol=1e-9):
+            raise ValueError(f"the block was built for dt = {self.dt!r} s but runs every {dt!r} s; pass dt=")
+        n_buf = self.n_buf
+        delay = np.maximum(1, np.round(p.reaction_delay / dt)).astype(int)  # ticks
+        b_hat = p.B_felt * p.b_hat_factor
+        B = max(len(a) for a in (b_hat, delay, p.w_co, p.kd, p.move_time, p.tau_n, p.f_max, p.seed, p.x_lower))
+        bc = lambda a: np.broadcast_to(a, (B,)).copy()  # noqa: E731
+        return SimpleNamespace(
+            dt=dt,
+            n_buf=n_buf,
+            delay=bc(delay),
+            rows=np.arange(B),
+            K=bc(p.w_co * b_hat),
+            D=bc(p.kd * b_hat),
+            FF=bc(b_hat),
+            move_time=bc(p.move_time),
+            react=bc(delay * dt),
+            lag=bc(np.exp(-dt / p.tau_n)),
+            f_max=bc(p.f_max),
+            c_sd=bc(p.c_sd),
+            c_0=bc(p.c_0),
+            key=stream_key(bc(p.seed), p.path),
+            x_lower=bc(p.x_lower),
+        )
+
+    def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
+        # state: [x_handle history (n_buf), lagged force]; the handle starts at rest on the lower target
+        x = np.repeat(c.x_lower[:, None], c.n_buf, axis=1)
+        return np.concatenate([x, np.zeros((len(c.x_lower), 1))], axis=1)
+
+    def planned(self, t: float, c: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Planned position and velocity (x) of every member at time t."""
+        proc = self.procedure
+        h, m, dist = proc.hold, proc.move, proc.distance
+        x_up = c.x_lower + dist
+        if t < h + 1e-12:
+            return c.x_lower, np.zeros_like(c.x_lower)
+        if t < 2 * h + m:  # moving up, then holding on the upper target
+            p, v = minimum_jerk(c.x_lower[:, None], x_up[:, None], c.move_time, np.full_like(c.react, t - h) - c.react)
+        else:
+            p, v = minimum_jerk(x_up[:, None], c.x_lower[:, None], c.move_time, np.full_like(c.react, t - 2 * h - m) - c.react)
+        return p[:, 0], v[:, 0]
+
+    def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+        f = np.zeros((x.shape[0], 3))
+        f[:, 0] = x[:, -1]
+        idx = int(self.procedure.target_index(np.asarray(t)))
+        return (f, c.x_lower + self.procedure.distance * idx)
+
+    def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+        hist, f_lag = x[:, :-1], x[:, -1]
+        seen = hist[c.rows, c.delay - 1]  # x_handle at k - delay
+        seen_before = hist[c.rows, c.delay]
+        v_seen = (seen - seen_before) / c.dt
+        xp, vp = self.planned(t, c)
+        cmd = c.FF * vp + c.K * (xp - seen) + c.D * (vp - v_seen)
+        k = round(t / c.dt)
+        noise = (c.c_sd * np.abs(cmd) + c.c_0) * standard_normal(c.key, np.full(len(c.key), k))
+        cmd = np.clip(cmd + noise, -c.f_max, c.f_max)
+        new = np.empty_like(x)
+        new[:, 0] = u[0][:, 0]
+        new[:, 1:-1] = hist[:, :-1]
+        new[:, -1] = c.lag * f_lag + (1 - c.lag) * cmd
+        return new
