@@ -18,6 +18,7 @@ from pathlib import Path
 #: study name -> (module, function) running it into an output folder
 STUDIES: dict[str, tuple[str, str]] = {
     "demo": ("shad_diagrams.demo", "run"),
+    "obstacle": ("shad_diagrams.obstacle", "run"),
 }
 
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..blocks.math import Sum
 from ..blocks.sources import Constant
 from ..core.diagram import Diagram
 from ..core.errors import ParameterError, suggest
@@ -59,7 +60,7 @@ def simulated_robot(
     command_noise: bool | Mapping[str, Any] | None = None,
     drive: Mapping[str, Any] | None = None,
     sensor: Mapping[str, Any] | None = None,
-    encoder: Mapping[str, Any] | None = None,
+    encoder: Mapping[str, Any] | bool | None = None,
     links: Any = P.LINKS,
     name: str = "robot",
     dt: float | None = None,
@@ -90,9 +91,11 @@ def simulated_robot(
     sensor : mapping, optional
         Options of :class:`~shad_blocks.shad.sensors.FTSensor` (``ranges``,
         ``sign``, ``bias``, ``noise_std``, ``cutoff``, ``seed``).
-    encoder : mapping, optional
+    encoder : mapping or False, optional
         Options of :class:`~shad_blocks.shad.sensors.Encoder`
         (``counts_per_rev``, ``transmission``); its ``th_i`` is ``th_i``.
+        ``False`` measures the joints exactly (``q_enc = q - th_i``, no
+        quantisation), for studies of the ideal kinematic loop.
     links : array_like, shape (3,)
         Link lengths in m for ``x_handle``.
     name : str
@@ -158,14 +161,24 @@ def simulated_robot(
         d.add("plant", IdealKinematicPlant(q0=th_i))
         d.add("no_limits", Constant(np.zeros(4)))  # the ideal plant has no end stops
         limit = "no_limits"
-    d.add("encoder", Encoder(th_i=th_i, **_options("encoder", Encoder, encoder, reserved=("th_i",))))
+    if encoder is False:
+        d.add("th_i", Constant(np.asarray(th_i, dtype=float)))
+        d.add("encoder", Sum("+-", shape=4))
+        d.connect("plant.q", "encoder.u1")
+        d.connect("th_i", "encoder.u2")
+        enc_in, enc_out = None, "encoder.y"
+    else:
+        opts = _options("encoder", Encoder, encoder if isinstance(encoder, Mapping) else None, reserved=("th_i",))
+        d.add("encoder", Encoder(th_i=th_i, **opts))
+        enc_in, enc_out = "encoder.q", "encoder.q_enc"
     d.add("fk", ForwardKinematics(a=links))
     d.add("ft", FTSensor(**_options("sensor", FTSensor, sensor)))
-    d.connect("plant.q", "encoder.q")
+    if enc_in:
+        d.connect("plant.q", enc_in)
     d.connect("plant.q", "fk.q")
     d.export_input("w_cmd", "plant.w_cmd", description="joint speed commands")
     d.export_input("f_human", "ft.f_true", description="force of the operator on the handle")
-    d.export_output("q_enc", "encoder.q_enc", description="encoder positions relative to th_i")
+    d.export_output("q_enc", enc_out, description="encoder positions relative to th_i")
     d.export_output("f_meas", "ft.f_s", description="measured force F_S")
     d.export_output("x_handle", "fk.x", description="true handle position")
     d.export_output("limit", limit, description="joint held at a limit (0/1)")

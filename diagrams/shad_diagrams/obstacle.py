@@ -1,0 +1,289 @@
+"""The obstacle-avoidance study of Sec. 4.1, reproduced in simulation.
+
+The paper's reference trajectory (Fig. 5) is lost. The one used here was
+designed to have the properties the text gives: it starts at (1300, 0) mm,
+lasts 15 s, has a mean end-effector speed of 20.0 mm/s and a peak of
+46.9 mm/s, and, without avoidance, drives links 2 and 3 into the operator
+(obstacle at (750, 0) mm, 550 mm diameter, links 90 mm wide):
+
+* start configuration: end effector at (1.3, 0) m with ``th4 = -0.2`` rad
+  (elbow up; clearances 355, 74, 61 mm);
+* hold 1.5 s, a 150 mm minimum-jerk move toward 210 deg (down-left) in 6 s,
+  a 150 mm move toward 230 deg in 6 s, hold 1.5 s (peak speed of a
+  minimum-jerk move is 1.875 x its mean: 1.875 x 25 mm/s = 46.9 mm/s).
+
+Without avoidance the pseudo-inverse's minimum-norm motion folds the arm
+over the operator (link 2 reaches -57 mm, link 3 -127 mm; the paper reports
+-56.65 and -106 mm); with avoidance (gamma = 3 1/m, kg = 5, unit weights,
+segment clearance) every clearance stays positive.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import shad_blocks as sb
+from shad_blocks.shad import kinematics as K
+from shad_blocks.shad.avoidance import Obstacle, link_clearances
+from shad_blocks.shad.robot import simulated_robot
+from shad_blocks.shad.trajectory import WaypointTrajectory
+
+from .factories import tracking_loop
+
+
+def _polar(p: np.ndarray, length: float, deg: float) -> np.ndarray:
+    return p + length * np.array([math.cos(math.radians(deg)), math.sin(math.radians(deg))])
+
+
+@dataclass
+class ObstacleStudy:
+    """Configuration of the Sec. 4.1 study (defaults: the designed reproduction).
+
+    Parameters
+    ----------
+    start_xy : tuple of float
+        Start of the end effector (m), (1.3, 0) in the paper.
+    z : float
+        Height held by the prismatic joint (m).
+    th4_start : float
+        Redundant start angle of joint 4 (rad).
+    moves : list of (length m, direction deg, duration s)
+        Minimum-jerk moves after the first hold.
+    hold : float
+        Hold at the start and at the end (s).
+    Kp, gamma, kg : float
+        Task gain (1/s) and avoidance gains (eq. 7a-7b).
+    U : tuple of float
+        Link weights of eq. 7b.
+    mode : str
+        Clearance model, "segment" (default) or "paper" (eq. 8 as printed).
+    dt : float
+        Step of the paper's controller (1 ms).
+    fine_dt : float
+        The finer step that shows the avoidance's O(dt) effect on the task error shrinking.
+    noise_hold : float
+        Length of the drive-and-noise runs (s).
+    """
+
+    start_xy: tuple[float, float] = (1.3, 0.0)
+    z: float = 1.0
+    th4_start: float = -0.2
+    moves: list[tuple[float, float, float]] = field(default_factory=lambda: [(0.15, 210.0, 6.0), (0.15, 230.0, 6.0)])
+    hold: float = 1.5
+    Kp: float = 5.0
+    gamma: float = 3.0
+    kg: float = 5.0
+    U: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    mode: str = "segment"
+    dt: float = 1e-3
+    fine_dt: float = 1e-4
+    noise_hold: float = 15.0
+
+    @property
+    def obstacle(self) -> Obstacle:
+        """The operator as a circle (Sec. 4.1: centre (750, 0) mm, 550 mm diameter, R_A 90 mm)."""
+        return Obstacle()
+
+    @property
+    def th_i(self) -> np.ndarray:
+        """Start joint vector."""
+        return K.start_configuration(self.start_xy[0], self.start_xy[1], self.z, th4=self.th4_start)
+
+    def waypoints(self) -> tuple[np.ndarray, np.ndarray]:
+        """Waypoints (W, 3) and segment durations of the reference."""
+        pts = [np.asarray(self.start_xy, dtype=float)] * 2
+        durations = [self.hold]
+        for length, deg, dur in self.moves:
+            pts.append(_polar(pts[-1], length, deg))
+            durations.append(dur)
+        pts.append(pts[-1])
+        durations.append(self.hold)
+        w = np.array([[p[0], p[1], self.z] for p in pts])
+        return w, np.array(durations)
+
+    def trajectory(self) -> WaypointTrajectory:
+        """The reference as a block."""
+        return WaypointTrajectory(*self.waypoints())
+
+    @property
+    def duration(self) -> float:
+        """Length of the reference (s)."""
+        return float(self.waypoints()[1].sum())
+
+    def controller(self) -> dict[str, Any]:
+        """Options of the velocity-command block."""
+        return {"Kp": self.Kp, "gamma": self.gamma, "kg": self.kg, "U": self.U, "mode": self.mode}
+
+    def validate(self) -> None:
+        """Refuse bad input before any run: gains, singular start, obstacle over the base."""
+        for name in ("Kp", "gamma"):
+            if not getattr(self, name) > 0:
+                raise sb.ParameterError(f"ObstacleStudy: parameter {name!r} must be > 0, got {getattr(self, name)!r}")
+        if not self.kg >= 0:
+            raise sb.ParameterError(f"ObstacleStudy: parameter 'kg' must be >= 0, got {self.kg!r}")
+        obs = self.obstacle
+        if math.hypot(*obs.center) <= obs.radius + 0.5 * obs.link_width:
+            raise sb.ParameterError("ObstacleStudy: the obstacle overlaps the robot's base; move its centre")
+        q0 = self.th_i
+        if K.manipulability(q0) < 1e-6:
+            raise sb.ParameterError(
+                f"ObstacleStudy: parameter 'th4_start' = {self.th4_start!r} gives a singular start configuration "
+                "(arm stretched or folded)"
+            )
+        d0 = link_clearances(q0, obs)
+        if np.any(d0 <= 0):
+            raise sb.ParameterError(f"ObstacleStudy: the start configuration already touches the obstacle (D = {d0})")
+        self.trajectory()  # refuses an out-of-reach reference
+
+
+LOGGED = ["vc.D", "vc.e", "vc.f", "q_abs", "traj.x_d", "traj.v_d"]
+
+
+def run_tracking(study: ObstacleStudy, *, avoidance: bool, plant: str = "ideal", dt: float | None = None,
+                 compensation: bool = False, command_noise: bool | dict = False, reference: bool = True) -> sb.Results:
+    """One tracking run of the study (ideal kinematic plant unless ``plant="drive"``)."""
+    th_i = study.th_i
+    if plant == "ideal":
+        robot = simulated_robot(th_i=th_i, plant="ideal", encoder=False)
+    else:
+        robot = simulated_robot(th_i=th_i, plant="drive", command_noise=command_noise)
+    traj = study.trajectory() if reference else WaypointTrajectory([[*study.start_xy, study.z]] * 2, [study.noise_hold])
+    d = tracking_loop(robot, trajectory=traj, th_i=th_i, avoidance=avoidance, controller=study.controller(),
+                      compensation=compensation, dt=dt or study.dt)
+    t_end = study.duration if reference else study.noise_hold
+    return d.simulate(t_end, log=LOGGED)
+
+
+def _summaries(res: sb.Results) -> dict[str, Any]:
+    q = res["q_abs"]
+    J = K.jacobian(q)
+    jf = np.einsum("tij,tj->ti", J, res["vc.f"])
+    x = K.forward_kinematics(q)
+    v = np.diff(x[:, :2], axis=0) / np.diff(res.t)[:, None]
+    speed = np.hypot(v[:, 0], v[:, 1])
+    return {
+        "min_clearance_m": res["vc.D"].min(axis=0),
+        "t_min_clearance_s": res.t[res["vc.D"].argmin(axis=0)],
+        "max_task_error_m": float(np.abs(res["vc.e"]).max()),
+        "max_null_space_task_effect": float(np.abs(jf).max()),
+        "mean_speed": float(speed.mean()),
+        "max_speed": float(speed.max()),
+    }
+
+
+def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dict[str, Any]:
+    """Run the whole study; write ``obstacle_avoidance.json`` and Fig. 6-8 PNGs into ``out``."""
+    study = study or ObstacleStudy()
+    study.validate()
+    runs = {name: run_tracking(study, avoidance=(name == "with")) for name in ("without", "with")}
+    s = {name: _summaries(r) for name, r in runs.items()}
+    err_gap = abs(s["with"]["max_task_error_m"] - s["without"]["max_task_error_m"])
+    step_study: dict[str, Any] = {"dt_s": [study.dt], "task_error_gap_mm": [err_gap * 1e3]}
+    if fine:
+        fine_s = {a: _summaries(run_tracking(study, avoidance=a, dt=study.fine_dt)) for a in (False, True)}
+        step_study["dt_s"].append(study.fine_dt)
+        step_study["task_error_gap_mm"].append(abs(fine_s[True]["max_task_error_m"] - fine_s[False]["max_task_error_m"]) * 1e3)
+        step_study["max_task_error_mm"] = {"without": fine_s[False]["max_task_error_m"] * 1e3,
+                                           "with": fine_s[True]["max_task_error_m"] * 1e3}
+    # drive model and analog noise: hold still, with and without the P compensation
+    clean = run_tracking(study, avoidance=True, plant="drive", command_noise=False, reference=False)
+    noisy = {c: run_tracking(study, avoidance=True, plant="drive", command_noise=True, compensation=c, reference=False)
+             for c in (False, True)}
+    drift = {("compensated" if c else "uncompensated"): float(np.abs(r["q_abs"] - clean["q_abs"]).max())
+             for c, r in noisy.items()}
+    drive_err = {("compensated" if c else "uncompensated"): float(np.abs(r["vc.e"]).max()) * 1e3 for c, r in noisy.items()}
+
+    summary = {
+        "min_clearance_mm": {k: (v["min_clearance_m"] * 1e3).round(3).tolist() for k, v in s.items()},
+        "t_min_clearance_s": {k: v["t_min_clearance_s"].round(3).tolist() for k, v in s.items()},
+        "max_task_error_mm": {k: v["max_task_error_m"] * 1e3 for k, v in s.items()},
+        "ee_speed_mm_s": {"nominal": s["without"]["mean_speed"] * 1e3, "max": s["without"]["max_speed"] * 1e3,
+                          "nominal_with": s["with"]["mean_speed"] * 1e3, "max_with": s["with"]["max_speed"] * 1e3},
+        "max_null_space_task_effect": s["with"]["max_null_space_task_effect"],
+        "step_study": step_study,
+        "drive_and_noise": {"duration_s": study.noise_hold, "max_joint_drift": drift, "max_task_error_mm": drive_err,
+                            "note": "joint drift = max |q - q(noise-free run)| (m, rad) while holding still"},
+        "paper": {"min_clearance_mm_without": [None, -56.65, -106.0], "max_task_error_mm": "~1e-8 (continuous solver)",
+                  "ee_speed_mm_s": {"nominal": 18.7, "max": 46.6}},
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(study).items()},
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    _figures(out, study, runs)
+    _write_json(out / "obstacle_avoidance.json", summary)
+    return summary
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def _figures(out: Path, study: ObstacleStudy, runs: dict[str, sb.Results]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    obs = study.obstacle
+    # Fig. 6: arm snapshots
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5.5), sharey=True)
+    for ax, (name, res) in zip(axes, runs.items()):
+        ax.add_patch(plt.Circle(obs.center, obs.radius, color="tab:red", alpha=0.25, label="operator (obstacle)"))
+        times = np.arange(0, study.duration + 1e-9, 2.0)
+        for i, t in enumerate(times):
+            k = int(round(t / study.dt))
+            pts = K.joint_points(res["q_abs"][k])
+            ax.plot(pts[:, 0], pts[:, 1], "-o", color=plt.cm.viridis(i / max(1, len(times) - 1)), lw=2, ms=3,
+                    label=f"{t:.0f} s")
+        xd = res["traj.x_d"]
+        ax.plot(xd[:, 0], xd[:, 1], "k--", lw=1, label="reference")
+        ax.set_aspect("equal")
+        ax.set_title(f"{name} obstacle avoidance")
+        ax.set_xlabel("x [m]")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("y [m]")
+    axes[1].legend(fontsize="x-small", loc="lower left")
+    fig.suptitle("Fig. 6 (reproduced): SHAD snapshots every 2 s")
+    fig.tight_layout()
+    fig.savefig(out / "fig6_snapshots.png", dpi=110)
+    plt.close(fig)
+    # Fig. 7: clearances
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
+    for ax, (name, res) in zip(axes, runs.items()):
+        for i in range(3):
+            ax.plot(res.t, res["vc.D"][:, i] * 1e3, label=f"D{i + 1}")
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_title(f"{name} avoidance")
+        ax.set_xlabel("t [s]")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    axes[0].set_ylabel("clearance [mm]")
+    fig.suptitle("Fig. 7 (reproduced): link clearances D_i")
+    fig.tight_layout()
+    fig.savefig(out / "fig7_clearances.png", dpi=110)
+    plt.close(fig)
+    # Fig. 8: task error
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
+    for ax, (name, res) in zip(axes, runs.items()):
+        ax.plot(res.t, res["vc.e"][:, 0] * 1e3, label="e_x")
+        ax.plot(res.t, res["vc.e"][:, 1] * 1e3, label="e_y")
+        ax.set_title(f"{name} avoidance (ideal plant, 1 kHz)")
+        ax.set_xlabel("t [s]")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    axes[0].set_ylabel("task error [mm]")
+    fig.suptitle("Fig. 8 (reproduced): task-space position error")
+    fig.tight_layout()
+    fig.savefig(out / "fig8_task_error.png", dpi=110)
+    plt.close(fig)

@@ -1,0 +1,37 @@
+"""FMU export of shad-blocks diagrams: generated C, FMI 2.0 and 3.0 co-simulation.
+
+>>> import shad_blocks as sb, shad_fmi
+>>> d = sb.Diagram("gain_demo", dt=1e-3)
+>>> _ = d.add("k", sb.Gain(2.0))
+>>> d.export_input("u", "k"); d.export_output("y", "k")
+>>> gm = shad_fmi.generate_model(d)
+>>> [(v.name, v.causality, v.variability) for v in gm.variables]
+[('u', 'input', 'discrete'), ('y', 'output', 'discrete'), ('k.k', 'parameter', 'tunable')]
+>>> gm.by_name("y").depends_on
+('u',)
+
+``export_fmu(diagram, "gain_demo.fmu", fmi_version=2)`` compiles it with gcc
+into a co-simulation FMU whose ``doStep(t, h)`` runs ``h / dt`` ticks of
+the diagram exactly as ``diagram.simulate`` does.
+
+The core package ``shad_blocks`` never imports this one.
+"""
+
+__version__ = "0.1.0"
+
+from .build import export_fmu  # noqa: E402
+from .ccode import C_EMITTERS, ExportError, UnsupportedBlockError, register, supported_types  # noqa: E402
+from .model import GeneratedModel, Variable, generate_model  # noqa: E402
+
+__all__ = [
+    "C_EMITTERS",
+    "ExportError",
+    "GeneratedModel",
+    "UnsupportedBlockError",
+    "Variable",
+    "__version__",
+    "export_fmu",
+    "generate_model",
+    "register",
+    "supported_types",
+]

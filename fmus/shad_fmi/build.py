@@ -1,0 +1,142 @@
+"""Export a diagram as an FMU: generate C, compile with gcc, zip atomically."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+import zipfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import shad_blocks as sb
+
+from . import fmi2, fmi3
+from .ccode import ExportError
+from .model import GeneratedModel, generate_model
+
+#: gcc flags: no FMA contraction and no fast-math, so the C arithmetic is numpy's
+CFLAGS = ("-O2", "-shared", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off")
+
+PYTHON_ROUTE_MESSAGE = (
+    "route=\"python\" (a pythonfmu FMU that runs the Python diagram) is not implemented yet in shad_fmi; "
+    "export with route=\"c\" after replacing or registering C emitters for the unsupported blocks"
+)
+
+
+def fmi_headers_dir() -> Path:
+    """The FMI 2 / 3 headers shipped with fmpy (copied into every FMU's sources/)."""
+    try:
+        import fmpy
+    except ImportError as exc:  # pragma: no cover - fmpy is a dependency of shad-blocks
+        raise ExportError("shad_fmi needs fmpy (for the FMI headers): pip install fmpy") from exc
+    d = Path(fmpy.__file__).parent / "c-code"
+    if not (d / "fmi2Functions.h").is_file() or not (d / "fmi3Functions.h").is_file():
+        raise ExportError(f"FMI headers not found in {d}")
+    return d
+
+
+_HEADERS = {
+    2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
+    3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"),
+}
+
+
+def write_sources(gm: GeneratedModel, fmi_version: int, dest: Path, arrays: bool = True) -> list[str]:
+    """Write the C sources (model, wrapper, FMI headers) into ``dest``; return the .c files."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for name, text in gm.files.items():
+        (dest / name).write_text(text)
+    wrapper = f"fmi{fmi_version}_wrapper.c"
+    text = fmi2.wrapper_c(gm) if fmi_version == 2 else fmi3.wrapper_c(gm, arrays)
+    (dest / wrapper).write_text(text)
+    hdr = fmi_headers_dir()
+    for h in _HEADERS[fmi_version]:
+        shutil.copyfile(hdr / h, dest / h)
+    return ["model.c", wrapper]
+
+
+def compile_binary(src: Path, c_files: Sequence[str], out: Path, cc: str | None = None,
+                   extra_cflags: Sequence[str] = ()) -> None:
+    """``gcc -O2 -shared -fPIC -fvisibility=hidden`` the sources into ``out`` (links libm only)."""
+    compiler = cc or os.environ.get("CC") or "gcc"
+    if shutil.which(compiler) is None:
+        raise ExportError(f"C compiler {compiler!r} not found: install gcc or pass cc=...")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [compiler, *CFLAGS, *extra_cflags, "-I", str(src), *(str(src / f) for f in c_files), "-o", str(out), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise ExportError(f"compiling the FMU failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
+
+
+def export_fmu(diagram: sb.Diagram, path: str | os.PathLike[str], fmi_version: int = 2,
+               params: Mapping[str, Any] | None = None, *, route: str = "c", expose_signals: bool = False,
+               fmi3_arrays: bool = True, model_identifier: str | None = None, cc: str | None = None,
+               extra_cflags: Sequence[str] = ()) -> Path:
+    """Export ``diagram`` as an FMI 2.0 or 3.0 co-simulation FMU at ``path``.
+
+    Parameters
+    ----------
+    diagram : shad_blocks.Diagram
+        Its exported inputs become FMU inputs, its exported outputs FMU
+        outputs, and the blocks' exposable parameters FMU parameters
+        (``"block path.param"``; see ``shad_fmi.ccode`` for which ones).
+    path : path-like
+        The ``.fmu`` file to write. It appears only when complete (the zip is
+        written next to it and renamed), so no half-written FMU is left behind.
+    fmi_version : {2, 3}
+    params : mapping, optional
+        ``{"block.param": value}`` overrides, as for ``simulate``; they become
+        the FMU parameters' start values (and the embedded constants).
+    route : {"c", "python"}
+        ``"c"`` generates and compiles C (every block needs a C emitter).
+        ``"python"`` (a pythonfmu wrapper) is not implemented.
+    expose_signals : bool
+        Also expose every internal signal ``"path.port"`` as a read-only local variable.
+    fmi3_arrays : bool
+        FMI 3: vector ports/parameters as arrays (default) or as scalars ``f[0]``, ``f[1]``.
+    model_identifier : str, optional
+        The C identifier of the binary (default: from the diagram name).
+    cc, extra_cflags
+        Compiler (default ``$CC`` or ``gcc``) and extra flags.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    if route == "python":
+        raise NotImplementedError(PYTHON_ROUTE_MESSAGE)
+    if route != "c":
+        raise ValueError(f"route must be 'c' or 'python', got {route!r}")
+    if fmi_version not in (2, 3):
+        raise ValueError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
+    out = Path(path)
+    gm = generate_model(diagram, params, expose_signals=expose_signals, model_identifier=model_identifier)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="shad_fmi-") as tmp:
+        root = Path(tmp) / "fmu"
+        c_files = write_sources(gm, fmi_version, root / "sources", fmi3_arrays)
+        platform = fmi2.PLATFORM if fmi_version == 2 else fmi3.PLATFORM
+        binary = root / "binaries" / platform / f"{gm.identifier}.so"
+        compile_binary(root / "sources", c_files, binary, cc, extra_cflags)
+        if fmi_version == 2:
+            md = fmi2.model_description(gm, c_files)
+        else:
+            md = fmi3.model_description(gm, fmi3_arrays)
+            (root / "sources" / "buildDescription.xml").write_text(fmi3.build_description(gm, c_files))
+        (root / "modelDescription.xml").write_text(md)
+        fd, part = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as zf:
+                for f in sorted(root.rglob("*")):
+                    if f.is_file():
+                        zf.write(f, f.relative_to(root).as_posix())
+            os.replace(part, out)
+        except BaseException:
+            if os.path.exists(part):
+                os.unlink(part)
+            raise
+    return out

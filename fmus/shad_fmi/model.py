@@ -1,0 +1,490 @@
+"""Generate the C model of a whole diagram (independent of the FMI version).
+
+The generated ``model.c`` holds one struct, :c:type:`sb_model`, with the
+tick count, every state (``X``), every signal (``S``: block outputs and the
+diagram's exported inputs), the FMU parameters (``P``) and the run
+constants derived from them (``K``, ``U``), plus dirty flags. Its functions
+follow the Python run loop of ``shad_blocks.core.codegen``:
+
+* ``sb_init``    -- defaults, constants, initial state, tick 0;
+* ``sb_prepare`` -- bring constants, initial state (before the first step)
+  and the outputs at the current tick up to date (they are recomputed
+  lazily after inputs or parameters change: the dirty flag);
+* ``sb_advance`` -- ``n`` ticks with the inputs held: update every state from
+  the old state, advance the tick, compute the outputs at the new tick.
+
+A snapshot of the run is the struct itself: the FMI wrappers copy it for
+get/set FMU state and serialise it as a flat byte blob.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+import shad_blocks as sb
+from shad_blocks.core.block import ALL_INPUTS, Batch
+from shad_blocks.core.compile import CompiledDiagram
+
+from .ccode import CBlock, ExportError, Slot, UnsupportedBlockError, cfloat, emitter_for, supported_types
+
+# kinds of FMU variables (shared with the C wrappers)
+K_TIME, K_INPUT, K_OUTPUT, K_TUNABLE, K_FIXED = range(5)
+
+
+@dataclass
+class Variable:
+    """One FMU variable: an exported port, an internal signal or a parameter (maybe an array)."""
+
+    name: str
+    causality: str  # "input" | "output" | "local" | "parameter"
+    variability: str  # "discrete" | "tunable" | "fixed"
+    kind: int  # K_INPUT, K_OUTPUT (outputs and locals), K_TUNABLE, K_FIXED
+    offset: int  # into m->S (ports, signals) or m->P (parameters)
+    shape: tuple[int, ...]
+    start: np.ndarray | None = None
+    unit: str = ""
+    description: str = ""
+    #: outputs: names of the inputs they depend on through direct feedthrough
+    depends_on: tuple[str, ...] = ()
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape)) if self.shape else 1
+
+
+@dataclass
+class ScalarVariable:
+    """One element of a :class:`Variable` (what FMI 2 sees)."""
+
+    name: str
+    var: Variable
+    element: int  # flat (C-order) index into the variable
+
+    @property
+    def offset(self) -> int:
+        return self.var.offset + self.element
+
+
+def element_names(name: str, shape: tuple[int, ...]) -> list[str]:
+    """Scalar names of an array variable: ``f[0], f[1]``; ``K[0,1]`` for 2-D (C order)."""
+    if shape == ():
+        return [name]
+    return [f"{name}[{','.join(str(i) for i in idx)}]" for idx in np.ndindex(*shape)]
+
+
+def scalarize(variables: list[Variable]) -> list[ScalarVariable]:
+    """Every variable split into scalars named as :func:`element_names`."""
+    out = []
+    for v in variables:
+        for e, n in enumerate(element_names(v.name, v.shape)):
+            out.append(ScalarVariable(n, v, e))
+    return out
+
+
+@dataclass
+class GeneratedModel:
+    """The C model of a diagram and the interface the FMI wrappers expose."""
+
+    diagram_name: str
+    identifier: str  # C identifier / FMI modelIdentifier
+    dt: float
+    guid: str
+    variables: list[Variable]
+    time_name: str
+    files: dict[str, str] = field(default_factory=dict)  # file name -> text (model.h, model.c)
+    n_states: int = 0
+    n_signals: int = 0
+    description: str = ""
+
+    def by_name(self, name: str) -> Variable:
+        for v in self.variables:
+            if v.name == name:
+                return v
+        raise KeyError(name)
+
+
+class ModelBuilder:
+    """Collects the parameters, constants and data that emitters allocate."""
+
+    def __init__(self) -> None:
+        self.params: list[Variable] = []
+        self.p0: list[float] = []
+        self.nk = 0
+        self.nu = 0
+        self.data: list[str] = []
+
+    def alloc_param(self, name: str, value: np.ndarray, variability: str, description: str) -> int:
+        if variability not in ("tunable", "fixed"):
+            raise ValueError(f"parameter variability must be 'tunable' or 'fixed', got {variability!r}")
+        if any(p.name == name for p in self.params):
+            raise ExportError(f"parameter {name!r} exposed twice")
+        off = len(self.p0)
+        self.p0.extend(float(v) for v in np.asarray(value, dtype=float).ravel())
+        self.params.append(Variable(name, "parameter", variability, K_TUNABLE if variability == "tunable" else K_FIXED,
+                                    off, tuple(np.shape(value)), np.asarray(value, dtype=float), "", description))
+        return off
+
+    def alloc_const(self, n: int, kind: str) -> int:
+        if kind == "double":
+            off, self.nk = self.nk, self.nk + n
+        elif kind == "u64":
+            off, self.nu = self.nu, self.nu + n
+        else:
+            raise ValueError(f"unknown constant kind {kind!r}")
+        return off
+
+    def add_data(self, ctype: str, items: list[str]) -> str:
+        name = f"sb_data{len(self.data)}"
+        rows = [", ".join(items[i:i + 6]) for i in range(0, len(items), 6)]
+        self.data.append(f"static const {ctype} {name}[{max(len(items), 1)}] = {{\n    "
+                         + ",\n    ".join(rows) + "\n};")
+        return name
+
+
+def c_identifier(name: str) -> str:
+    """A C identifier made from a diagram name."""
+    ident = re.sub(r"\W", "_", name, flags=re.ASCII) or "model"
+    return ident if not ident[0].isdigit() else "_" + ident
+
+
+def unsupported_message(cd: CompiledDiagram, bad: list[tuple[str, sb.Block]]) -> str:
+    listed = "; ".join(f"block {p!r} ({type(b).__name__})" for p, b in bad)
+    types = sorted({type(b).__name__ for _, b in bad})
+    return (
+        f"cannot export diagram {cd.diagram.name!r} as a C FMU: {listed} "
+        f"{'has' if len(bad) == 1 else 'have'} no C emitter. Blocks with C emitters: "
+        f"{', '.join(supported_types())}. Replace the block, register an emitter for "
+        f"{' / '.join(types)} with shad_fmi.ccode.register(...), or export with route=\"python\" "
+        "(the pythonfmu fallback, which runs the Python diagram inside the FMU)."
+    )
+
+
+def check_supported(cd: CompiledDiagram) -> None:
+    """Raise :class:`UnsupportedBlockError` naming every block without a C emitter."""
+    bad = [(p, b) for p, b in cd.leaves.items() if emitter_for(b) is None]
+    if bad:
+        raise UnsupportedBlockError(unsupported_message(cd, bad))
+
+
+def feedthrough_inputs(cd: CompiledDiagram) -> dict[int, set[str]]:
+    """For every signal, the exported inputs it depends on through direct feedthrough."""
+    ext_by_sig = {j: name for name, j in cd.ext_sig.items()}
+    producer: dict[int, tuple[Any, str]] = {}
+    for e in cd.entries:
+        for pname, j in zip(e.block.outputs, e.out_idx):
+            producer[j] = (e, pname)
+    memo: dict[int, set[str]] = {}
+
+    def deps(j: int) -> set[str]:
+        if j in memo:
+            return memo[j]
+        if j in ext_by_sig:
+            out = {ext_by_sig[j]}
+        elif j not in producer:  # a source
+            out = set()
+        else:
+            e, pname = producer[j]
+            names = list(e.block.inputs)
+            ft = e.block.outputs[pname].feedthrough
+            through = names if ALL_INPUTS in ft else [n for n in ft if n in names]
+            out = set()
+            for n in through:
+                out |= deps(e.in_idx[names.index(n)])
+        memo[j] = out
+        return out
+
+    return {j: deps(j) for j in range(len(cd.signals))}
+
+
+def _lines(lines: list[str], indent: str) -> str:
+    return "".join(f"{indent}{ln}\n" for ln in lines)
+
+
+def generate_model(diagram: sb.Diagram, params: Mapping[str, Any] | None = None, *,
+                   expose_signals: bool = False, model_identifier: str | None = None) -> GeneratedModel:
+    """Generate the C model of ``diagram`` with parameter overrides ``params``.
+
+    ``expose_signals`` also exposes every internal signal ``"path.port"`` as a
+    read-only variable (causality ``local``), for debugging and tests.
+    """
+    cd = diagram.compile()
+    check_supported(cd)
+    for key, value in (params or {}).items():
+        if isinstance(value, Batch):
+            raise ExportError(f"params: {key!r} is batched; an FMU runs one member (pass a plain value)")
+    ctx = cd.create_context(params)
+    if ctx.batched or ctx.n_batch != 1:
+        raise ExportError("an FMU runs one unbatched member: remove Batch(...) parameters")
+    nsched = len(cd.entries)
+
+    # signals: every leaf output, then every exported input
+    sig_off: list[int] = []
+    ns = 0
+    for s in cd.signals:
+        sig_off.append(ns)
+        ns += int(np.prod(s.shape)) if s.shape else 1
+
+    def sig(j: int) -> Slot:
+        return Slot("m->S", sig_off[j], cd.signals[j].shape)
+
+    builder = ModelBuilder()
+    nx = 0
+    sections: dict[str, list[str]] = {"setup": [], "init": [], "output": [], "update": []}
+
+    def emit(path: str, block: sb.Block, b: CBlock, header: str, guard: str | None, src_period: int | None) -> None:
+        fn = emitter_for(block)
+        assert fn is not None
+        fn(b)
+        title = f"/* {header} */"
+        for sec in ("setup", "init"):
+            body = getattr(b, sec)
+            if body:
+                sections[sec].append(f"    {{ {title}\n{_lines(body, '        ')}    }}\n")
+        if b.output:
+            pre = []
+            if src_period is not None:
+                held = "k" if src_period == 1 else f"(k / {src_period}) * {src_period}"
+                pre = [f"const int64_t kh = {held};", "const double th = (double)kh * SB_DT;",
+                       "(void)kh; (void)th;"]
+            if guard:
+                sections["output"].append(f"    if ({guard}) {{ {title}\n{_lines(pre + b.output, '        ')}    }}\n")
+            else:
+                sections["output"].append(f"    {{ {title}\n{_lines(pre + b.output, '        ')}    }}\n")
+        if b.update:
+            if guard:
+                sections["update"].append(f"    if ({guard}) {{ {title}\n{_lines(b.update, '        ')}    }}\n")
+            else:
+                sections["update"].append(f"    {{ {title}\n{_lines(b.update, '        ')}    }}\n")
+
+    for si, path in enumerate(cd.sources):
+        block = cd.leaves[path]
+        per = cd.periods[path]
+        outs = [sig(cd.sig_index[(path, p)]) for p in block.outputs]
+        b = CBlock(builder, path, block, inputs=[], outputs=outs, state=None, consts=ctx.consts[nsched + si],
+                   params=ctx.params[path], dt=cd.dt, period=per, source=True)
+        emit(path, block, b, f"{path} ({type(block).__name__}, source, every {per} tick(s))", None, per)
+
+    for e in cd.entries:
+        state = None
+        if e.stateful:
+            state = Slot("m->X", nx, (e.block.num_states,))
+            nx += e.block.num_states
+        b = CBlock(builder, e.path, e.block, inputs=[sig(j) for j in e.in_idx], outputs=[sig(j) for j in e.out_idx],
+                   state=state, consts=ctx.consts[e.index], params=ctx.params[e.path], dt=cd.dt,
+                   period=e.period, source=False)
+        guard = f"k % {e.period} == 0" if e.period > 1 else None
+        emit(e.path, e.block, b, f"[{e.index}] {e.path} ({type(e.block).__name__}"
+             + (f", every {e.period} ticks" if e.period > 1 else "") + ")", guard, None)
+
+    # -- interface ----------------------------------------------------------------------
+    ft = feedthrough_inputs(cd)
+    variables: list[Variable] = []
+    for name, j in cd.ext_sig.items():
+        port = cd.flat.ext_input_ports[name]
+        variables.append(Variable(name, "input", "discrete", K_INPUT, sig_off[j], port.shape,
+                                  np.zeros(port.shape), port.unit, port.description or f"exported input {name}"))
+    for name, (leaf, pname) in cd.flat.ext_outputs.items():
+        j = cd.sig_index[(leaf, pname)]
+        port = diagram.outputs[name]
+        deps = tuple(n for n in cd.ext_sig if n in ft[j])
+        variables.append(Variable(name, "output", "discrete", K_OUTPUT, sig_off[j], port.shape, None,
+                                  port.unit, port.description or f"exported output {name} ({leaf}.{pname})",
+                                  deps))
+    if expose_signals:
+        ext = set(cd.ext_sig.values())
+        for j, s in enumerate(cd.signals):
+            if j not in ext:
+                variables.append(Variable(s.name, "local", "discrete", K_OUTPUT, sig_off[j], s.shape, None,
+                                          s.unit, f"signal {s.name}"))
+    variables.extend(builder.params)
+    names = [v.name for v in variables]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ExportError(f"diagram {diagram.name!r}: FMU variable names clash: {dup}")
+    time_name = "time"
+    while time_name in names:
+        time_name = "_" + time_name
+
+    ident = model_identifier or c_identifier(diagram.name)
+    if not re.fullmatch(r"[A-Za-z_]\w*", ident, flags=re.ASCII):
+        raise ExportError(f"model_identifier {ident!r} is not a C identifier")
+
+    np_ = len(builder.p0)
+    body = _model_c(cd, ns, nx, np_, builder, sections)
+    digest = hashlib.sha256()
+    digest.update(body.encode())
+    for v in variables:
+        digest.update(repr((v.name, v.causality, v.variability, v.kind, v.offset, v.shape, v.unit)).encode())
+    h = digest.hexdigest()
+    guid = "{" + f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}" + "}"
+    header = _model_h(cd, ns, nx, np_, builder, guid)
+    return GeneratedModel(diagram.name, ident, cd.dt, guid, variables, time_name,
+                          {"model.h": header, "model.c": body}, nx, ns,
+                          f"shad-blocks diagram {diagram.name!r} (dt = {cd.dt!r} s)")
+
+
+def _model_h(cd: CompiledDiagram, ns: int, nx: int, np_: int, builder: ModelBuilder, guid: str) -> str:
+    return f"""/* Generated by shad_fmi from the shad-blocks diagram "{cd.diagram.name}". Do not edit. */
+#ifndef SB_MODEL_H
+#define SB_MODEL_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define SB_GUID "{guid}"
+#define SB_DT {cfloat(cd.dt)}
+#define SB_NS {ns}  /* signal values (block outputs, exported inputs) */
+#define SB_NX {nx}  /* states */
+#define SB_NP {np_}  /* parameter values */
+#define SB_NK {builder.nk}  /* run constants (double) */
+#define SB_NU {builder.nu}  /* run constants (uint64) */
+
+/* The whole run: copying the struct is a snapshot (FMU state). */
+typedef struct {{
+    int64_t tick;      /* base steps taken; time = tick * SB_DT */
+    int32_t dirty;     /* outputs at the current tick need recomputing */
+    int32_t kdirty;    /* run constants need recomputing from the parameters */
+    int32_t xdirty;    /* initial state needs recomputing (a fixed parameter changed) */
+    int32_t started;   /* at least one step taken */
+    double S[{max(ns, 1)}];
+    double X[{max(nx, 1)}];
+    double P[{max(np_, 1)}];
+    double K[{max(builder.nk, 1)}];
+    uint64_t U[{max(builder.nu, 1)}];
+    char msg[256];     /* last error message */
+}} sb_model;
+
+void sb_init(sb_model *m);
+int sb_prepare(sb_model *m);
+int sb_advance(sb_model *m, int64_t n);
+
+#endif
+"""
+
+
+_HELPERS = r"""
+#define SB_UNUSED __attribute__((unused))
+
+/* numpy's maximum/minimum: NaN propagates from either side */
+static inline SB_UNUSED double sb_npmax(double a, double b) { return (a >= b || a != a) ? a : b; }
+static inline SB_UNUSED double sb_npmin(double a, double b) { return (a <= b || a != a) ? a : b; }
+
+/* SplitMix64 finaliser and counter-based Box-Muller, as shad_blocks/core/rng.py */
+static inline SB_UNUSED uint64_t sb_mix64(uint64_t z) {
+    z = (z ^ (z >> 30)) * UINT64_C(0xBF58476D1CE4E5B9);
+    z = (z ^ (z >> 27)) * UINT64_C(0x94D049BB133111EB);
+    return z ^ (z >> 31);
+}
+static SB_UNUSED double sb_normal(uint64_t key, uint64_t index) {
+    const uint64_t i = index * UINT64_C(2);
+    const uint64_t h1 = sb_mix64(key + (i + UINT64_C(1)) * UINT64_C(0x9E3779B97F4A7C15));
+    const uint64_t h2 = sb_mix64(key + (i + UINT64_C(2)) * UINT64_C(0x9E3779B97F4A7C15));
+    const double u1 = ((double)(h1 >> 11) + 1.0) * 0x1p-53;
+    const double u2 = (double)(h2 >> 11) * 0x1p-53;
+    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
+}
+
+/* numpy.searchsorted(a, v, side="right") */
+static SB_UNUSED int64_t sb_search_right(const double *a, int64_t n, double v) {
+    int64_t lo = 0, hi = n;
+    while (lo < hi) {
+        const int64_t mid = lo + (hi - lo) / 2;
+        if (a[mid] <= v) lo = mid + 1; else hi = mid;
+    }
+    return lo;
+}
+"""
+
+
+def _model_c(cd: CompiledDiagram, ns: int, nx: int, np_: int, builder: ModelBuilder,
+             sections: dict[str, list[str]]) -> str:
+    p0 = ", ".join(cfloat(v) for v in builder.p0) or "0.0"
+    data = "\n".join(builder.data)
+    order = " -> ".join(e.path for e in cd.entries)
+    return f"""/* Generated by shad_fmi from the shad-blocks diagram "{cd.diagram.name}". Do not edit.
+ *
+ * Semantics of shad_blocks.core.codegen: time = tick * dt; each tick computes the
+ * outputs of the sources (at their held tick) and of the blocks in schedule order
+ * ({order or 'none'}); multi-rate blocks run when tick % period == 0 and hold their
+ * outputs otherwise; then every state is updated from the old state.
+ */
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "model.h"
+{_HELPERS}
+/* embedded tables */
+{data}
+
+static const double SB_P0[{max(np_, 1)}] = {{ {p0} }};
+
+/* run constants from the parameters; 0 or 1 (error in m->msg) */
+static int sb_setup(sb_model *m) {{
+    (void)m;
+{''.join(sections['setup'])}    return 0;
+}}
+
+/* initial state from the parameters */
+static void sb_reset_states(sb_model *m) {{
+    memset(m->X, 0, sizeof m->X);
+{''.join(sections['init'])}}}
+
+/* outputs at the current tick; 0 or 1 (error in m->msg) */
+static int sb_outputs(sb_model *m) {{
+    const int64_t k = m->tick;
+    (void)k;
+{''.join(sections['output'])}    return 0;
+}}
+
+/* every state from the old state and the current signals */
+static void sb_updates(sb_model *m) {{
+    const int64_t k = m->tick;
+    (void)k;
+{''.join(sections['update'])}}}
+
+void sb_init(sb_model *m) {{
+    memset(m, 0, sizeof *m);
+    memcpy(m->P, SB_P0, sizeof m->P);
+    m->kdirty = m->xdirty = m->dirty = 1;
+}}
+
+int sb_prepare(sb_model *m) {{
+    if (m->kdirty) {{
+        if (sb_setup(m)) return 1;
+        m->kdirty = 0;
+        m->dirty = 1;
+    }}
+    if (m->xdirty) {{
+        if (!m->started) sb_reset_states(m);
+        m->xdirty = 0;
+        m->dirty = 1;
+    }}
+    if (m->dirty) {{
+        if (sb_outputs(m)) return 1;
+        m->dirty = 0;
+    }}
+    return 0;
+}}
+
+int sb_advance(sb_model *m, int64_t n) {{
+    if (sb_prepare(m)) return 1;
+    for (int64_t i = 0; i < n; i++) {{
+        sb_updates(m);
+        m->tick++;
+        m->started = 1;
+        if (sb_outputs(m)) {{
+            m->dirty = 1;
+            return 1;
+        }}
+    }}
+    return 0;
+}}
+"""
