@@ -19,6 +19,7 @@ from pathlib import Path
 STUDIES: dict[str, tuple[str, str]] = {
     "demo": ("shad_diagrams.demo", "run"),
     "obstacle": ("shad_diagrams.obstacle", "run"),
+    "admittance": ("shad_diagrams.admittance", "run"),
 }
 
 

@@ -8,24 +8,28 @@ every admittance term (nothing is tuned per experiment):
   Hogan, 1985) between the current and the next target, started one
   reaction time after the instruction.
 * **Visual feedback with delay, and gain adaptation** follow McRuer's
-  crossover model (McRuer and Jex, 1967): against a plant that behaves like
-  ``1/(B s)`` below its corner frequency the operator adopts a gain
-  ``K = w_co * B_hat`` so that the loop crosses over near ``w_co``. The
-  operator also feeds forward the force ``B_hat * v_planned`` that their
-  internal model of the felt damping says the planned speed needs; the
-  virtual *mass* is not compensated (people adapt poorly to inertia behind a
-  delay), which is what makes a heavy admittance hard to control.
-  ``B_hat`` is the felt damping, misjudged by a fixed per-subject factor.
+  crossover model (McRuer and Jex, 1967): the operator adapts so that
+  operator x plant ~ ``w_co e^{-tau s} / s`` near crossover. Against
+  ``Y_c = 1/(s (M s + B))`` that asks for ``Y_h = w_co (B + M s)``: a gain
+  ``K = w_co B_hat`` and a lead ``T_L = M_hat / B_hat``. People generate
+  lead only up to a limit (it costs attention and adds remnant), so the
+  lead is capped at a per-subject ``lead_max``: a light admittance is fully
+  equalised, a heavy one (``M/B > lead_max``) is not, which is what makes
+  it hard to control. The operator also feeds forward the force
+  ``B_hat * v_planned`` that their model of the felt damping says the
+  planned speed needs (the low-frequency inverse of the plant; pursuit
+  behaviour). ``B_hat, M_hat`` are the felt damping and mass, misjudged by
+  a fixed per-subject factor.
 * **Neuromuscular dynamics and motor noise**: the commanded force passes a
   first-order lag (time constant ``tau_n``), is limited to ``f_max``, and
   carries signal-dependent noise (Harris and Wolpert, 1998):
   ``std = c_sd |F| + c_0``.
 
-Because every force term scales with ``B_hat``, the closed loop depends on
-``B/M`` (the corner frequency) and the subject only, apart from the force
-limit and the noise floor: the model *predicts* the paper's finding that
-equal corner frequencies give about equal accuracy rather than being fitted
-to it.
+Every force term scales with ``B_hat`` and the lead depends on ``M/B``, so
+the closed loop depends on ``B/M`` (the corner frequency) and the subject
+only, apart from the force limit and the noise floor: the model *predicts*
+that equal corner frequencies give about equal accuracy rather than being
+fitted to it.
 """
 
 from __future__ import annotations
@@ -108,8 +112,8 @@ def operator_population(n: int = 10, seed: int = POPULATION_SEED) -> dict[str, n
 
     Distributions (documented assumptions, typical of the manual-control
     literature): reaction delay N(0.20, 0.03) s, neuromuscular lag N(0.10,
-    0.02) s, crossover frequency N(2.0, 0.3) rad/s, derivative ratio N(0.4,
-    0.1), movement time U(2.0, 3.5) s, force limit N(80, 10) N, damping
+    0.02) s, crossover frequency N(2.0, 0.3) rad/s, largest lead N(0.6,
+    0.15) s, movement time U(2.0, 3.5) s, force limit N(80, 10) N, damping
     misjudgement log-normal(0, 0.1), noise c_sd N(0.08, 0.02), c_0 = 0.5 N.
     Each is clipped to a plausible range; the noise seed differs per subject.
     """
@@ -122,7 +126,7 @@ def operator_population(n: int = 10, seed: int = POPULATION_SEED) -> dict[str, n
         "reaction_delay": draw(0.20, 0.03, 0.12, 0.30),
         "tau_n": draw(0.10, 0.02, 0.05, 0.15),
         "w_co": draw(2.0, 0.3, 1.2, 3.0),
-        "kd": draw(0.4, 0.1, 0.1, 0.7),
+        "lead_max": draw(0.6, 0.15, 0.2, 1.2),
         "move_time": rng.uniform(2.0, 3.5, n),
         "f_max": draw(80.0, 10.0, 50.0, 110.0),
         "b_hat_factor": np.exp(rng.normal(0.0, 0.1, n)),
@@ -142,7 +146,9 @@ class SimulatedOperator(Block):
         model of it is ``B_felt * b_hat_factor``.
     x_lower : float
         Centre of the lower target (m): where the handle starts.
-    reaction_delay, tau_n, w_co, kd, move_time, f_max, b_hat_factor, c_sd, c_0 : float
+    M_felt : float
+        Mass of the admittance the subject feels (kg).
+    reaction_delay, tau_n, w_co, lead_max, move_time, f_max, b_hat_factor, c_sd, c_0 : float
         Subject parameters, see :func:`operator_population` (all batchable).
     seed : float
         Seed of the subject's motor-noise stream.
@@ -163,11 +169,12 @@ class SimulatedOperator(Block):
     def __init__(
         self,
         B_felt: Any = 100.0,
+        M_felt: Any = 100.0,
         x_lower: Any = 1.3,
         reaction_delay: Any = 0.2,
         tau_n: Any = 0.1,
         w_co: Any = 2.0,
-        kd: Any = 0.4,
+        lead_max: Any = 0.6,
         move_time: Any = 2.5,
         f_max: Any = 80.0,
         b_hat_factor: Any = 1.0,
@@ -182,6 +189,7 @@ class SimulatedOperator(Block):
         self.procedure = procedure or TrialProcedure()
         self.max_delay = float(max_delay)
         self.declare_parameter("B_felt", B_felt, check=positive)
+        self.declare_parameter("M_felt", M_felt, check=positive)
         self.declare_parameter("x_lower", x_lower)
         self.declare_parameter(
             "reaction_delay",
@@ -190,7 +198,7 @@ class SimulatedOperator(Block):
         )
         self.declare_parameter("tau_n", tau_n, check=positive)
         self.declare_parameter("w_co", w_co, check=positive)
-        self.declare_parameter("kd", kd, check=non_negative)
+        self.declare_parameter("lead_max", lead_max, check=non_negative)
         self.declare_parameter(
             "move_time",
             move_time,
@@ -214,7 +222,8 @@ class SimulatedOperator(Block):
         n_buf = self.n_buf
         delay = np.maximum(1, np.round(p.reaction_delay / dt)).astype(int)  # ticks
         b_hat = p.B_felt * p.b_hat_factor
-        B = max(len(a) for a in (b_hat, delay, p.w_co, p.kd, p.move_time, p.tau_n, p.f_max, p.seed, p.x_lower))
+        lead = np.minimum(p.M_felt / p.B_felt, p.lead_max)  # the misjudgement factor cancels in M_hat / B_hat
+        B = max(len(a) for a in (b_hat, lead, delay, p.w_co, p.move_time, p.tau_n, p.f_max, p.seed, p.x_lower))
         bc = lambda a: np.broadcast_to(a, (B,)).copy()  # noqa: E731
         return SimpleNamespace(
             dt=dt,
@@ -222,7 +231,7 @@ class SimulatedOperator(Block):
             delay=bc(delay),
             rows=np.arange(B),
             K=bc(p.w_co * b_hat),
-            D=bc(p.kd * b_hat),
+            D=bc(p.w_co * b_hat * lead),
             FF=bc(b_hat),
             move_time=bc(p.move_time),
             react=bc(delay * dt),

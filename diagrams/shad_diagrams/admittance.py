@@ -1,0 +1,211 @@
+"""The admittance study of Sec. 4.2: Table III with ten simulated operators.
+
+All 8 admittance terms x 10 subjects run as ONE batched simulation (80
+members) of the full loop: simulated operator -> F/T sensor -> admittance
+``1/(M s + B)`` -> velocity command with null-space obstacle avoidance -> P
+noise compensation -> speed-mode drives with analog command noise ->
+encoders. One operator model and one seeded population serve every
+experiment (see :mod:`shad_blocks.shad.human`); nothing is tuned per
+experiment.
+
+Metrics per run (:mod:`shad_diagrams.metrics`): MSE of the handle's x
+against the current target centre, and effort as the integral of |F| (and
+the plain sample sum, as the paper states it).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import shad_blocks as sb
+from shad_blocks.shad import params as P
+from shad_blocks.shad.human import SimulatedOperator, TrialProcedure, operator_population
+from shad_blocks.shad.robot import simulated_robot
+
+from .factories import admittance_loop, start_position
+from .metrics import trial_effort, trial_mse
+
+
+@dataclass
+class AdmittanceStudy:
+    """Configuration of the Sec. 4.2 study.
+
+    Parameters
+    ----------
+    table : tuple of (M, B)
+        The admittance terms (Table III by default).
+    n_subjects : int
+        Simulated operators per term (10 in the paper).
+    population_seed : int
+        Seed of the operator population.
+    th_i : tuple of float
+        Start joint vector (handle on the lower target).
+    dt : float
+        Base step (1 kHz).
+    decimation : int
+        Log every n-th tick (metrics use every tick).
+    """
+
+    table: tuple[tuple[float, float], ...] = P.TABLE_III
+    n_subjects: int = 10
+    population_seed: int = 20230610
+    th_i: tuple[float, ...] = P.TH_I
+    dt: float = 1e-3
+    decimation: int = 1
+
+    @property
+    def procedure(self) -> TrialProcedure:
+        """The trial of Sec. 4.2."""
+        return TrialProcedure()
+
+    def members(self) -> dict[str, np.ndarray]:
+        """Per-member (experiment-major) M, B, experiment index and subject parameters."""
+        pop = operator_population(self.n_subjects, self.population_seed)
+        n_exp = len(self.table)
+        out = {k: np.tile(v, n_exp) for k, v in pop.items()}
+        out["M"] = np.repeat([float(m) for m, _ in self.table], self.n_subjects)
+        out["B"] = np.repeat([float(b) for _, b in self.table], self.n_subjects)
+        out["experiment"] = np.repeat(np.arange(1, n_exp + 1), self.n_subjects)
+        out["subject"] = np.tile(np.arange(1, self.n_subjects + 1), n_exp)
+        return out
+
+    def diagram(self) -> sb.Diagram:
+        """The batched study diagram (N = terms x subjects)."""
+        m = self.members()
+        x0 = start_position(self.th_i)
+        subject_keys = ("reaction_delay", "tau_n", "w_co", "lead_max", "move_time", "f_max", "b_hat_factor", "c_sd", "c_0",
+                        "seed")
+        operator = SimulatedOperator(B_felt=sb.Batch(m["B"]), M_felt=sb.Batch(m["M"]), x_lower=float(x0[0]), dt=self.dt,
+                                     procedure=self.procedure, **{k: sb.Batch(m[k]) for k in subject_keys})
+        robot = simulated_robot(th_i=self.th_i, plant="drive", command_noise={"seed": sb.Batch(m["subject"])},
+                                sensor={"seed": sb.Batch(m["subject"] + 100)})
+        return admittance_loop(robot, M=sb.Batch(m["M"]), B=sb.Batch(m["B"]), th_i=self.th_i, operator=operator,
+                               dt=self.dt)
+
+
+LOGGED = ["robot.x_handle", "operator.x_target", "operator.f_human", "vc.D", "robot.limit"]
+
+
+def simulate_study(study: AdmittanceStudy, progress: bool | None = None) -> sb.Results:
+    """Run all members at once; returns the batched results."""
+    return study.diagram().simulate(study.procedure.duration, log=LOGGED, progress=progress)
+
+
+def records(study: AdmittanceStudy, res: sb.Results) -> list[dict[str, Any]]:
+    """One record per admittance term with per-subject metrics and their mean and spread."""
+    m = study.members()
+    x = res["robot.x_handle"][..., 0]
+    mse = trial_mse(x, res["operator.x_target"])
+    effort, effort_sum = trial_effort(res["operator.f_human"][..., 0], study.dt * study.decimation)
+    out = []
+    for e, (M, B) in enumerate(study.table, start=1):
+        sel = m["experiment"] == e
+        out.append({
+            "experiment": e,
+            "M": float(M),
+            "B": float(B),
+            "corner_frequency": float(B) / float(M),
+            "mse_mean": float(mse[sel].mean()),
+            "mse_std": float(mse[sel].std(ddof=1)),
+            "effort_mean": float(effort[sel].mean()),
+            "effort_std": float(effort[sel].std(ddof=1)),
+            "effort_sample_sum_mean": float(effort_sum[sel].mean()),
+            "min_clearance_mm": float(res["vc.D"][sel].min() * 1e3),
+            "limit_hits": int(res["robot.limit"][sel].max()),
+            "subjects": [
+                {"subject": int(s), "mse": float(a), "effort": float(b), "effort_sample_sum": float(c)}
+                for s, a, b, c in zip(m["subject"][sel], mse[sel], effort[sel], effort_sum[sel])
+            ],
+        })
+    return out
+
+
+def findings(recs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The paper's four findings, checked on the records (True/False with the numbers)."""
+    by = {(r["M"], r["B"]): r for r in recs}
+    Ms = sorted({r["M"] for r in recs})
+    Bs = sorted({r["B"] for r in recs})
+
+    def mono(values: list[float]) -> bool:
+        return all(b > a for a, b in zip(values, values[1:]))
+
+    def along_M(key: str) -> dict[float, list[float]]:  # at fixed B, in order of M (terms present only)
+        return {B: [by[(M, B)][key] for M in Ms if (M, B) in by] for B in Bs}
+
+    def along_B(key: str) -> dict[float, list[float]]:
+        return {M: [by[(M, B)][key] for B in Bs if (M, B) in by] for M in Ms}
+
+    mse_vs_M, mse_vs_B = along_M("mse_mean"), along_B("mse_mean")
+    eff_vs_M, eff_vs_B = along_M("effort_mean"), along_B("effort_mean")
+    pairs = []
+    for r in recs:
+        for s in recs:
+            if r["experiment"] < s["experiment"] and abs(r["corner_frequency"] - s["corner_frequency"]) < 1e-9:
+                rel = abs(r["mse_mean"] - s["mse_mean"]) / max(r["mse_mean"], s["mse_mean"])
+                pairs.append({"pair": [r["experiment"], s["experiment"]], "relative_mse_difference": rel})
+    return {
+        "a_mse_grows_with_M_at_fixed_B": {"holds": all(mono(v) for v in mse_vs_M.values()),
+                                          "mse_by_B": {str(k): v for k, v in mse_vs_M.items()}},
+        "b_mse_falls_with_B_at_fixed_M": {"holds": all(mono(v[::-1]) for v in mse_vs_B.values()),
+                                          "mse_by_M": {str(k): v for k, v in mse_vs_B.items()}},
+        "c_equal_corner_frequency_equal_mse": {"holds": all(p["relative_mse_difference"] < 0.15 for p in pairs),
+                                               "pairs": pairs, "tolerance": 0.15},
+        "d_effort_grows_with_M_and_B": {"holds": all(mono(v) for v in eff_vs_M.values())
+                                        and all(mono(v) for v in eff_vs_B.values()),
+                                        "effort_by_B": {str(k): v for k, v in eff_vs_M.items()},
+                                        "effort_by_M": {str(k): v for k, v in eff_vs_B.items()}},
+    }
+
+
+def run(out: Path, study: AdmittanceStudy | None = None) -> dict[str, Any]:
+    """Run the study; write ``admittance_study.json``, ``admittance_findings.json`` and Fig. 10."""
+    study = study or AdmittanceStudy()
+    res = simulate_study(study)
+    recs = records(study, res)
+    found = findings(recs)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(out / "admittance_study.json", recs)
+    _write_json(out / "admittance_findings.json", found)
+    _figure(out, recs)
+    return {
+        "experiments": [{k: r[k] for k in ("experiment", "M", "B", "corner_frequency", "mse_mean", "effort_mean")}
+                        for r in recs],
+        "findings": {k: v["holds"] for k, v in found.items()},
+    }
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=2)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def _figure(out: Path, recs: list[dict[str, Any]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    e = [r["experiment"] for r in recs]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    a1.bar(e, [r["mse_mean"] * 1e4 for r in recs], yerr=[r["mse_std"] * 1e4 for r in recs], capsize=3, color="tab:blue")
+    a1.set_ylabel("mean MSE [cm^2]")
+    a2.bar(e, [r["effort_mean"] for r in recs], yerr=[r["effort_std"] for r in recs], capsize=3, color="tab:orange")
+    a2.set_ylabel("mean total effort, integral |F| dt [N s]")
+    for ax in (a1, a2):
+        ax.set_xlabel("experiment (Table III)")
+        ax.set_xticks(e, [f"{r['experiment']}\nM{r['M']:.0f}\nB{r['B']:.0f}" for r in recs], fontsize="small")
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle("Fig. 10 (reproduced in simulation): 10 simulated operators per admittance term, mean +- std")
+    fig.tight_layout()
+    fig.savefig(out / "fig10_admittance_study.png", dpi=110)
+    plt.close(fig)

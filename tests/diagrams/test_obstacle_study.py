@@ -1,0 +1,101 @@
+"""The Sec. 4.1 obstacle-avoidance study: the issue's required results, checked."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import shad_blocks as sb
+from shad_blocks.shad import kinematics as K
+from shad_diagrams.obstacle import ObstacleStudy, run, run_tracking
+
+
+@pytest.fixture(scope="module")
+def runs() -> dict[str, sb.Results]:
+    study = ObstacleStudy()
+    return {name: run_tracking(study, avoidance=(name == "with")) for name in ("without", "with")}
+
+
+def test_links_2_and_3_enter_the_operator_without_avoidance(runs) -> None:
+    d_min = runs["without"]["vc.D"].min(axis=0)
+    assert d_min[1] < 0 and d_min[2] < 0  # paper: -56.65 mm and -106 mm
+    assert -0.08 < d_min[1] < -0.03 and -0.15 < d_min[2] < -0.08
+
+
+def test_every_clearance_stays_positive_with_avoidance(runs) -> None:
+    assert np.all(runs["with"]["vc.D"] > 0)
+
+
+def test_null_space_term_never_disturbs_the_task(runs) -> None:
+    res = runs["with"]
+    J = K.jacobian(res["q_abs"])  # independent recomputation from the logged joints
+    jf = np.einsum("tij,tj->ti", J, res["vc.f"])
+    assert np.abs(jf).max() < 1e-9
+    assert np.abs(res["vc.f"]).max() > 1e-3  # the avoidance does act
+
+
+def test_task_errors_with_and_without_avoidance_agree(runs) -> None:
+    e_without = np.abs(runs["without"]["vc.e"]).max()
+    e_with = np.abs(runs["with"]["vc.e"]).max()
+    assert abs(e_with - e_without) < 1e-6  # 1e-3 mm
+    # forward Euler at 1 kHz with Kp = 5 1/s: the error is O(dt) of the peak speed / Kp... small
+    assert e_without < 1e-5
+
+
+def test_end_effector_speeds_match_the_paper(runs) -> None:
+    x = K.forward_kinematics(runs["without"]["q_abs"])[:, :2]
+    speed = np.hypot(*np.diff(x, axis=0).T) / 1e-3
+    assert 0.018 < speed.mean() < 0.021  # paper: 18.7 (without) / 20.4 (with) mm/s
+    assert 0.045 < speed.max() < 0.048  # paper: 46.6 mm/s
+
+
+def test_gap_shrinks_with_the_step() -> None:
+    # a short version of the reference, at 1 ms and 0.1 ms
+    study = ObstacleStudy(moves=[(0.05, 210.0, 1.0)], hold=0.2)
+    gaps = []
+    for dt in (1e-3, 1e-4):
+        e = [np.abs(run_tracking(study, avoidance=a, dt=dt)["vc.e"]).max() for a in (False, True)]
+        gaps.append(abs(e[1] - e[0]))
+    assert gaps[0] > 0
+    assert gaps[1] <= gaps[0] * 0.1 * 1.5  # at least in proportion to the step (with 50 % slack)
+
+
+def test_study_writes_the_json_and_figures(tmp_path) -> None:
+    study = ObstacleStudy(noise_hold=2.0)
+    summary = run(tmp_path, study, fine=False)
+    data = json.loads((tmp_path / "obstacle_avoidance.json").read_text())
+    assert data == json.loads(json.dumps(summary))
+    assert set(data["min_clearance_mm"]) == {"without", "with"} and len(data["min_clearance_mm"]["with"]) == 3
+    for key in ("max_task_error_mm", "ee_speed_mm_s", "max_null_space_task_effect"):
+        assert key in data
+    for fig in ("fig6_snapshots.png", "fig7_clearances.png", "fig8_task_error.png"):
+        assert (tmp_path / fig).stat().st_size > 10_000
+    noise = data["drive_and_noise"]
+    # the P compensation pulls noise-driven drift back
+    assert noise["max_joint_drift"]["compensated"] < noise["max_joint_drift"]["uncompensated"]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"Kp": 0.0}, "parameter 'Kp' must be > 0"),
+        ({"gamma": -1.0}, "parameter 'gamma' must be > 0"),
+        ({"kg": -1.0}, "parameter 'kg' must be >= 0"),
+        ({"th4_start": 0.0, "start_xy": (0.0, 2.0)}, "singular start configuration"),
+        ({"th4_start": 0.0, "start_xy": (1.95, 0.0)}, "start configuration already touches the obstacle"),
+        ({"moves": [(1.0, 0.0, 6.0)]}, "leaves the reachable annulus"),
+    ],
+)
+def test_bad_input_is_refused_before_the_run(kwargs, message) -> None:
+    with pytest.raises(sb.ParameterError, match=message):
+        ObstacleStudy(**kwargs).validate()
+
+
+def test_obstacle_over_the_base_is_refused(monkeypatch) -> None:
+    from shad_blocks.shad.avoidance import Obstacle
+
+    monkeypatch.setattr(ObstacleStudy, "obstacle", property(lambda self: Obstacle(center=(0.1, 0.0))))
+    with pytest.raises(sb.ParameterError, match="overlaps the robot's base"):
+        ObstacleStudy().validate()
