@@ -13,6 +13,7 @@ from .errors import (
     SimulationError,
     WiringError,
 )
+from .linearize import linearize
 from .results import Results
 
 __all__ = [
@@ -34,4 +35,5 @@ __all__ = [
     "SampleTimeError",
     "SimulationError",
     "WiringError",
+    "linearize",
 ]
