@@ -20,6 +20,7 @@ STUDIES: dict[str, tuple[str, str]] = {
     "demo": ("shad_diagrams.demo", "run"),
     "obstacle": ("shad_diagrams.obstacle", "run"),
     "admittance": ("shad_diagrams.admittance", "run"),
+    "frequency": ("shad_diagrams.frequency", "run"),
 }
 
 
