@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from shad_blocks.shad import params as P
 
 __all__ = [
@@ -37,7 +38,8 @@ __all__ = [
 
 AXES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
 #: factors to N
-FORCE_UNITS = {"N": 1.0, "kN": 1000.0, "lbf": 4.4482216152605, "klbf": 4448.2216152605, "kgf": 9.80665, "gf": 9.80665e-3}
+FORCE_UNITS = {"N": 1.0, "kN": 1000.0, "lbf": 4.4482216152605, "klbf": 4448.2216152605, "kgf": 9.80665,
+               "gf": 9.80665e-3}
 #: factors to N m
 TORQUE_UNITS = {
     "N-m": 1.0, "Nm": 1.0, "N-mm": 1e-3, "Nmm": 1e-3, "kN-m": 1000.0,
@@ -71,7 +73,7 @@ class ATICalibration:
     matrix: np.ndarray
     force_units: str = "N"
     torque_units: str = "N-m"
-    max: np.ndarray = np.full(6, np.nan)
+    max: np.ndarray = field(default_factory=lambda: np.full(6, np.nan))
     serial: str = ""
     body_style: str = ""
     output_range: float = 20.0
@@ -186,6 +188,7 @@ class FTInput:
                  frozen_samples: int = 25, rail: float = 10.0) -> None:
         self.cal = calibration
         self.C = calibration.si_matrix
+        self._C_inv = np.linalg.inv(self.C)
         self.R = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float).reshape(3, 3)
         self.ranges = np.broadcast_to(np.asarray(ranges, dtype=float), (3,)).copy()
         self.sat_level = saturation_fraction * self.ranges
@@ -198,7 +201,7 @@ class FTInput:
         self._same = 0
         self.torque = np.zeros(3)
 
-    # -- tare --------------------------------------------------------------------
+    # -- tare -------------------------------------------------------------------------------------
     def tare(self, volts: Any, at_rest: bool) -> np.ndarray:
         """Set ``V_bias`` to the mean of ``volts`` (shape (n, 6)); only with the robot verified at rest.
 
@@ -218,7 +221,7 @@ class FTInput:
         self._y = None
         return self.bias
 
-    # -- per sample ----------------------------------------------------------------
+    # -- per sample -------------------------------------------------------------------------------
     def convert(self, volts: Any) -> tuple[np.ndarray, np.ndarray, bool, bool]:
         """One sample: ``(f (3,) N, saturated (3,) 0/1, finite, stale)``; the torque is kept in :attr:`torque`."""
         v = np.asarray(volts, dtype=float)
@@ -243,7 +246,7 @@ class FTInput:
     def volts_for(self, force: Any, torque: Any = (0.0, 0.0, 0.0)) -> np.ndarray:
         """Gauge voltages that read as ``force`` (robot frame, N) and ``torque`` (N m): the inverse map, for fakes."""
         wrench = np.concatenate((self.R.T @ np.asarray(force, float), self.R.T @ np.asarray(torque, float)))
-        return np.linalg.solve(self.C, wrench) + self.bias
+        return self._C_inv @ wrench + self.bias
 
 
 class EncoderInput:

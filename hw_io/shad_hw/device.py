@@ -84,7 +84,7 @@ class Backend(ABC):
     def open(self) -> None:
         """Connect and configure; leave outputs at 0 V with the drives disabled."""
 
-    def start(self) -> None:
+    def start(self) -> None:  # noqa: B027 - optional hook, a no-op for backends without clock or watchdog
         """Start the sample clock and the watchdog (called right before the loop)."""
 
     @abstractmethod

@@ -9,10 +9,12 @@ all of one order) run as one stacked state-space model.
 from __future__ import annotations
 
 from types import SimpleNamespace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
+
+if TYPE_CHECKING:  # python-control takes seconds to import: only when an LTI block is used
+    import control
 
 from ..core.block import Batch, Block, ParamView
 from ..core.errors import ParameterError, SampleTimeError
@@ -22,6 +24,8 @@ _METHODS = ("zoh", "foh", "tustin", "bilinear", "euler", "backward_diff", "impul
 
 
 def _as_ss(sys: Any, who: str) -> control.StateSpace:
+    import control
+
     if isinstance(sys, (control.TransferFunction, control.StateSpace)) and sys.dt is None:
         # neither continuous nor discrete: refuse instead of failing later with float(None)
         raise ParameterError(
@@ -58,6 +62,8 @@ def _x0_size(x0: Any) -> int:
 
 
 def _discretise(sys: control.StateSpace, dt: float, method: str, who: str) -> tuple[np.ndarray, ...]:
+    import control
+
     if sys.isctime(strict=True):
         d = control.sample_system(sys, dt, method=method)
     else:
@@ -226,5 +232,7 @@ class TransferFunction(StateSpace):
         self, sys: Any, method: str = "zoh", sample_period: float | None = None, unit_in: str = "", unit_out: str = ""
     ) -> None:
         if isinstance(sys, tuple) and len(sys) == 2:
+            import control
+
             sys = control.tf(*sys)
         super().__init__(sys, method=method, sample_period=sample_period, unit_in=unit_in, unit_out=unit_out)

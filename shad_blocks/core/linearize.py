@@ -16,15 +16,17 @@ from __future__ import annotations
 
 import re
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
 
 from .compile import CompiledDiagram, input_provider
 from .context import Context
 from .diagram import Diagram
 from .errors import DiagramError, WiringError, suggest
+
+if TYPE_CHECKING:
+    import control
 
 _ELEM = re.compile(r"^(?P<name>.+?)(\[(?P<idx>[0-9, ]+)\])?$")
 
@@ -86,6 +88,8 @@ def linearize(
         the elements (``"robot.x_handle[0]"`` becomes ``"robot_x_handle[0]"``:
         python-control allows neither ``.`` nor ``/`` in names).
     """
+    import control  # slow to import: only when linearising
+
     cd = diagram.compile()
     if any(e.period > 1 for e in cd.entries):
         slow = [e.path for e in cd.entries if e.period > 1]

@@ -1,0 +1,7 @@
+"""``python -m shad_hw live DIAGRAM ...`` (same as ``shad-blocks live``)."""
+
+import sys
+
+from .cli import main_live
+
+sys.exit(main_live())

@@ -1,0 +1,164 @@
+"""``shad-blocks live``: run a controller diagram live on a backend.
+
+::
+
+    shad-blocks live DIAGRAM --backend quanser|fake|emulator --duration S --out DIR [options]
+
+DIAGRAM is a name (``admittance``, ``admittance-noavoid``) or
+``module:function`` naming a factory that returns the controller diagram
+(exported inputs ``q_enc``, ``f_meas``; output ``w_cmd``). The command prints
+how the run stopped (a normal end, or which safety trigger) and whether the
+outputs reached the safe state. Exit status: 0 normal end, 3 safety stop,
+2 error (bad arguments, missing package, device not found).
+
+:func:`main_live` takes the arguments after ``live``; the ``shad-blocks``
+command forwards to it. ``python -m shad_hw live ...`` works too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+__all__ = ["build_live_parser", "main_live", "resolve_diagram"]
+
+
+def resolve_diagram(spec: str) -> Callable[..., Any]:
+    """A diagram factory from a name in :data:`shad_hw.controllers.DIAGRAMS` or ``module:function``."""
+    from .controllers import DIAGRAMS
+
+    if spec in DIAGRAMS:
+        return DIAGRAMS[spec]
+    if ":" in spec:
+        mod, _, fn = spec.partition(":")
+        try:
+            factory = getattr(importlib.import_module(mod), fn)
+        except (ImportError, AttributeError) as exc:
+            raise ValueError(f"diagram {spec!r}: cannot load {fn!r} from module {mod!r} ({exc})") from None
+        if not callable(factory):
+            raise ValueError(f"diagram {spec!r}: {fn!r} is not callable")
+        return factory  # type: ignore[no-any-return]
+    raise ValueError(f"unknown diagram {spec!r}: use one of {sorted(DIAGRAMS)} or module:function")
+
+
+def _param(text: str) -> tuple[str, Any]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"--param wants block.param=VALUE, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser:
+    """The argument parser of ``shad-blocks live`` (exposed for the main CLI and docs)."""
+    p = argparse.ArgumentParser(prog=prog, description="Run a controller diagram live at 1 kHz on a backend.")
+    p.add_argument("diagram", help="admittance, admittance-noavoid, or module:function returning a Diagram")
+    p.add_argument("--backend", choices=["quanser", "fake", "emulator"], required=True)
+    p.add_argument("--duration", type=float, required=True, help="seconds of operation before the normal stop")
+    p.add_argument("--out", required=True, help="output folder (telemetry.shlog, events.jsonl, timing.json, run.json)")
+    p.add_argument("--param", type=_param, action="append", default=[], metavar="BLOCK.PARAM=VALUE",
+                   help="diagram parameter override (JSON value), repeatable")
+    p.add_argument("--log", action="append", default=None, metavar="SIGNAL", help="diagram signal to log, repeatable")
+    g = p.add_argument_group("quanser")
+    g.add_argument("--card", default="q8_usb", help="card type (q8_usb, q8)")
+    g.add_argument("--card-id", default="0")
+    g.add_argument("--cal", help="ATI calibration file (.cal) of the F/T sensor (required for quanser)")
+    g.add_argument("--tare", action="store_true", help="zero the F/T bias before starting (robot at rest)")
+    g.add_argument("--watchdog", type=float, default=0.05, help="card watchdog timeout, s")
+    g.add_argument("--samples-in-buffer", type=int, default=100,
+                   help="reader task buffer: a loop this many samples behind stops with a buffer overflow")
+    g = p.add_argument_group("fake and emulator")
+    g.add_argument("--force", type=float, nargs=3, default=[0.0, 0.0, 0.0], metavar=("FX", "FY", "FZ"),
+                   help="operator force on the handle in N (sensor reading F_S for the fake card)")
+    g.add_argument("--fake-card", help="fake: keep the card registers in this file (inspectable after a crash)")
+    g.add_argument("--fake-clock", choices=["real", "virtual"], default="real",
+                   help="fake: real-time 1 kHz clock, or a virtual one (as fast as the code)")
+    g = p.add_argument_group("real time (optional, failing soft without privileges)")
+    g.add_argument("--fifo", action="store_true", help="SCHED_FIFO for the loop thread")
+    g.add_argument("--priority", type=int, default=80)
+    g.add_argument("--mlock", action="store_true", help="mlockall")
+    g.add_argument("--cpu", type=int, default=None, help="pin the loop thread to this CPU")
+    g.add_argument("--gc", choices=["freeze", "disable", "none"], default="freeze")
+    g = p.add_argument_group("safety")
+    g.add_argument("--disable", action="append", default=[], metavar="TRIGGER",
+                   help="ignore a trigger (e.g. OVERRUN on a VM), repeatable")
+    g.add_argument("--max-overruns", type=int, default=None)
+    g.add_argument("--ee-speed-max", type=float, default=None, help="m/s (default 0.25)")
+    g.add_argument("--ramp", type=float, default=None, help="stop ramp duration, s (default 0.2)")
+    return p
+
+
+def _backend(args: argparse.Namespace) -> Any:
+    if args.backend == "emulator":
+        from .emulator import EmulatorBackend
+
+        # with --fifo the emulator runs real-time too, just below the loop
+        return EmulatorBackend(force=args.force, fifo_priority=max(1, args.priority - 10) if args.fifo else 0)
+    from .conversions import FTInput, load_calibration
+    from .quanser import QuanserBackend
+
+    if args.backend == "quanser":
+        if not args.cal:
+            raise ValueError("--backend quanser needs --cal FILE (the F/T sensor's ATI calibration file)")
+        return QuanserBackend(args.card, args.card_id, calibration=load_calibration(args.cal),
+                              watchdog_timeout=args.watchdog, samples_in_buffer=args.samples_in_buffer)
+    from .fake_hil import FakeCard, FakePlant, RealClock, VirtualClock, default_calibration, fake_quanser
+
+    cal = load_calibration(args.cal) if args.cal else default_calibration()
+    plant = FakePlant(ft=FTInput(cal))
+    plant.force[:] = args.force
+    clock = RealClock() if args.fake_clock == "real" else VirtualClock()
+    card = FakeCard(args.card, path=args.fake_card, clock=clock, plant=plant)
+    return QuanserBackend(args.card, args.card_id, ft=FTInput(cal), watchdog_timeout=args.watchdog,
+                          samples_in_buffer=args.samples_in_buffer,
+                          hil_module=fake_quanser((args.card, args.card_id, card)), clock_ns=clock.now_ns)
+
+
+def main_live(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``shad-blocks live`` (``argv``: the arguments after ``live``)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["live"]:
+        argv = argv[1:]
+    args = build_live_parser().parse_args(argv)
+    try:
+        from .realtime import RealtimeOptions
+        from .runner import run_live
+        from .safety import SafetyConfig
+
+        factory = resolve_diagram(args.diagram)
+        safety_kw: dict[str, Any] = {"disabled": {d.upper() for d in args.disable}}
+        if args.max_overruns is not None:
+            safety_kw["max_overruns"] = args.max_overruns
+        if args.ee_speed_max is not None:
+            safety_kw["ee_speed_max"] = args.ee_speed_max
+        if args.ramp is not None:
+            safety_kw["ramp_s"] = args.ramp
+        safety = SafetyConfig(**safety_kw)
+        rt = RealtimeOptions(fifo=args.fifo, priority=args.priority, mlock=args.mlock, gc=args.gc, cpu=args.cpu)
+        backend = _backend(args)
+        if args.tare:
+            if args.backend == "emulator":
+                raise ValueError("--tare applies to the quanser and fake backends")
+            backend.open()  # tare with the drives disabled, before the loop; the bias stays in backend.ft
+            bias = backend.tare()
+            print(f"F/T tare: bias {[round(float(b), 4) for b in bias]} V")
+            backend.close()
+        result = run_live(factory, backend, args.duration, Path(args.out), params=dict(args.param), safety=safety,
+                          realtime=rt, log=args.log, meta={"argv": argv})
+    except (ValueError, RuntimeError, OSError, ImportError) as exc:
+        print(f"shad-blocks live: error: {exc}", file=sys.stderr)
+        return 2
+    print(result.message())
+    print(f"log: {result.out_dir / 'telemetry.shlog'}  timing: {result.out_dir / 'timing.json'}")
+    return 0 if result.normal else 3
+
+
+if __name__ == "__main__":
+    sys.exit(main_live())

@@ -1,0 +1,92 @@
+"""The emulated robot in its own process over UDP: a live run, a fault, process death both ways.
+
+These runs are real time on a shared machine, so they count what happens and
+never assert jitter: the overrun trigger is off and stale samples are
+tolerated up to 100 in a row (a scheduling hiccup is not a dead device).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hw_rig import check_stop, controller, safety
+from shad_hw.emulator import EmulatorBackend
+from shad_hw.runner import LiveRun, run_live
+from shad_hw.safety import Trigger
+
+VM = {"disabled": {"OVERRUN"}, "stale_ticks": 100}
+
+
+@pytest.fixture(scope="module")
+def emulator() -> Iterator[EmulatorBackend]:
+    be = EmulatorBackend(max_runtime_s=300)
+    be.open()
+    yield be
+    be.close()
+    assert be.proc is not None and be.proc.returncode == 0  # it quit when told
+
+
+def client(emulator: EmulatorBackend, **kw: object) -> EmulatorBackend:
+    return EmulatorBackend(address=emulator.address, **kw)
+
+
+def test_live_run_moves_the_emulated_robot(emulator: EmulatorBackend, tmp_path: Path) -> None:
+    be = client(emulator, force=[30.0, 0.0, 0.0])
+    res = run_live(controller, be, 0.5, tmp_path, safety=safety(**VM))
+    log = check_stop(res, Trigger.END, 500, 0)
+    x = log["backend.x_handle"]
+    assert x[-1, 0] - x[0, 0] > 0.005  # pushed +x (F_S = -F_human), it moved +x
+    assert res.outputs_safe  # the emulator confirms: drives disabled, zero command
+    assert log["seq"][-1] > 400  # samples kept coming (a few may be late: counted, not failed)
+
+
+def test_force_over_range_on_the_emulator(emulator: EmulatorBackend, tmp_path: Path) -> None:
+    be = client(emulator, force=[10.0, 0.0, 0.0])
+
+    def push(k: int, run: LiveRun) -> None:
+        if k == 200:
+            be.set_force([0.0, 0.0, 600.0])  # the sensor saturates at 500 N
+
+    res = run_live(controller, be, 1.0, tmp_path, safety=safety(**VM), on_tick=push)
+    log = check_stop(res, Trigger.FORCE, 200, 5)
+    assert log["f_saturated"][res.trip_tick, 2] == 1 or abs(log["f_meas"][res.trip_tick, 2]) > 475
+
+
+def test_emulator_watchdog_when_the_loop_dies(emulator: EmulatorBackend) -> None:
+    be = client(emulator)
+    be.open()
+    be.start()
+    for _ in range(50):
+        be.read()
+        be.write(np.array([0.01, 0.05, -0.05, 0.05]), True)
+        time.sleep(0.001)
+    st = be.status()
+    assert st["enabled"] and any(st["w_applied"])
+    time.sleep(0.3)  # the "loop" is gone: no command for longer than the 0.1 s watchdog
+    st = be.status()
+    assert st["watchdog_expired"] and not st["enabled"] and not any(st["w_applied"])
+    time.sleep(0.05)
+    assert be.status()["tick"] > st["tick"]  # the plant runs on by itself, stopped
+    be.write(np.full(4, 0.1), True)
+    time.sleep(0.01)
+    st = be.status()
+    assert st["watchdog_expired"] and not st["enabled"]  # latched: commands ignored until clear
+    be._ctl({"cmd": "clear"})
+    be.close()
+
+
+def test_emulator_process_death_stops_the_loop(tmp_path: Path) -> None:
+    be = EmulatorBackend(force=[20.0, 0.0, 0.0], max_runtime_s=60)
+
+    def kill(k: int, run: LiveRun) -> None:
+        if k == 200:
+            be.kill()
+
+    res = run_live(controller, be, 2.0, tmp_path, safety=safety(**VM), on_tick=kill)
+    check_stop(res, Trigger.STALE, 200, 100 + 5)
+    assert res.outputs_safe is False  # nobody left to confirm it: the message says so
+    assert "NOT CONFIRMED" in res.message()
