@@ -2,6 +2,9 @@
 
 ``shad-blocks reproduce STUDY --out DIR`` runs one of the paper's studies
 (or ``all``) with embedded defaults and writes JSON, CSV and PNG files.
+``shad-blocks export DIAGRAM --fmi 2|3 -o X.fmu`` exports an example diagram
+as an FMU (:mod:`shad_fmi.cli`); ``shad-blocks live DIAGRAM --backend ...``
+runs one live at 1 kHz (:mod:`shad_hw.cli`).
 Errors are reported as one line naming what is wrong, with exit code 2.
 """
 
@@ -49,11 +52,24 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("study", choices=["all", *STUDIES], help="which study")
     r.add_argument("--out", default="out", help="output folder (default: out)")
     r.set_defaults(func=_reproduce)
+    # parsed by shad_fmi.cli.main_export (main() hands it the arguments); listed here for --help
+    sub.add_parser("export", add_help=False, help="export an example diagram as an FMU (export -h for more)")
+    # parsed by shad_hw.cli.main_live
+    sub.add_parser("live", add_help=False, help="run a diagram live at 1 kHz on a backend (live -h for more)")
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["export"]:
+        from shad_fmi.cli import main_export
+
+        return main_export(argv[1:])
+    if argv[:1] == ["live"]:
+        from shad_hw.cli import main_live
+
+        return main_live(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
