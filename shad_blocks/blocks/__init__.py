@@ -1,6 +1,7 @@
-"""The general block library (sources, math, routing, memory, LTI, noise, user functions)."""
+"""The general block library (sources, math, routing, memory, LTI, noise, user functions, FMU import)."""
 
 from .discrete import Integrator, RateLimiter, UnitDelay, ZeroOrderHold
+from .fmu import FMU
 from .function import Function
 from .lti import StateSpace, TransferFunction
 from .math import DeadZone, Gain, Product, Quantizer, Saturation, Sum
@@ -14,6 +15,7 @@ __all__ = [
     "Constant",
     "DeadZone",
     "Demux",
+    "FMU",
     "FromArray",
     "Function",
     "Gain",

@@ -277,19 +277,17 @@ class CompiledDiagram:
                     vals[name] = [value]
             try:
                 consts[path] = block.setup(ParamView(vals, bset, path, self.dt), N, self.dt * self.periods[path])
-            except ValueError as exc:
-                # keep the class (SampleTimeError, BatchSizeError, ...) and name the block
-                cls = type(exc) if isinstance(exc, ParameterError) else ParameterError
-                raise cls(f"block {path!r} ({type(block).__name__}): {exc}") from exc
+            except (ValueError, DiagramError) as exc:
+                raise _named(exc, f"block {path!r} ({type(block).__name__}): {exc}") from exc
 
         states = []
         for e in self.entries:
             if e.stateful:
                 try:
                     x0 = np.asarray(e.block.initial_state(consts[e.path], N), dtype=float)
-                except ValueError as exc:
-                    cls = type(exc) if isinstance(exc, ParameterError) else ParameterError
-                    raise cls(f"block {e.path!r} ({type(e.block).__name__}): initial state: {exc}") from exc
+                except (ValueError, DiagramError) as exc:
+                    msg = f"block {e.path!r} ({type(e.block).__name__}): initial state: {exc}"
+                    raise _named(exc, msg) from exc
                 if x0.ndim != 2 or x0.shape[1] != e.block.num_states or x0.shape[0] not in (1, N):
                     raise DiagramError(
                         f"block {e.path!r}: initial_state returned shape {x0.shape}, expected "
@@ -662,6 +660,16 @@ def input_provider(
         f"input {name!r}: expected a constant of shape {shape} or an array of {n + 1} samples "
         f"(one per tick), got shape {arr.shape}"
     )
+
+
+def _named(exc: BaseException, message: str) -> Exception:
+    """The same kind of error with a message that names the block (ParameterError for plain ValueErrors)."""
+    if isinstance(exc, DiagramError):
+        try:
+            return type(exc)(message)
+        except TypeError:  # a subclass with another constructor: keep its class in the chain only
+            return ParameterError(message)
+    return ParameterError(message)
 
 
 def _ticks(t_end: float, dt: float) -> int:
