@@ -14,14 +14,24 @@
 into a co-simulation FMU whose ``doStep(t, h)`` runs ``h / dt`` ticks of
 the diagram exactly as ``diagram.simulate`` does.
 
-The core package ``shad_blocks`` never imports this one.
+The C model of the diagram comes from ``shad_blocks.cgen`` (the code
+generator shared with the compiled mode); this package adds the FMI 2 / 3
+wrappers, ``modelDescription.xml`` and the build. The core package
+``shad_blocks`` never imports this one.
 """
 
 __version__ = "0.1.0"
 
-from .build import export_fmu  # noqa: E402
-from .ccode import C_EMITTERS, ExportError, UnsupportedBlockError, register, supported_types  # noqa: E402
-from .model import GeneratedModel, Variable, generate_model  # noqa: E402
+from shad_blocks.cgen import (  # noqa: E402
+    C_EMITTERS,
+    GeneratedModel,
+    UnsupportedBlockError,
+    Variable,
+    register,
+    supported_types,
+)
+
+from .build import ExportError, export_fmu, generate_model  # noqa: E402
 
 __all__ = [
     "C_EMITTERS",

@@ -12,18 +12,35 @@ from pathlib import Path
 from typing import Any
 
 import shad_blocks as sb
+from shad_blocks import cgen
+from shad_blocks.cgen import GeneratedModel
 
 from . import fmi2, fmi3
-from .ccode import ExportError
-from .model import GeneratedModel, generate_model
+
+#: Errors of the export: the code generator's (a block that cannot be exported, a bad
+#: parameter for it) and the build's (no compiler, a failed compile). An alias of
+#: :class:`shad_blocks.cgen.CodegenError`, so one ``except`` catches both.
+ExportError = cgen.CodegenError
 
 #: gcc flags: no FMA contraction and no fast-math, so the C arithmetic is numpy's
 CFLAGS = ("-O2", "-shared", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off")
+
+#: How the unsupported-block error names this package's fallback.
+UNSUPPORTED_HINT = (
+    "or export with route=\"python\" (the pythonfmu fallback, which runs the Python diagram inside the FMU)"
+)
 
 PYTHON_ROUTE_MESSAGE = (
     "route=\"python\" (a pythonfmu FMU that runs the Python diagram) is not implemented yet in shad_fmi; "
     "export with route=\"c\" after replacing or registering C emitters for the unsupported blocks"
 )
+
+
+def generate_model(diagram: sb.Diagram, params: Mapping[str, Any] | None = None, *, expose_signals: bool = False,
+                   model_identifier: str | None = None) -> GeneratedModel:
+    """:func:`shad_blocks.cgen.generate_model`, with the FMU export's wording of its errors."""
+    return cgen.generate_model(diagram, params, expose_signals=expose_signals, model_identifier=model_identifier,
+                               purpose="export as a C FMU the", unsupported_hint=UNSUPPORTED_HINT)
 
 
 def fmi_headers_dir() -> Path:
@@ -82,7 +99,7 @@ def export_fmu(diagram: sb.Diagram, path: str | os.PathLike[str], fmi_version: i
     diagram : shad_blocks.Diagram
         Its exported inputs become FMU inputs, its exported outputs FMU
         outputs, and the blocks' exposable parameters FMU parameters
-        (``"block path.param"``; see ``shad_fmi.ccode`` for which ones).
+        (``"block path.param"``; see ``shad_blocks.cgen.blocks`` and ``.shad`` for which ones).
     path : path-like
         The ``.fmu`` file to write. It appears only when complete (the zip is
         written next to it and renamed), so no half-written FMU is left behind.

@@ -12,9 +12,9 @@ from __future__ import annotations
 import datetime
 import xml.etree.ElementTree as ET
 
+from shad_blocks.cgen import K_TIME, GeneratedModel, ScalarVariable, cfloat, cstr, scalarize
+
 from . import __version__
-from .ccode import cfloat, cstr
-from .model import K_TIME, GeneratedModel, ScalarVariable, scalarize
 
 PLATFORM = "linux64"
 
@@ -153,7 +153,7 @@ typedef struct {
 } sb_state;
 
 static void sb_log(sb_inst *c, fmi2Status status, const char *fmt, ...) {
-    char buf[1024];
+    char buf[1536];
     va_list ap;
     if (!c || !c->cb.logger) return;
     if (status == fmi2OK && !c->logging) return;
@@ -265,7 +265,8 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
         sb_log(s, fmi2Error, "fmi2ExitInitializationMode: not in initialization mode");
         return fmi2Error;
     }
-    if (sb_prepare(&s->m)) return sb_fail(s, "fmi2ExitInitializationMode");
+    /* parameters and initial state only: the outputs wait for the inputs (GetReal / doStep) */
+    if (sb_configure(&s->m)) return sb_fail(s, "fmi2ExitInitializationMode");
     s->mode = M_STEP;
     return fmi2OK;
 }
@@ -342,7 +343,8 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
         } else {
             s->m.P[r.offset] = value[i];
             s->m.kdirty = 1;
-            if (r.kind == K_FIXED) s->m.xdirty = 1;
+            /* before the first step any parameter may shape the initial state */
+            if (r.kind == K_FIXED || !s->m.started) s->m.xdirty = 1;
         }
     }
     return fmi2OK;

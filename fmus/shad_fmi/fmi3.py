@@ -13,9 +13,9 @@ import datetime
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
+from shad_blocks.cgen import K_TIME, GeneratedModel, Variable, cstr, scalarize
+
 from . import __version__
-from .ccode import cstr
-from .model import K_TIME, GeneratedModel, Variable, scalarize
 
 PLATFORM = "x86_64-linux"
 
@@ -144,9 +144,10 @@ def wrapper_c(gm: GeneratedModel, arrays: bool = True) -> str:
         vr_of.setdefault(fv.var.name, []).append(vr)
     dep_start = [0]
     dep_vrs: list[int] = []
-    for fv in [None, *fvs]:
-        if fv is not None and fv.var.causality == "output":
-            dep_vrs.extend(d for name in fv.var.depends_on for d in vr_of[name])
+    dep_start.append(0)  # vr 0: time
+    for out in fvs:
+        if out.var.causality == "output":
+            dep_vrs.extend(d for name in out.var.depends_on for d in vr_of[name])
         dep_start.append(len(dep_vrs))
     return (_WRAPPER
             .replace("@@REFS@@", "\n".join(refs))
@@ -201,7 +202,7 @@ typedef struct {
 } sb_state;
 
 static void sb_log(sb_inst *c, fmi3Status status, const char *fmt, ...) {
-    char buf[1024];
+    char buf[1536];
     va_list ap;
     if (!c || !c->log) return;
     if (status == fmi3OK && !c->logging) return;
@@ -324,7 +325,8 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
         sb_log(s, fmi3Error, "fmi3ExitInitializationMode: not in initialization mode");
         return fmi3Error;
     }
-    if (sb_prepare(&s->m)) return sb_fail(s, "fmi3ExitInitializationMode");
+    /* parameters and initial state only: the outputs wait for the inputs (GetReal / doStep) */
+    if (sb_configure(&s->m)) return sb_fail(s, "fmi3ExitInitializationMode");
     s->mode = M_STEP;
     return fmi3OK;
 }
@@ -430,6 +432,8 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueR
         s->m.dirty = 1;
         if (r.kind == K_TUNABLE) s->m.kdirty = 1;
         if (r.kind == K_FIXED) s->m.kdirty = s->m.xdirty = 1;
+        /* before the first step any parameter may shape the initial state */
+        if ((r.kind == K_TUNABLE || r.kind == K_FIXED) && !s->m.started) s->m.xdirty = 1;
     }
     return fmi3OK;
 }

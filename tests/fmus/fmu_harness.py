@@ -18,9 +18,9 @@ from typing import Any
 import control
 import numpy as np
 from fmpy import extract, read_model_description
-from shad_fmi.model import element_names
 
 import shad_blocks as sb
+from shad_blocks.cgen import element_names
 
 BENCH_DIR = Path(__file__).resolve().parents[2] / "benchmarks"
 

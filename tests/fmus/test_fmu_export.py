@@ -10,6 +10,7 @@ libm's by one ulp.
 
 from __future__ import annotations
 
+import ast
 import json
 import re
 import subprocess
@@ -352,10 +353,27 @@ def test_generated_c_is_deterministic() -> None:
     assert a.files == b.files and a.guid == b.guid
 
 
+def _imports_shad_fmi(source: str) -> bool:
+    """Whether Python source imports shad_fmi: an import statement or import_module/__import__ of it."""
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import) and any(re.match(r"shad_fmi\b", a.name) for a in node.names):
+            return True
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and re.match(r"shad_fmi\b", node.module or ""):
+            return True
+        if isinstance(node, ast.Call) and any(isinstance(a, ast.Constant) and isinstance(a.value, str)
+                                              and re.match(r"shad_fmi\b", a.value) for a in node.args):
+            return True  # importlib.import_module("shad_fmi...") and the like
+    return False
+
+
 def test_core_does_not_import_shad_fmi() -> None:
+    # shad_blocks (including its code generator shad_blocks.cgen) never imports the FMU exporter;
+    # mentioning it in a docstring is fine
     core = Path(sb.__file__).parent
-    offenders = [str(p) for p in core.rglob("*.py") if re.search(r"\bshad_fmi\b", p.read_text())]
+    offenders = [str(p) for p in core.rglob("*.py") if _imports_shad_fmi(p.read_text())]
     assert offenders == []
+    assert _imports_shad_fmi("import shad_fmi.build") and _imports_shad_fmi("from shad_fmi import x")
+    assert _imports_shad_fmi("importlib.import_module('shad_fmi')") and not _imports_shad_fmi('"""shad_fmi"""')
 
 
 def test_fmi3_variable_dependencies_api(fmus: dict, tmp_path: Path) -> None:

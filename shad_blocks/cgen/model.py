@@ -1,20 +1,27 @@
-"""Generate the C model of a whole diagram (independent of the FMI version).
+"""Generate the C model of a whole diagram (independent of how it is run).
 
 The generated ``model.c`` holds one struct, :c:type:`sb_model`, with the
 tick count, every state (``X``), every signal (``S``: block outputs and the
-diagram's exported inputs), the FMU parameters (``P``) and the run
+diagram's exported inputs), the parameters (``P``) and the run
 constants derived from them (``K``, ``U``), plus dirty flags. Its functions
 follow the Python run loop of ``shad_blocks.core.codegen``:
 
 * ``sb_init``    -- defaults, constants, initial state, tick 0;
+* ``sb_configure`` -- bring the constants and (before the first step) the
+  initial state up to date after parameters changed; fails on a parameter
+  value the blocks refuse;
 * ``sb_prepare`` -- bring constants, initial state (before the first step)
   and the outputs at the current tick up to date (they are recomputed
   lazily after inputs or parameters change: the dirty flag);
 * ``sb_advance`` -- ``n`` ticks with the inputs held: update every state from
   the old state, advance the tick, compute the outputs at the new tick.
 
-A snapshot of the run is the struct itself: the FMI wrappers copy it for
-get/set FMU state and serialise it as a flat byte blob.
+A snapshot of the run is the struct itself: a wrapper (an FMU, the compiled
+mode) copies it for snapshots and may serialise it as a flat byte blob.
+
+:class:`GeneratedModel` also lists the interface a wrapper exposes: the
+exported inputs and outputs, optionally every internal signal, and the
+parameters, each with its slot in the struct (:class:`Variable`).
 """
 
 from __future__ import annotations
@@ -27,19 +34,21 @@ from typing import Any
 
 import numpy as np
 
-import shad_blocks as sb
-from shad_blocks.core.block import ALL_INPUTS, Batch
-from shad_blocks.core.compile import CompiledDiagram
+from ..core.block import ALL_INPUTS, Batch, Block
+from ..core.compile import CompiledDiagram
+from ..core.diagram import Diagram
+from .emitter import CBlock, CodegenError, Slot, UnsupportedBlockError, cfloat, emitter_for, supported_types
 
-from .ccode import CBlock, ExportError, Slot, UnsupportedBlockError, cfloat, emitter_for, supported_types
-
-# kinds of FMU variables (shared with the C wrappers)
+# kinds of model variables (shared with the C wrappers)
 K_TIME, K_INPUT, K_OUTPUT, K_TUNABLE, K_FIXED = range(5)
 
 
 @dataclass
 class Variable:
-    """One FMU variable: an exported port, an internal signal or a parameter (maybe an array)."""
+    """One model variable: an exported port, an internal signal or a parameter (maybe an array).
+
+    ``causality`` and ``variability`` use the FMI vocabulary, which fits any wrapper.
+    """
 
     name: str
     causality: str  # "input" | "output" | "local" | "parameter"
@@ -89,10 +98,10 @@ def scalarize(variables: list[Variable]) -> list[ScalarVariable]:
 
 @dataclass
 class GeneratedModel:
-    """The C model of a diagram and the interface the FMI wrappers expose."""
+    """The C model of a diagram and the interface a wrapper exposes."""
 
     diagram_name: str
-    identifier: str  # C identifier / FMI modelIdentifier
+    identifier: str  # C identifier (the FMI modelIdentifier of an FMU)
     dt: float
     guid: str
     variables: list[Variable]
@@ -110,7 +119,7 @@ class GeneratedModel:
 
 
 class ModelBuilder:
-    """Collects the parameters, constants and data that emitters allocate."""
+    """Collects the parameters, constants, data and helpers that emitters allocate."""
 
     def __init__(self) -> None:
         self.params: list[Variable] = []
@@ -118,12 +127,13 @@ class ModelBuilder:
         self.nk = 0
         self.nu = 0
         self.data: list[str] = []
+        self.helpers: dict[str, str] = {}
 
     def alloc_param(self, name: str, value: np.ndarray, variability: str, description: str) -> int:
         if variability not in ("tunable", "fixed"):
             raise ValueError(f"parameter variability must be 'tunable' or 'fixed', got {variability!r}")
         if any(p.name == name for p in self.params):
-            raise ExportError(f"parameter {name!r} exposed twice")
+            raise CodegenError(f"parameter {name!r} exposed twice")
         off = len(self.p0)
         self.p0.extend(float(v) for v in np.asarray(value, dtype=float).ravel())
         self.params.append(Variable(name, "parameter", variability, K_TUNABLE if variability == "tunable" else K_FIXED,
@@ -146,6 +156,10 @@ class ModelBuilder:
                          + ",\n    ".join(rows) + "\n};")
         return name
 
+    def add_helper(self, name: str, code: str) -> None:
+        if self.helpers.setdefault(name, code) != code:
+            raise CodegenError(f"two different C helpers named {name!r}")
+
 
 def c_identifier(name: str) -> str:
     """A C identifier made from a diagram name."""
@@ -153,23 +167,26 @@ def c_identifier(name: str) -> str:
     return ident if not ident[0].isdigit() else "_" + ident
 
 
-def unsupported_message(cd: CompiledDiagram, bad: list[tuple[str, sb.Block]]) -> str:
+def unsupported_message(cd: CompiledDiagram, bad: list[tuple[str, Block]], purpose: str = "generate C for",
+                        hint: str = "") -> str:
+    """The message naming every block without an emitter; ``hint`` names the caller's fallback."""
     listed = "; ".join(f"block {p!r} ({type(b).__name__})" for p, b in bad)
     types = sorted({type(b).__name__ for _, b in bad})
     return (
-        f"cannot export diagram {cd.diagram.name!r} as a C FMU: {listed} "
+        f"cannot {purpose} diagram {cd.diagram.name!r}: {listed} "
         f"{'has' if len(bad) == 1 else 'have'} no C emitter. Blocks with C emitters: "
-        f"{', '.join(supported_types())}. Replace the block, register an emitter for "
-        f"{' / '.join(types)} with shad_fmi.ccode.register(...), or export with route=\"python\" "
-        "(the pythonfmu fallback, which runs the Python diagram inside the FMU)."
+        f"{', '.join(supported_types())}. Replace the block"
+        + (", register" if hint else " or register")
+        + f" an emitter for {' / '.join(types)} with shad_blocks.cgen.register(...)"
+        + (f", {hint}" if hint else "") + "."
     )
 
 
-def check_supported(cd: CompiledDiagram) -> None:
+def check_supported(cd: CompiledDiagram, purpose: str = "generate C for", hint: str = "") -> None:
     """Raise :class:`UnsupportedBlockError` naming every block without a C emitter."""
     bad = [(p, b) for p, b in cd.leaves.items() if emitter_for(b) is None]
     if bad:
-        raise UnsupportedBlockError(unsupported_message(cd, bad))
+        raise UnsupportedBlockError(unsupported_message(cd, bad, purpose, hint))
 
 
 def feedthrough_inputs(cd: CompiledDiagram) -> dict[int, set[str]]:
@@ -206,21 +223,24 @@ def _lines(lines: list[str], indent: str) -> str:
     return "".join(f"{indent}{ln}\n" for ln in lines)
 
 
-def generate_model(diagram: sb.Diagram, params: Mapping[str, Any] | None = None, *,
-                   expose_signals: bool = False, model_identifier: str | None = None) -> GeneratedModel:
+def generate_model(diagram: Diagram, params: Mapping[str, Any] | None = None, *,
+                   expose_signals: bool = False, model_identifier: str | None = None,
+                   purpose: str = "generate C for", unsupported_hint: str = "") -> GeneratedModel:
     """Generate the C model of ``diagram`` with parameter overrides ``params``.
 
     ``expose_signals`` also exposes every internal signal ``"path.port"`` as a
     read-only variable (causality ``local``), for debugging and tests.
+    ``purpose`` and ``unsupported_hint`` word the :class:`UnsupportedBlockError`
+    for the caller ("export ... as a C FMU", a fallback route).
     """
     cd = diagram.compile()
-    check_supported(cd)
+    check_supported(cd, purpose, unsupported_hint)
     for key, value in (params or {}).items():
         if isinstance(value, Batch):
-            raise ExportError(f"params: {key!r} is batched; an FMU runs one member (pass a plain value)")
+            raise CodegenError(f"params: {key!r} is batched; generated C runs one member (pass a plain value)")
     ctx = cd.create_context(params)
     if ctx.batched or ctx.n_batch != 1:
-        raise ExportError("an FMU runs one unbatched member: remove Batch(...) parameters")
+        raise CodegenError("generated C runs one unbatched member: remove Batch(...) parameters")
     nsched = len(cd.entries)
 
     # signals: every leaf output, then every exported input
@@ -237,7 +257,7 @@ def generate_model(diagram: sb.Diagram, params: Mapping[str, Any] | None = None,
     nx = 0
     sections: dict[str, list[str]] = {"setup": [], "init": [], "output": [], "update": []}
 
-    def emit(path: str, block: sb.Block, b: CBlock, header: str, guard: str | None, src_period: int | None) -> None:
+    def emit(path: str, block: Block, b: CBlock, header: str, guard: str | None, src_period: int | None) -> None:
         fn = emitter_for(block)
         assert fn is not None
         fn(b)
@@ -291,10 +311,10 @@ def generate_model(diagram: sb.Diagram, params: Mapping[str, Any] | None = None,
                                   np.zeros(port.shape), port.unit, port.description or f"exported input {name}"))
     for name, (leaf, pname) in cd.flat.ext_outputs.items():
         j = cd.sig_index[(leaf, pname)]
-        port = diagram.outputs[name]
+        oport = diagram.outputs[name]
         deps = tuple(n for n in cd.ext_sig if n in ft[j])
-        variables.append(Variable(name, "output", "discrete", K_OUTPUT, sig_off[j], port.shape, None,
-                                  port.unit, port.description or f"exported output {name} ({leaf}.{pname})",
+        variables.append(Variable(name, "output", "discrete", K_OUTPUT, sig_off[j], oport.shape, None,
+                                  oport.unit, oport.description or f"exported output {name} ({leaf}.{pname})",
                                   deps))
     if expose_signals:
         ext = set(cd.ext_sig.values())
@@ -306,14 +326,14 @@ def generate_model(diagram: sb.Diagram, params: Mapping[str, Any] | None = None,
     names = [v.name for v in variables]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        raise ExportError(f"diagram {diagram.name!r}: FMU variable names clash: {dup}")
+        raise CodegenError(f"diagram {diagram.name!r}: variable names clash: {dup}")
     time_name = "time"
     while time_name in names:
         time_name = "_" + time_name
 
     ident = model_identifier or c_identifier(diagram.name)
     if not re.fullmatch(r"[A-Za-z_]\w*", ident, flags=re.ASCII):
-        raise ExportError(f"model_identifier {ident!r} is not a C identifier")
+        raise CodegenError(f"model_identifier {ident!r} is not a C identifier")
 
     np_ = len(builder.p0)
     body = _model_c(cd, ns, nx, np_, builder, sections)
@@ -330,7 +350,7 @@ def generate_model(diagram: sb.Diagram, params: Mapping[str, Any] | None = None,
 
 
 def _model_h(cd: CompiledDiagram, ns: int, nx: int, np_: int, builder: ModelBuilder, guid: str) -> str:
-    return f"""/* Generated by shad_fmi from the shad-blocks diagram "{cd.diagram.name}". Do not edit. */
+    return f"""/* Generated by shad_blocks.cgen from the shad-blocks diagram "{cd.diagram.name}". Do not edit. */
 #ifndef SB_MODEL_H
 #define SB_MODEL_H
 
@@ -345,7 +365,7 @@ def _model_h(cd: CompiledDiagram, ns: int, nx: int, np_: int, builder: ModelBuil
 #define SB_NK {builder.nk}  /* run constants (double) */
 #define SB_NU {builder.nu}  /* run constants (uint64) */
 
-/* The whole run: copying the struct is a snapshot (FMU state). */
+/* The whole run: copying the struct is a snapshot (an FMU state). */
 typedef struct {{
     int64_t tick;      /* base steps taken; time = tick * SB_DT */
     int32_t dirty;     /* outputs at the current tick need recomputing */
@@ -357,10 +377,11 @@ typedef struct {{
     double P[{max(np_, 1)}];
     double K[{max(builder.nk, 1)}];
     uint64_t U[{max(builder.nu, 1)}];
-    char msg[256];     /* last error message */
+    char msg[1024];    /* last error message */
 }} sb_model;
 
 void sb_init(sb_model *m);
+int sb_configure(sb_model *m);
 int sb_prepare(sb_model *m);
 int sb_advance(sb_model *m, int64_t n);
 
@@ -406,8 +427,9 @@ def _model_c(cd: CompiledDiagram, ns: int, nx: int, np_: int, builder: ModelBuil
              sections: dict[str, list[str]]) -> str:
     p0 = ", ".join(cfloat(v) for v in builder.p0) or "0.0"
     data = "\n".join(builder.data)
+    helpers = "".join(f"\n/* helper: {name} */\n{code.strip()}\n" for name, code in builder.helpers.items())
     order = " -> ".join(e.path for e in cd.entries)
-    return f"""/* Generated by shad_fmi from the shad-blocks diagram "{cd.diagram.name}". Do not edit.
+    return f"""/* Generated by shad_blocks.cgen from the shad-blocks diagram "{cd.diagram.name}". Do not edit.
  *
  * Semantics of shad_blocks.core.codegen: time = tick * dt; each tick computes the
  * outputs of the sources (at their held tick) and of the blocks in schedule order
@@ -420,7 +442,7 @@ def _model_c(cd: CompiledDiagram, ns: int, nx: int, np_: int, builder: ModelBuil
 #include <string.h>
 
 #include "model.h"
-{_HELPERS}
+{_HELPERS}{helpers}
 /* embedded tables */
 {data}
 
@@ -456,7 +478,7 @@ void sb_init(sb_model *m) {{
     m->kdirty = m->xdirty = m->dirty = 1;
 }}
 
-int sb_prepare(sb_model *m) {{
+int sb_configure(sb_model *m) {{
     if (m->kdirty) {{
         if (sb_setup(m)) return 1;
         m->kdirty = 0;
@@ -467,6 +489,11 @@ int sb_prepare(sb_model *m) {{
         m->xdirty = 0;
         m->dirty = 1;
     }}
+    return 0;
+}}
+
+int sb_prepare(sb_model *m) {{
+    if (sb_configure(m)) return 1;
     if (m->dirty) {{
         if (sb_outputs(m)) return 1;
         m->dirty = 0;

@@ -1,254 +1,39 @@
-"""C emitters: one function per block class that writes the block's C code.
+"""C emitters of the block library (``shad_blocks.blocks``).
 
-An emitter receives a :class:`CBlock` (the block, its run constants from
-``Block.setup`` of an unbatched context, and slots for its inputs, outputs,
-state and parameters) and appends C statements to four sections:
+Parameters exposed by each emitter (``"<block path>.<name>"``):
 
-* ``setup``  -- recompute the run constants from the FMU parameters
-  (``m->P``) into ``m->K`` / ``m->U``; runs again whenever a parameter is set;
-* ``init``   -- initial state ``m->X`` (runs at initialisation and whenever a
-  fixed parameter such as ``x0`` is set before the first step);
-* ``output`` -- the outputs at the current tick (``m->S``); for a source block
-  ``kh`` (the held tick) and ``th = kh * dt`` are in scope;
-* ``update`` -- the next state from the old state and the current signals.
-
-The arithmetic mirrors the numpy code of each block operation by operation
-(same association, same constants, ``0.0 + pairwise`` sums as numpy's
-``add.reduce``), so the C run reproduces ``simulate()`` to the last bit
-except where libm and numpy's SIMD kernels differ (``log`` on AVX512
-machines: at most 1 ulp).
-
-Register an emitter for another block class with :func:`register`.
+=========================================  ==============================================
+block                                      parameters
+=========================================  ==============================================
+Constant                                   value
+Step                                       amplitude, t_step, initial
+Ramp                                       slope, t_start, initial
+Sine                                       amplitude, frequency, phase, bias
+Chirp                                      f0, f1, t1, amplitude
+FromArray (zoh/linear, hold/error)         none: the table is embedded
+Gain (scalar/elementwise/matrix)           k
+Sum, Product, Mux, Demux, ZeroOrderHold    none
+Saturation                                 lower, upper
+DeadZone                                   start, end
+Quantizer                                  interval
+Integrator (forward/backward, trapezoid)   gain (tunable), x0 (fixed)
+UnitDelay                                  x0 (fixed)
+RateLimiter                                rising, falling (tunable), x0 (fixed)
+StateSpace / TransferFunction              x0 (fixed); the discretised A, B, C, D are embedded
+WhiteNoise                                 std, mean (tunable), seed (fixed)
+BandLimitedNoise                           noise_power, mean (tunable), seed (fixed)
+=========================================  ==============================================
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-import shad_blocks as sb
-from shad_blocks.core.errors import DiagramError
-from shad_blocks.core.rng import fnv1a64, mix64
-
-if TYPE_CHECKING:
-    from .model import ModelBuilder
-
-
-class ExportError(DiagramError):
-    """The diagram cannot be exported as an FMU (names the block and the reason)."""
-
-
-class UnsupportedBlockError(ExportError):
-    """A block type has no C emitter."""
-
-
-#: block class -> emitter; looked up by exact type (a subclass may change behaviour)
-C_EMITTERS: dict[type, Callable[[CBlock], None]] = {}
-
-
-def register(*classes: type) -> Callable[[Callable[[CBlock], None]], Callable[[CBlock], None]]:
-    """Decorator: register ``fn`` as the C emitter of the given block classes."""
-
-    def deco(fn: Callable[[CBlock], None]) -> Callable[[CBlock], None]:
-        for cls in classes:
-            C_EMITTERS[cls] = fn
-        return fn
-
-    return deco
-
-
-def emitter_for(block: sb.Block) -> Callable[[CBlock], None] | None:
-    """The C emitter of ``block``'s exact class, or None."""
-    return C_EMITTERS.get(type(block))
-
-
-# -- C text helpers ------------------------------------------------------------------
-def cfloat(x: Any) -> str:
-    """A C double literal that round-trips ``x`` exactly (repr of a Python float)."""
-    v = float(x)
-    if math.isnan(v):
-        return "NAN"
-    if math.isinf(v):
-        return "INFINITY" if v > 0 else "(-INFINITY)"
-    r = repr(v)
-    return f"({r})" if r.startswith("-") else r
-
-
-def cstr(text: str, fmt: bool = False) -> str:
-    """A C string literal; with ``fmt`` also escape ``%`` for printf formats."""
-    out = []
-    for ch in text:
-        if ch in "\\\"":
-            out.append("\\" + ch)
-        elif ch == "%" and fmt:
-            out.append("%%")
-        elif 32 <= ord(ch) < 127:
-            out.append(ch)
-        else:
-            out.extend(f"\\{b:03o}" for b in ch.encode("utf-8"))
-    return '"' + "".join(out) + '"'
-
-
-def _pairwise(t: Sequence[str]) -> str:
-    # numpy's pairwise_sum (loops_utils.h.src): 8 accumulators, blocks of 128
-    n = len(t)
-    if n < 8:
-        e = "0.0"
-        for x in t:
-            e = f"({e} + {x})"
-        return e
-    if n <= 128:
-        r = list(t[:8])
-        i = 8
-        while i < n - n % 8:
-            for j in range(8):
-                r[j] = f"({r[j]} + {t[i + j]})"
-            i += 8
-        res = f"((({r[0]} + {r[1]}) + ({r[2]} + {r[3]})) + (({r[4]} + {r[5]}) + ({r[6]} + {r[7]})))"
-        while i < n:
-            res = f"({res} + {t[i]})"
-            i += 1
-        return res
-    n2 = n // 2
-    n2 -= n2 % 8
-    return f"({_pairwise(t[:n2])} + {_pairwise(t[n2:])})"
-
-
-def np_sum(terms: Sequence[str]) -> str:
-    """C expression summing ``terms`` with the association of numpy's ``sum(axis=-1)``.
-
-    numpy starts the reduction from the identity 0.0 and adds the pairwise
-    sum of the row (checked bit for bit against numpy for n = 1..300).
-    """
-    return f"(0.0 + {_pairwise(list(terms))})"
-
-
-def index_map(src_shape: tuple[int, ...], dst_shape: tuple[int, ...], align: str) -> list[int]:
-    """For each element of ``dst_shape`` (C order), the flat index of the source element.
-
-    ``align="leading"`` is the blocks' ``per_member`` rule (trailing axes of
-    size 1 are appended to the source); ``"trailing"`` is plain numpy
-    broadcasting.
-    """
-    idx = np.arange(int(np.prod(src_shape)) if src_shape else 1).reshape(src_shape)
-    if align == "leading":
-        if len(src_shape) > len(dst_shape):
-            raise ValueError(f"shape {src_shape} has more axes than {dst_shape}")
-        idx = idx.reshape(src_shape + (1,) * (len(dst_shape) - len(src_shape)))
-    return [int(i) for i in np.broadcast_to(idx, dst_shape).ravel()]
-
-
-@dataclass(frozen=True)
-class Slot:
-    """A run of doubles (or uint64) in one of the model arrays."""
-
-    array: str  # "m->S", "m->X", "m->P", "m->K", "m->U"
-    offset: int
-    shape: tuple[int, ...]
-
-    @property
-    def size(self) -> int:
-        return int(np.prod(self.shape)) if self.shape else 1
-
-    def __getitem__(self, i: int) -> str:
-        if not 0 <= i < self.size:
-            raise IndexError(i)
-        return f"{self.array}[{self.offset + i}]"
-
-    def elems(self) -> list[str]:
-        return [self[i] for i in range(self.size)]
-
-    def bcast(self, shape: tuple[int, ...], align: str = "leading") -> list[str]:
-        """Element expressions of this slot broadcast to ``shape``."""
-        return [self[i] for i in index_map(self.shape, shape, align)]
-
-
-class CBlock:
-    """What an emitter sees of one leaf block, and where it writes its C."""
-
-    def __init__(self, builder: ModelBuilder, path: str, block: sb.Block, *, inputs: list[Slot],
-                 outputs: list[Slot], state: Slot | None, consts: Any, params: dict[str, Any],
-                 dt: float, period: int, source: bool) -> None:
-        self._builder = builder
-        self.path = path
-        self.block = block
-        self.u = inputs
-        self.y = outputs
-        self.x = state
-        #: the block's run constants (``Block.setup`` of an unbatched context)
-        self.c = consts
-        #: resolved parameter values of this leaf (defaults + overrides)
-        self.params = params
-        #: the diagram's base step and the block's own step (``dt * period``)
-        self.dt = float(dt)
-        self.dt_block = float(dt) * period
-        self.period = period
-        self.is_source = source
-        #: C names, in the output section of a source, of the held tick and time
-        self.tick = "kh"
-        self.time = "th"
-        self.setup: list[str] = []
-        self.init: list[str] = []
-        self.output: list[str] = []
-        self.update: list[str] = []
-
-    # -- resources -------------------------------------------------------------------
-    def param(self, name: str, *, variability: str | None = None, scalar: bool = False,
-              description: str = "") -> Slot:
-        """Expose parameter ``name`` as an FMU parameter; return its slot in ``m->P``.
-
-        ``variability`` defaults to ``"tunable"`` (``"fixed"`` for parameters
-        declared ``tunable=False``). Fixed parameters can only be set before
-        the first step; setting one re-runs the ``init`` section.
-        """
-        spec = self.block.params[name]
-        value = np.asarray(self.params[name], dtype=float)
-        if scalar and value.size != 1:
-            raise self.error(f"parameter {name!r} must be a scalar for the C export, got shape {value.shape}")
-        if scalar:
-            value = value.reshape(())
-        var = variability or ("tunable" if spec.tunable else "fixed")
-        off = self._builder.alloc_param(f"{self.path}.{name}", value, var, description or spec.doc
-                                        or f"{type(self.block).__name__} parameter {name}")
-        return Slot("m->P", off, value.shape)
-
-    def const(self, shape: tuple[int, ...] = (), kind: str = "double") -> Slot:
-        """Slots for run constants computed in ``setup`` (``kind="u64"`` for uint64_t)."""
-        n = int(np.prod(shape)) if shape else 1
-        off = self._builder.alloc_const(n, kind)
-        return Slot("m->K" if kind == "double" else "m->U", off, tuple(shape))
-
-    def data(self, values: Any, ctype: str = "double") -> str:
-        """A ``static const`` array embedded in the C code; returns its name."""
-        arr = np.asarray(values).ravel()
-        if ctype == "double":
-            items = [cfloat(v) for v in arr]
-        else:
-            items = [str(int(v)) for v in arr]
-        return self._builder.add_data(ctype, items)
-
-    def fail(self, fmt: str, *args: str) -> str:
-        """A C statement that records an error message (printf ``fmt``) and returns 1."""
-        prefix = cstr(f"block '{self.path}' ({type(self.block).__name__}): ", fmt=True)
-        a = "".join(", " + x for x in args)
-        return f"{{ snprintf(m->msg, sizeof m->msg, {prefix} {cstr(fmt)}{a}); return 1; }}"
-
-    def error(self, msg: str) -> ExportError:
-        return ExportError(f"block {self.path!r} ({type(self.block).__name__}): {msg}")
-
-    def state_init_from(self, x0: Slot) -> None:
-        """``init``: the state from ``x0`` (one value for all states, or one each)."""
-        assert self.x is not None
-        n = self.x.size
-        if x0.size not in (1, n):
-            raise self.error(f"x0 has {x0.size} elements but the block has {n} states")
-        for i in range(n):
-            self.init.append(f"{self.x[i]} = {x0[0 if x0.size == 1 else i]};")
-
+from .. import blocks as sb
+from ..core.rng import fnv1a64, mix64
+from .emitter import CBlock, cfloat, np_sum, register
 
 # -- sources ------------------------------------------------------------------------
 TWO_PI = cfloat(2 * math.pi)
@@ -331,22 +116,30 @@ def _from_array(b: CBlock) -> None:
 
 
 # -- noise --------------------------------------------------------------------------
-def _noise(b: CBlock, std: list[str], mean: list[str]) -> None:
+def noise_key(b: CBlock) -> str:
+    """Expose the fixed parameter ``seed`` and return the C name of the stream key.
+
+    The key is ``rng.stream_key(seed, path)``, derived in ``setup``, which
+    also refuses a seed that is not a whole number in [0, 2**53).
+    """
     seed = b.param("seed", scalar=True)
     key = b.const(kind="u64")
     with np.errstate(over="ignore"):  # wrapping uint64 arithmetic, as in rng.stream_key
-        path_key = int(mix64(np.uint64(fnv1a64(b.path))))
-    b.setup.append(
-        f"if (!({seed[0]} >= 0.0 && {seed[0]} == floor({seed[0]}) && {seed[0]} < 9007199254740992.0)) "
-        + b.fail("parameter 'seed' must be a whole number in [0, 2**53), got %.17g", seed[0])
-    )
+        path_key = int(mix64(np.asarray(fnv1a64(b.path), dtype=np.uint64)))
+    b.require(f"{seed[0]} >= 0.0 && {seed[0]} == floor({seed[0]}) && {seed[0]} < 9007199254740992.0",
+              "parameter 'seed' must be a whole number in [0, 2**53), got %.17g", seed[0])
     b.setup.append(f"{key[0]} = sb_mix64((uint64_t){seed[0]} ^ UINT64_C({path_key}));")
+    return key[0]
+
+
+def _noise(b: CBlock, std: list[str], mean: list[str]) -> None:
+    key = noise_key(b)
     y = b.y[0]
     n = y.size
     per = int(b.c.period_ticks)
     b.output.append(f"const uint64_t idx = (uint64_t)({b.tick} / {per}) * UINT64_C({n});")
     for e in range(n):
-        b.output.append(f"{y[e]} = {mean[e]} + {std[e]} * sb_normal({key[0]}, idx + UINT64_C({e}));")
+        b.output.append(f"{y[e]} = {mean[e]} + {std[e]} * sb_normal({key}, idx + UINT64_C({e}));")
 
 
 @register(sb.WhiteNoise)
@@ -544,6 +337,3 @@ def _state_space(b: CBlock) -> None:
         b.update.append(f"{x[r]} = xn[{r}];")
 
 
-def supported_types() -> list[str]:
-    """Names of the block classes with a C emitter, sorted."""
-    return sorted(cls.__name__ for cls in C_EMITTERS)

@@ -1,0 +1,133 @@
+"""The SHAD example diagrams that ``shad-blocks export`` turns into FMUs.
+
+=========================  ====================================  ==========================================
+name                       inputs                                outputs
+=========================  ====================================  ==========================================
+``admittance``             f_human (3,) N                        x_handle, x_d, v_d, f_meas, q, D, w_cmd
+``tracking``               none (the reference is inside)        x_handle, x_d, e, q, D, f, w_cmd
+``controller-admittance``  q_enc (4,), f_meas (3,)               w_cmd (4,)
+``plant``                  w_cmd (4,), f_human (3,)              q_enc (4,), f_meas (3,), x_handle (3,),
+                                                                 limit (4,)
+=========================  ====================================  ==========================================
+
+* ``admittance``: :func:`shad_diagrams.factories.admittance_loop` (Fig. 4)
+  with the simulated robot (speed-mode drives with analog command noise,
+  encoders, F/T sensor) and no simulated operator, so the operator's force
+  on the handle is the FMU input ``f_human``. Admittance ``M = B = 100``
+  (Table III, experiment 1), null-space avoidance and P compensation on.
+* ``tracking``: :func:`shad_diagrams.factories.tracking_loop` (Fig. 3) on the
+  obstacle-avoidance study of Sec. 4.1 (:class:`shad_diagrams.obstacle.ObstacleStudy`):
+  its 15 s reference, start configuration and gains, avoidance on, with the
+  study's ideal kinematic plant and exact joint measurement. A closed loop:
+  no inputs.
+* ``controller-admittance`` and ``plant`` split the ``admittance`` loop in
+  two for co-simulation: the controller (admittance, velocity command, P
+  compensation) and the simulated robot. Their blocks have the paths they
+  have in ``admittance`` (``adm``, ``vc``, ``pcomp``; ``robot/plant``,
+  ``robot/ft``, ...), so parameter names and noise streams are the same.
+  The robot's ``q_enc`` does not feed through from ``w_cmd``: a master that
+  reads the plant, then sets and reads the controller, then sets ``w_cmd``
+  and steps both reproduces ``admittance`` exactly.
+
+Outputs: ``x_handle`` true handle position (m), ``x_d``/``v_d`` desired
+position/velocity (m, m/s), ``f_meas`` F/T reading (N), ``q`` absolute joint
+positions (m, rad), ``D`` link clearances (m), ``e`` task error (m), ``f``
+null-space term and ``w_cmd`` joint speed command (m/s, rad/s), ``limit``
+joints held at a limit (0/1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+import shad_blocks as sb
+from shad_blocks.shad import params as P
+from shad_blocks.shad.controller import Admittance, PCompensation, VelocityCommand
+from shad_blocks.shad.robot import simulated_robot
+from shad_blocks.shad.sensors import EncoderToAbsolute
+
+
+def _export_outputs(d: sb.Diagram, outputs: dict[str, str]) -> sb.Diagram:
+    for name, source in outputs.items():
+        d.export_output(name, source)
+    return d
+
+
+def admittance(dt: float = 1e-3) -> sb.Diagram:
+    """Admittance control with the simulated robot; the operator's force is the input ``f_human``."""
+    from shad_diagrams.factories import admittance_loop
+
+    d = admittance_loop(simulated_robot(th_i=P.TH_I), M=P.M, B=P.B, th_i=P.TH_I, dt=dt, name="admittance")
+    return _export_outputs(d, {"x_handle": "robot.x_handle", "x_d": "adm.x_d", "v_d": "adm.v_d",
+                               "f_meas": "robot.f_meas", "q": "q_abs", "D": "vc.D", "w_cmd": "pcomp.w_out"})
+
+
+def tracking(dt: float = 1e-3) -> sb.Diagram:
+    """The obstacle-avoidance tracking loop of Sec. 4.1 (closed; no inputs)."""
+    from shad_diagrams.factories import tracking_loop
+    from shad_diagrams.obstacle import ObstacleStudy
+
+    study = ObstacleStudy()
+    study.validate()
+    robot = simulated_robot(th_i=study.th_i, plant="ideal", encoder=False)
+    d = tracking_loop(robot, trajectory=study.trajectory(), th_i=study.th_i, avoidance=True,
+                      controller=study.controller(), dt=dt, name="tracking")
+    return _export_outputs(d, {"x_handle": "robot.x_handle", "x_d": "traj.x_d", "e": "vc.e", "q": "q_abs",
+                               "D": "vc.D", "f": "vc.f", "w_cmd": "vc.w_cmd"})
+
+
+def controller_admittance(dt: float = 1e-3) -> sb.Diagram:
+    """The controller of ``admittance`` alone: q_enc, f_meas in; w_cmd out (same block paths)."""
+    from shad_diagrams.factories import start_position
+
+    th_i = P.TH_I
+    d = sb.Diagram("controller_admittance", dt=dt)
+    d.add("f_d", sb.Constant(np.zeros(3), unit="N"))
+    d.add("adm", Admittance(M=P.M, B=P.B, x_d0=np.asarray(start_position(th_i, P.LINKS))))
+    d.add("vc", VelocityCommand(avoidance=True, a=P.LINKS))
+    d.add("q_abs", EncoderToAbsolute(th_i=th_i))
+    d.add("pcomp", PCompensation(th_i=th_i, Kq=P.KQ))
+    d.connect("f_d", "adm.f_d")
+    d.connect("adm.x_d", "vc.x_d")
+    d.connect("adm.v_d", "vc.v_d")
+    d.connect("q_abs", "vc.q")
+    d.connect("vc.w_cmd", "pcomp.w_cmd")
+    d.connect("q_abs", "pcomp.q")
+    d.export_input("q_enc", "q_abs.q_enc", description="encoder positions relative to th_i")
+    d.export_input("f_meas", "adm.f_s", description="measured force F_S")
+    d.export_output("w_cmd", "pcomp.w_out", description="joint speed commands")
+    return d
+
+
+def plant(dt: float = 1e-3) -> sb.Diagram:
+    """The simulated robot of ``admittance`` alone (its blocks under ``robot/``)."""
+    d = sb.Diagram("plant", dt=dt)
+    d.add("robot", simulated_robot(th_i=P.TH_I))
+    d.export_input("w_cmd", "robot.w_cmd", description="joint speed commands")
+    d.export_input("f_human", "robot.f_human", description="force of the operator on the handle")
+    for name in ("q_enc", "f_meas", "x_handle", "limit"):
+        d.export_output(name, f"robot.{name}")
+    return d
+
+
+#: name -> factory of the example diagram (``shad-blocks export NAME``)
+EXAMPLES: dict[str, Callable[..., sb.Diagram]] = {
+    "admittance": admittance,
+    "tracking": tracking,
+    "controller-admittance": controller_admittance,
+    "plant": plant,
+}
+
+
+def example(name: str, dt: float = 1e-3) -> sb.Diagram:
+    """The example diagram ``name`` (one of :data:`EXAMPLES`)."""
+    try:
+        factory = EXAMPLES[name]
+    except KeyError:
+        raise sb.DiagramError(f"no example diagram {name!r}; choose one of {', '.join(EXAMPLES)}") from None
+    return factory(dt=dt)
+
+
+__all__ = ["EXAMPLES", "admittance", "controller_admittance", "example", "plant", "tracking"]

@@ -1,0 +1,77 @@
+"""Generate C from a diagram: the code generator shared by every C route.
+
+The FMU export (``fmus/``) and the compiled execution mode both turn a
+compiled diagram into one C model (``model.h`` / ``model.c``) with this
+package; they differ only in the wrapper around it.
+
+* :mod:`.emitter` -- the registry of per-block C emitters and what an emitter
+  works with (:class:`CBlock`, :class:`Slot`, C text helpers);
+* :mod:`.blocks` -- emitters of the block library;
+* :mod:`.shad` -- emitters of the SHAD robot blocks (:mod:`shad_blocks.shad`);
+* :mod:`.model` -- the whole model: the struct, the schedule, the interface.
+
+>>> import shad_blocks as sb
+>>> from shad_blocks import cgen
+>>> d = sb.Diagram("gain_demo", dt=1e-3)
+>>> _ = d.add("k", sb.Gain(2.0))
+>>> d.export_input("u", "k"); d.export_output("y", "k")
+>>> gm = cgen.generate_model(d)
+>>> [(v.name, v.causality, v.variability) for v in gm.variables]
+[('u', 'input', 'discrete'), ('y', 'output', 'discrete'), ('k.k', 'parameter', 'tunable')]
+>>> sorted(gm.files)
+['model.c', 'model.h']
+"""
+
+from . import blocks as _blocks  # noqa: F401  (registers the library's emitters)
+from . import shad as _shad  # noqa: F401  (registers the SHAD emitters)
+from .emitter import (
+    C_EMITTERS,
+    CBlock,
+    CodegenError,
+    Slot,
+    UnsupportedBlockError,
+    cfloat,
+    cstr,
+    emitter_for,
+    np_sum,
+    register,
+    supported_types,
+)
+from .model import (
+    K_FIXED,
+    K_INPUT,
+    K_OUTPUT,
+    K_TIME,
+    K_TUNABLE,
+    GeneratedModel,
+    ScalarVariable,
+    Variable,
+    element_names,
+    generate_model,
+    scalarize,
+)
+
+__all__ = [
+    "C_EMITTERS",
+    "CBlock",
+    "CodegenError",
+    "GeneratedModel",
+    "K_FIXED",
+    "K_INPUT",
+    "K_OUTPUT",
+    "K_TIME",
+    "K_TUNABLE",
+    "ScalarVariable",
+    "Slot",
+    "UnsupportedBlockError",
+    "Variable",
+    "cfloat",
+    "cstr",
+    "element_names",
+    "emitter_for",
+    "generate_model",
+    "np_sum",
+    "register",
+    "scalarize",
+    "supported_types",
+]
