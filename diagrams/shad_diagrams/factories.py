@@ -187,6 +187,82 @@ def admittance_loop(
     return d
 
 
+def admittance_controller(
+    *,
+    M: Any = P.M,
+    B: Any = P.B,
+    th_i: Any = P.TH_I,
+    avoidance: bool = True,
+    controller: Mapping[str, Any] | None = None,
+    compensation: bool = True,
+    Kq: Any = P.KQ,
+    links: Any = P.LINKS,
+    export_clearance: bool = True,
+    dt: float = 1e-3,
+    name: str = "admittance_controller",
+) -> sb.Diagram:
+    """The controller of :func:`admittance_loop` alone, with the robot's ports as its own.
+
+    This is what runs live (the robot replaced by hardware I/O) and what is
+    exported as the controller FMU: the blocks and their paths are those of
+    :func:`admittance_loop` (``adm``, ``vc``, ``q_abs``, ``pcomp``), so
+    parameter names and noise streams agree between the two.
+
+    Parameters
+    ----------
+    M, B : float or array_like, shape (3,)
+        Admittance mass (kg) and damping (N s/m); batchable.
+    th_i : array_like, shape (4,)
+        Joint positions where the encoders read zero.
+    avoidance : bool
+        Null-space obstacle avoidance on (eq. 6a) or off (eq. 4).
+    controller : mapping, optional
+        Options of :class:`~shad_blocks.shad.controller.VelocityCommand`.
+    compensation : bool
+        P noise compensation on or off.
+    Kq : array_like, shape (4,)
+        Its gains (1/s).
+    links : array_like, shape (3,)
+        Link lengths.
+    export_clearance : bool
+        Also export the clearances ``D`` (for the safety supervisor).
+    dt : float
+        Base step.
+    name : str
+        Diagram name.
+
+    Ports
+    -----
+    q_enc : in, (4,), m and rad. Encoder positions relative to th_i.
+    f_meas : in, (3,), N. Measured force F_S.
+    w_cmd : out, (4,), m/s and rad/s. Joint speed commands.
+    D : out, (3,), m. Link clearances (with ``export_clearance``).
+    x_d : out, (3,), m. Desired handle position.
+    """
+    d = sb.Diagram(name, dt=dt)
+    d.add("f_d", sb.Constant(np.zeros(3), unit="N"))
+    d.add("adm", Admittance(M=M, B=B, x_d0=start_position(th_i, links)))
+    d.add("vc", VelocityCommand(avoidance=avoidance, a=links, **dict(controller or {})))
+    d.add("q_abs", EncoderToAbsolute(th_i=th_i))
+    d.connect("f_d", "adm.f_d")
+    d.connect("adm.x_d", "vc.x_d")
+    d.connect("adm.v_d", "vc.v_d")
+    d.connect("q_abs", "vc.q")
+    d.export_input("q_enc", "q_abs.q_enc", description="encoder positions relative to th_i")
+    d.export_input("f_meas", "adm.f_s", description="measured force F_S")
+    if compensation:
+        d.add("pcomp", PCompensation(th_i=th_i, Kq=Kq))
+        d.connect("vc.w_cmd", "pcomp.w_cmd")
+        d.connect("q_abs", "pcomp.q")
+        d.export_output("w_cmd", "pcomp.w_out", description="joint speed commands")
+    else:
+        d.export_output("w_cmd", "vc.w_cmd", description="joint speed commands")
+    if export_clearance:
+        d.export_output("D", "vc.D", description="link clearances")
+    d.export_output("x_d", "adm.x_d", description="desired handle position")
+    return d
+
+
 def start_position(th_i: Any, links: Any = P.LINKS) -> np.ndarray:
     """End-effector position of the joint vector ``th_i`` (what X_d starts from)."""
     from shad_blocks.shad.kinematics import forward_kinematics
@@ -194,4 +270,4 @@ def start_position(th_i: Any, links: Any = P.LINKS) -> np.ndarray:
     return forward_kinematics(np.asarray(th_i, dtype=float), links)
 
 
-__all__ = ["admittance_loop", "start_position", "tracking_loop"]
+__all__ = ["admittance_controller", "admittance_loop", "start_position", "tracking_loop"]

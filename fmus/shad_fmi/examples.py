@@ -40,13 +40,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import numpy as np
-
 import shad_blocks as sb
 from shad_blocks.shad import params as P
-from shad_blocks.shad.controller import Admittance, PCompensation, VelocityCommand
 from shad_blocks.shad.robot import simulated_robot
-from shad_blocks.shad.sensors import EncoderToAbsolute
 
 
 def _export_outputs(d: sb.Diagram, outputs: dict[str, str]) -> sb.Diagram:
@@ -80,25 +76,10 @@ def tracking(dt: float = 1e-3) -> sb.Diagram:
 
 def controller_admittance(dt: float = 1e-3) -> sb.Diagram:
     """The controller of ``admittance`` alone: q_enc, f_meas in; w_cmd out (same block paths)."""
-    from shad_diagrams.factories import start_position
+    from shad_diagrams.factories import admittance_controller
 
-    th_i = P.TH_I
-    d = sb.Diagram("controller_admittance", dt=dt)
-    d.add("f_d", sb.Constant(np.zeros(3), unit="N"))
-    d.add("adm", Admittance(M=P.M, B=P.B, x_d0=np.asarray(start_position(th_i, P.LINKS))))
-    d.add("vc", VelocityCommand(avoidance=True, a=P.LINKS))
-    d.add("q_abs", EncoderToAbsolute(th_i=th_i))
-    d.add("pcomp", PCompensation(th_i=th_i, Kq=P.KQ))
-    d.connect("f_d", "adm.f_d")
-    d.connect("adm.x_d", "vc.x_d")
-    d.connect("adm.v_d", "vc.v_d")
-    d.connect("q_abs", "vc.q")
-    d.connect("vc.w_cmd", "pcomp.w_cmd")
-    d.connect("q_abs", "pcomp.q")
-    d.export_input("q_enc", "q_abs.q_enc", description="encoder positions relative to th_i")
-    d.export_input("f_meas", "adm.f_s", description="measured force F_S")
-    d.export_output("w_cmd", "pcomp.w_out", description="joint speed commands")
-    return d
+    return admittance_controller(th_i=P.TH_I, M=P.M, B=P.B, export_clearance=False, dt=dt,
+                                 name="controller_admittance")
 
 
 def plant(dt: float = 1e-3) -> sb.Diagram:

@@ -1,4 +1,4 @@
-"""Controller diagrams for live runs (stand-ins until ``shad_diagrams`` provides its factories).
+"""Controller diagrams for live runs (the shared factory of ``shad_diagrams``, live defaults).
 
 A live controller is the paper's controller with the robot subsystem
 removed: exported inputs ``q_enc`` (4,) and ``f_meas`` (3,), exported
@@ -15,9 +15,7 @@ from typing import Any
 import numpy as np
 
 import shad_blocks as sb
-from shad_blocks.shad import Admittance, EncoderToAbsolute, PCompensation, VelocityCommand
 from shad_blocks.shad import params as P
-from shad_blocks.shad.kinematics import forward_kinematics
 
 __all__ = ["admittance_controller", "DIAGRAMS"]
 
@@ -49,29 +47,10 @@ def admittance_controller(M: Any = P.M, B: Any = P.B, avoidance: bool = True, co
     Diagram
         Inputs ``q_enc``, ``f_meas``; outputs ``w_cmd`` and (optionally) ``D``, ``x_d``.
     """
-    th = np.asarray(th_i, dtype=float)
-    d = sb.Diagram("admittance_live", dt=dt)
-    d.add("abs", EncoderToAbsolute(th_i=th))
-    d.add("f_d", sb.Constant(np.zeros(3), unit="N"))
-    d.add("adm", Admittance(M=M, B=B, x_d0=forward_kinematics(th)))
-    d.add("vc", VelocityCommand(avoidance=avoidance, **velocity))
-    d.connect("f_d", "adm.f_d")
-    d.connect("adm.v_d", "vc.v_d")
-    d.connect("adm.x_d", "vc.x_d")
-    d.connect("abs.q", "vc.q")
-    d.export_input("q_enc", "abs.q_enc", description="encoder positions relative to th_i")
-    d.export_input("f_meas", "adm.f_s", description="measured force F_S")
-    if compensation:
-        d.add("pcomp", PCompensation(th_i=th))
-        d.connect("vc.w_cmd", "pcomp.w_cmd")
-        d.connect("abs.q", "pcomp.q")
-        d.export_output("w_cmd", "pcomp.w_out", description="joint speed commands")
-    else:
-        d.export_output("w_cmd", "vc.w_cmd", description="joint speed commands")
-    if export_clearance:
-        d.export_output("D", "vc.D", description="link clearances")
-    d.export_output("x_d", "adm.x_d", description="desired handle position")
-    return d
+    from shad_diagrams.factories import admittance_controller as shared
+
+    return shared(M=M, B=B, th_i=np.asarray(th_i, dtype=float), avoidance=avoidance, controller=velocity,
+                  compensation=compensation, export_clearance=export_clearance, dt=dt, name="admittance_live")
 
 
 #: diagram names accepted by ``shad-blocks live`` -> factory

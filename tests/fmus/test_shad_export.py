@@ -271,8 +271,8 @@ def test_model_structure_allows_exact_cosimulation(fmus: dict) -> None:
             for u in md.outputs:
                 base = u.variable.name.partition("[")[0]
                 deps.setdefault(base, set()).update(d.name.partition("[")[0] for d in u.dependencies)
-        assert deps == {"w_cmd": {"q_enc"}, "q_enc": set(), "f_meas": {"f_human"}, "x_handle": set(),
-                        "limit": set()}
+        assert deps == {"w_cmd": {"q_enc"}, "x_d": set(), "q_enc": set(), "f_meas": {"f_human"},
+                        "x_handle": set(), "limit": set()}
 
 
 def test_tunable_parameters(fmus: dict) -> None:

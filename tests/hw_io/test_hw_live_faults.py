@@ -164,7 +164,7 @@ def _raising_diagram() -> sb.Diagram:
         return q
 
     d.add("guard", sb.Function(check, inputs={"q": 4}, outputs={"y": 4}))
-    d.connect("abs.q", "guard.q")
+    d.connect("q_abs.q", "guard.q")
     return d
 
 
