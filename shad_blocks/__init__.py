@@ -12,9 +12,10 @@
 """
 
 from ._version import __version__
+from .analysis import sweep
 from .blocks import *  # noqa: F403
 from .blocks import __all__ as _blocks_all
 from .core import *  # noqa: F403
 from .core import __all__ as _core_all
 
-__all__ = ["__version__", *_core_all, *_blocks_all]
+__all__ = ["__version__", *_core_all, *_blocks_all, "sweep"]
