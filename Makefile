@@ -17,7 +17,8 @@ demo: $(VENV)/.installed
 	$(VENV)/bin/shad-blocks reproduce all --out $(OUT)
 
 test: $(VENV)/.installed
-	$(PY) -m pytest
+	$(VENV)/bin/ruff check .
+	$(PY) -m pytest --cov=shad_blocks --cov=shad_diagrams --cov=shad_fmi --cov=shad_hw --cov-report=term:skip-covered
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .

@@ -80,14 +80,35 @@ class AdmittanceStudy:
         """The batched study diagram (N = terms x subjects)."""
         m = self.members()
         x0 = start_position(self.th_i)
-        subject_keys = ("reaction_delay", "tau_n", "w_co", "lead_max", "move_time", "f_max", "b_hat_factor", "c_sd", "c_0",
-                        "seed")
-        operator = SimulatedOperator(B_felt=sb.Batch(m["B"]), M_felt=sb.Batch(m["M"]), x_lower=float(x0[0]), dt=self.dt,
-                                     procedure=self.procedure, **{k: sb.Batch(m[k]) for k in subject_keys})
-        robot = simulated_robot(th_i=self.th_i, plant="drive", command_noise={"seed": sb.Batch(m["subject"])},
-                                sensor={"seed": sb.Batch(m["subject"] + 100)})
-        return admittance_loop(robot, M=sb.Batch(m["M"]), B=sb.Batch(m["B"]), th_i=self.th_i, operator=operator,
-                               dt=self.dt)
+        subject_keys = (
+            "reaction_delay",
+            "tau_n",
+            "w_co",
+            "lead_max",
+            "move_time",
+            "f_max",
+            "b_hat_factor",
+            "c_sd",
+            "c_0",
+            "seed",
+        )
+        operator = SimulatedOperator(
+            B_felt=sb.Batch(m["B"]),
+            M_felt=sb.Batch(m["M"]),
+            x_lower=float(x0[0]),
+            dt=self.dt,
+            procedure=self.procedure,
+            **{k: sb.Batch(m[k]) for k in subject_keys},
+        )
+        robot = simulated_robot(
+            th_i=self.th_i,
+            plant="drive",
+            command_noise={"seed": sb.Batch(m["subject"])},
+            sensor={"seed": sb.Batch(m["subject"] + 100)},
+        )
+        return admittance_loop(
+            robot, M=sb.Batch(m["M"]), B=sb.Batch(m["B"]), th_i=self.th_i, operator=operator, dt=self.dt
+        )
 
 
 LOGGED = ["robot.x_handle", "operator.x_target", "operator.f_human", "vc.D", "robot.limit"]
@@ -107,23 +128,25 @@ def records(study: AdmittanceStudy, res: sb.Results) -> list[dict[str, Any]]:
     out = []
     for e, (M, B) in enumerate(study.table, start=1):
         sel = m["experiment"] == e
-        out.append({
-            "experiment": e,
-            "M": float(M),
-            "B": float(B),
-            "corner_frequency": float(B) / float(M),
-            "mse_mean": float(mse[sel].mean()),
-            "mse_std": float(mse[sel].std(ddof=1)),
-            "effort_mean": float(effort[sel].mean()),
-            "effort_std": float(effort[sel].std(ddof=1)),
-            "effort_sample_sum_mean": float(effort_sum[sel].mean()),
-            "min_clearance_mm": float(res["vc.D"][sel].min() * 1e3),
-            "limit_hits": int(res["robot.limit"][sel].max()),
-            "subjects": [
-                {"subject": int(s), "mse": float(a), "effort": float(b), "effort_sample_sum": float(c)}
-                for s, a, b, c in zip(m["subject"][sel], mse[sel], effort[sel], effort_sum[sel])
-            ],
-        })
+        out.append(
+            {
+                "experiment": e,
+                "M": float(M),
+                "B": float(B),
+                "corner_frequency": float(B) / float(M),
+                "mse_mean": float(mse[sel].mean()),
+                "mse_std": float(mse[sel].std(ddof=1)),
+                "effort_mean": float(effort[sel].mean()),
+                "effort_std": float(effort[sel].std(ddof=1)),
+                "effort_sample_sum_mean": float(effort_sum[sel].mean()),
+                "min_clearance_mm": float(res["vc.D"][sel].min() * 1e3),
+                "limit_hits": int(res["robot.limit"][sel].max()),
+                "subjects": [
+                    {"subject": int(s), "mse": float(a), "effort": float(b), "effort_sample_sum": float(c)}
+                    for s, a, b, c in zip(m["subject"][sel], mse[sel], effort[sel], effort_sum[sel])
+                ],
+            }
+        )
     return out
 
 
@@ -151,16 +174,24 @@ def findings(recs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
                 rel = abs(r["mse_mean"] - s["mse_mean"]) / max(r["mse_mean"], s["mse_mean"])
                 pairs.append({"pair": [r["experiment"], s["experiment"]], "relative_mse_difference": rel})
     return {
-        "a_mse_grows_with_M_at_fixed_B": {"holds": all(mono(v) for v in mse_vs_M.values()),
-                                          "mse_by_B": {str(k): v for k, v in mse_vs_M.items()}},
-        "b_mse_falls_with_B_at_fixed_M": {"holds": all(mono(v[::-1]) for v in mse_vs_B.values()),
-                                          "mse_by_M": {str(k): v for k, v in mse_vs_B.items()}},
-        "c_equal_corner_frequency_equal_mse": {"holds": all(p["relative_mse_difference"] < 0.15 for p in pairs),
-                                               "pairs": pairs, "tolerance": 0.15},
-        "d_effort_grows_with_M_and_B": {"holds": all(mono(v) for v in eff_vs_M.values())
-                                        and all(mono(v) for v in eff_vs_B.values()),
-                                        "effort_by_B": {str(k): v for k, v in eff_vs_M.items()},
-                                        "effort_by_M": {str(k): v for k, v in eff_vs_B.items()}},
+        "a_mse_grows_with_M_at_fixed_B": {
+            "holds": all(mono(v) for v in mse_vs_M.values()),
+            "mse_by_B": {str(k): v for k, v in mse_vs_M.items()},
+        },
+        "b_mse_falls_with_B_at_fixed_M": {
+            "holds": all(mono(v[::-1]) for v in mse_vs_B.values()),
+            "mse_by_M": {str(k): v for k, v in mse_vs_B.items()},
+        },
+        "c_equal_corner_frequency_equal_mse": {
+            "holds": all(p["relative_mse_difference"] < 0.15 for p in pairs),
+            "pairs": pairs,
+            "tolerance": 0.15,
+        },
+        "d_effort_grows_with_M_and_B": {
+            "holds": all(mono(v) for v in eff_vs_M.values()) and all(mono(v) for v in eff_vs_B.values()),
+            "effort_by_B": {str(k): v for k, v in eff_vs_M.items()},
+            "effort_by_M": {str(k): v for k, v in eff_vs_B.items()},
+        },
     }
 
 
@@ -175,8 +206,9 @@ def run(out: Path, study: AdmittanceStudy | None = None) -> dict[str, Any]:
     _write_json(out / "admittance_findings.json", found)
     _figure(out, recs)
     return {
-        "experiments": [{k: r[k] for k in ("experiment", "M", "B", "corner_frequency", "mse_mean", "effort_mean")}
-                        for r in recs],
+        "experiments": [
+            {k: r[k] for k in ("experiment", "M", "B", "corner_frequency", "mse_mean", "effort_mean")} for r in recs
+        ],
         "findings": {k: v["holds"] for k, v in found.items()},
     }
 

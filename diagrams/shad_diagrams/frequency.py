@@ -68,8 +68,13 @@ class FrequencyStudy:
 
 def loop_diagram(M: Any, B: Any, th_i: Any, dt: float, *, measured: bool) -> sb.Diagram:
     """Admittance loop with an exported force input; ``measured`` adds quantisation and noise."""
-    robot = simulated_robot(th_i=th_i, plant="drive", command_noise=measured, encoder=None if measured else False,
-                            sensor=None if measured else {"noise_std": 0.0})
+    robot = simulated_robot(
+        th_i=th_i,
+        plant="drive",
+        command_noise=measured,
+        encoder=None if measured else False,
+        sensor=None if measured else {"noise_std": 0.0},
+    )
     return admittance_loop(robot, M=M, B=B, th_i=th_i, dt=dt)
 
 
@@ -157,20 +162,27 @@ def run(out: Path, study: FrequencyStudy | None = None, chirp: bool = True) -> d
     study = study or FrequencyStudy()
     w = np.logspace(-2.5, 2.5, 600)
     terms = [analyse_term(float(m), float(b), study, w) for m, b in study.table]
-    records = [{"experiment": i + 1, **{k: v for k, v in t.items() if k not in ("model", "magnitude")}}
-               for i, t in enumerate(terms)]
+    records = [
+        {"experiment": i + 1, **{k: v for k, v in t.items() if k not in ("model", "magnitude")}}
+        for i, t in enumerate(terms)
+    ]
     sweep = []
     for wc in study.sweep_wc:
         t = analyse_term(study.sweep_M, study.sweep_M * wc, study, w)
-        sweep.append({"corner_frequency": wc, "corner_measured": t["corner_measured"],
-                      "closed_loop_bandwidth": t["closed_loop_bandwidth"]})
+        sweep.append(
+            {
+                "corner_frequency": wc,
+                "corner_measured": t["corner_measured"],
+                "closed_loop_bandwidth": t["closed_loop_bandwidth"],
+            }
+        )
     out.mkdir(parents=True, exist_ok=True)
 
     # Bode of A(s)
     fig, (am, ap) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for i, (m, b) in enumerate(study.table):
         resp = control.frequency_response(control.tf([1.0], [m, b]), w)
-        line, = am.loglog(w, np.abs(resp.complex).reshape(-1), label=f"{i + 1}: M={m:g}, B={b:g}")
+        (line,) = am.loglog(w, np.abs(resp.complex).reshape(-1), label=f"{i + 1}: M={m:g}, B={b:g}")
         ap.semilogx(w, np.degrees(np.angle(resp.complex).reshape(-1)), color=line.get_color())
         am.plot(b / m, 1 / (b * np.sqrt(2)), "o", color=line.get_color())
     am.set_ylabel("|A| [m/(N s)]")
@@ -186,7 +198,7 @@ def run(out: Path, study: FrequencyStudy | None = None, chirp: bool = True) -> d
     fig, ax = plt.subplots(figsize=(8, 5))
     est = chirp_estimate(study) if chirp else None
     for i, t in enumerate(terms):
-        line, = ax.loglog(w, t["magnitude"], label=f"{i + 1} linearised")
+        (line,) = ax.loglog(w, t["magnitude"], label=f"{i + 1} linearised")
         if est is not None:
             f, h = est
             sel = (f > study.chirp_f0 * 2) & (f < study.chirp_f1 * 0.5)

@@ -147,8 +147,16 @@ class ObstacleStudy:
 LOGGED = ["vc.D", "vc.e", "vc.f", "q_abs", "traj.x_d", "traj.v_d"]
 
 
-def run_tracking(study: ObstacleStudy, *, avoidance: bool, plant: str = "ideal", dt: float | None = None,
-                 compensation: bool = False, command_noise: bool | dict = False, reference: bool = True) -> sb.Results:
+def run_tracking(
+    study: ObstacleStudy,
+    *,
+    avoidance: bool,
+    plant: str = "ideal",
+    dt: float | None = None,
+    compensation: bool = False,
+    command_noise: bool | dict = False,
+    reference: bool = True,
+) -> sb.Results:
     """One tracking run of the study (ideal kinematic plant unless ``plant="drive"``)."""
     th_i = study.th_i
     if plant == "ideal":
@@ -156,8 +164,15 @@ def run_tracking(study: ObstacleStudy, *, avoidance: bool, plant: str = "ideal",
     else:
         robot = simulated_robot(th_i=th_i, plant="drive", command_noise=command_noise)
     traj = study.trajectory() if reference else WaypointTrajectory([[*study.start_xy, study.z]] * 2, [study.noise_hold])
-    d = tracking_loop(robot, trajectory=traj, th_i=th_i, avoidance=avoidance, controller=study.controller(),
-                      compensation=compensation, dt=dt or study.dt)
+    d = tracking_loop(
+        robot,
+        trajectory=traj,
+        th_i=th_i,
+        avoidance=avoidance,
+        controller=study.controller(),
+        compensation=compensation,
+        dt=dt or study.dt,
+    )
     t_end = study.duration if reference else study.noise_hold
     return d.simulate(t_end, log=LOGGED)
 
@@ -190,29 +205,50 @@ def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dic
     if fine:
         fine_s = {a: _summaries(run_tracking(study, avoidance=a, dt=study.fine_dt)) for a in (False, True)}
         step_study["dt_s"].append(study.fine_dt)
-        step_study["task_error_gap_mm"].append(abs(fine_s[True]["max_task_error_m"] - fine_s[False]["max_task_error_m"]) * 1e3)
-        step_study["max_task_error_mm"] = {"without": fine_s[False]["max_task_error_m"] * 1e3,
-                                           "with": fine_s[True]["max_task_error_m"] * 1e3}
+        step_study["task_error_gap_mm"].append(
+            abs(fine_s[True]["max_task_error_m"] - fine_s[False]["max_task_error_m"]) * 1e3
+        )
+        step_study["max_task_error_mm"] = {
+            "without": fine_s[False]["max_task_error_m"] * 1e3,
+            "with": fine_s[True]["max_task_error_m"] * 1e3,
+        }
     # drive model and analog noise: hold still, with and without the P compensation
     clean = run_tracking(study, avoidance=True, plant="drive", command_noise=False, reference=False)
-    noisy = {c: run_tracking(study, avoidance=True, plant="drive", command_noise=True, compensation=c, reference=False)
-             for c in (False, True)}
-    drift = {("compensated" if c else "uncompensated"): float(np.abs(r["q_abs"] - clean["q_abs"]).max())
-             for c, r in noisy.items()}
-    drive_err = {("compensated" if c else "uncompensated"): float(np.abs(r["vc.e"]).max()) * 1e3 for c, r in noisy.items()}
+    noisy = {
+        c: run_tracking(study, avoidance=True, plant="drive", command_noise=True, compensation=c, reference=False)
+        for c in (False, True)
+    }
+    drift = {
+        ("compensated" if c else "uncompensated"): float(np.abs(r["q_abs"] - clean["q_abs"]).max())
+        for c, r in noisy.items()
+    }
+    drive_err = {
+        ("compensated" if c else "uncompensated"): float(np.abs(r["vc.e"]).max()) * 1e3 for c, r in noisy.items()
+    }
 
     summary = {
         "min_clearance_mm": {k: (v["min_clearance_m"] * 1e3).round(3).tolist() for k, v in s.items()},
         "t_min_clearance_s": {k: v["t_min_clearance_s"].round(3).tolist() for k, v in s.items()},
         "max_task_error_mm": {k: v["max_task_error_m"] * 1e3 for k, v in s.items()},
-        "ee_speed_mm_s": {"nominal": s["without"]["mean_speed"] * 1e3, "max": s["without"]["max_speed"] * 1e3,
-                          "nominal_with": s["with"]["mean_speed"] * 1e3, "max_with": s["with"]["max_speed"] * 1e3},
+        "ee_speed_mm_s": {
+            "nominal": s["without"]["mean_speed"] * 1e3,
+            "max": s["without"]["max_speed"] * 1e3,
+            "nominal_with": s["with"]["mean_speed"] * 1e3,
+            "max_with": s["with"]["max_speed"] * 1e3,
+        },
         "max_null_space_task_effect": s["with"]["max_null_space_task_effect"],
         "step_study": step_study,
-        "drive_and_noise": {"duration_s": study.noise_hold, "max_joint_drift": drift, "max_task_error_mm": drive_err,
-                            "note": "joint drift = max |q - q(noise-free run)| (m, rad) while holding still"},
-        "paper": {"min_clearance_mm_without": [None, -56.65, -106.0], "max_task_error_mm": "~1e-8 (continuous solver)",
-                  "ee_speed_mm_s": {"nominal": 18.7, "max": 46.6}},
+        "drive_and_noise": {
+            "duration_s": study.noise_hold,
+            "max_joint_drift": drift,
+            "max_task_error_mm": drive_err,
+            "note": "joint drift = max |q - q(noise-free run)| (m, rad) while holding still",
+        },
+        "paper": {
+            "min_clearance_mm_without": [None, -56.65, -106.0],
+            "max_task_error_mm": "~1e-8 (continuous solver)",
+            "ee_speed_mm_s": {"nominal": 18.7, "max": 46.6},
+        },
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(study).items()},
     }
     out.mkdir(parents=True, exist_ok=True)
@@ -244,8 +280,15 @@ def _figures(out: Path, study: ObstacleStudy, runs: dict[str, sb.Results]) -> No
         for i, t in enumerate(times):
             k = int(round(t / study.dt))
             pts = K.joint_points(res["q_abs"][k])
-            ax.plot(pts[:, 0], pts[:, 1], "-o", color=plt.cm.viridis(i / max(1, len(times) - 1)), lw=2, ms=3,
-                    label=f"{t:.0f} s")
+            ax.plot(
+                pts[:, 0],
+                pts[:, 1],
+                "-o",
+                color=plt.cm.viridis(i / max(1, len(times) - 1)),
+                lw=2,
+                ms=3,
+                label=f"{t:.0f} s",
+            )
         xd = res["traj.x_d"]
         ax.plot(xd[:, 0], xd[:, 1], "k--", lw=1, label="reference")
         ax.set_aspect("equal")

@@ -39,11 +39,14 @@ def _parse(spec: str) -> tuple[str, tuple[int, ...] | None]:
     return m.group("name"), (tuple(int(i) for i in idx.split(",")) if idx else None)
 
 
-def _one_tick(cd: CompiledDiagram, ctx: Context, u: Mapping[str, np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+def _one_tick(
+    cd: CompiledDiagram, ctx: Context, u: Mapping[str, np.ndarray]
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Outputs at ``ctx.tick`` and the next states, for inputs ``u``, without touching ``ctx``."""
     c = ctx.snapshot()
-    providers = {name: input_provider(name, np.asarray(v), cd.signals[cd.ext_sig[name]].shape, 0, cd.dt)
-                 for name, v in u.items()}
+    providers = {
+        name: input_provider(name, np.asarray(v), cd.signals[cd.ext_sig[name]].shape, 0, cd.dt) for name, v in u.items()
+    }
     k = c.tick
     filled = cd._fill_tables(c, k, k + 1, providers)
     cd._checked_tick(c, k, k + 1, filled, [], [], 1, 0)
@@ -103,8 +106,12 @@ def linearize(
             raise WiringError(f"linearize: u0 names no exported input {name!r}." + suggest(name, u_base))
         u_base[name] = np.broadcast_to(np.asarray(value, dtype=float), u_base[name].shape).copy()
     if ticks:
-        cd.advance(ctx, int(ticks), providers={n: input_provider(n, v, v.shape, 0, cd.dt) for n, v in u_base.items()},
-                   final_outputs=False)
+        cd.advance(
+            ctx,
+            int(ticks),
+            providers={n: input_provider(n, v, v.shape, 0, cd.dt) for n, v in u_base.items()},
+            final_outputs=False,
+        )
 
     in_elems: list[tuple[str, tuple[int, ...]]] = []
     for spec in inputs:
@@ -131,9 +138,11 @@ def linearize(
 
     def evaluate(x: np.ndarray, u: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         probe = ctx.snapshot()
-        probe.states = [x[None, offsets[i]:offsets[i + 1]].copy() for i in range(len(sizes))]
+        probe.states = [x[None, offsets[i] : offsets[i + 1]].copy() for i in range(len(sizes))]
         sig, nxt = _one_tick(cd, probe, u)
-        y = np.array([np.asarray(sig[j])[0][ix] if ix else np.asarray(sig[j])[0] for j, ix, _ in out_elems], dtype=float)
+        y = np.array(
+            [np.asarray(sig[j])[0][ix] if ix else np.asarray(sig[j])[0] for j, ix, _ in out_elems], dtype=float
+        )
         xn = np.concatenate([s[0] for s in nxt]) if sizes else np.zeros(0)
         return xn, y
 
@@ -155,9 +164,11 @@ def linearize(
         (fp, gp), (fm, gm) = evaluate(x0, up), evaluate(x0, um)
         Bm[:, i], D[:, i] = (fp - fm) / (2 * h), (gp - gm) / (2 * h)
     in_names = [f"{nm}[{','.join(map(str, ix))}]" if ix else nm for nm, ix in in_elems]
+
     # python-control signal names may not contain '.' or '/': spell them with '_' and '__'
     def clean(label: str) -> str:
         return label.replace("/", "__").replace(".", "_")
 
-    return control.ss(A, Bm, C, D, cd.dt, inputs=[clean(s) for s in in_names],
-                      outputs=[clean(lbl) for *_, lbl in out_elems])
+    return control.ss(
+        A, Bm, C, D, cd.dt, inputs=[clean(s) for s in in_names], outputs=[clean(lbl) for *_, lbl in out_elems]
+    )

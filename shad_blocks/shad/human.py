@@ -194,7 +194,9 @@ class SimulatedOperator(Block):
         self.declare_parameter(
             "reaction_delay",
             reaction_delay,
-            check=lambda v: None if np.all((v > 0) & (v <= self.max_delay)) else f"must be in (0, max_delay={max_delay}]",
+            check=lambda v: (
+                None if np.all((v > 0) & (v <= self.max_delay)) else f"must be in (0, max_delay={max_delay}]"
+            ),
         )
         self.declare_parameter("tau_n", tau_n, check=positive)
         self.declare_parameter("w_co", w_co, check=positive)
@@ -258,7 +260,9 @@ class SimulatedOperator(Block):
         if t < 2 * h + m:  # moving up, then holding on the upper target
             p, v = minimum_jerk(c.x_lower[:, None], x_up[:, None], c.move_time, np.full_like(c.react, t - h) - c.react)
         else:
-            p, v = minimum_jerk(x_up[:, None], c.x_lower[:, None], c.move_time, np.full_like(c.react, t - 2 * h - m) - c.react)
+            p, v = minimum_jerk(
+                x_up[:, None], c.x_lower[:, None], c.move_time, np.full_like(c.react, t - 2 * h - m) - c.react
+            )
         return p[:, 0], v[:, 0]
 
     def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:

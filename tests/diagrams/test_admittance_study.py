@@ -6,11 +6,11 @@ import json
 
 import numpy as np
 import pytest
+from shad_diagrams.admittance import AdmittanceStudy, findings, records, run, simulate_study
+from shad_diagrams.metrics import trial_effort, trial_mse
 
 import shad_blocks as sb
 from shad_blocks.shad.human import SimulatedOperator, TrialProcedure, operator_population
-from shad_diagrams.admittance import AdmittanceStudy, findings, records, run, simulate_study
-from shad_diagrams.metrics import trial_effort, trial_mse
 
 
 @pytest.fixture(scope="module")
@@ -58,8 +58,11 @@ def test_study_run_writes_json_and_figure(tmp_path) -> None:
     study = AdmittanceStudy(table=((100.0, 100.0), (200.0, 200.0)), n_subjects=2)
     run(tmp_path, study)
     recs = json.loads((tmp_path / "admittance_study.json").read_text())
-    assert [set(r) >= {"experiment", "M", "B", "corner_frequency", "mse_mean", "mse_std", "effort_mean",
-                       "effort_std", "subjects"} for r in recs] == [True, True]
+    assert [
+        set(r)
+        >= {"experiment", "M", "B", "corner_frequency", "mse_mean", "mse_std", "effort_mean", "effort_std", "subjects"}
+        for r in recs
+    ] == [True, True]
     assert (tmp_path / "fig10_admittance_study.png").stat().st_size > 10_000
     assert json.loads((tmp_path / "admittance_findings.json").read_text())
 
@@ -105,7 +108,7 @@ def test_operator_moves_an_ideal_damper_to_the_target() -> None:
     res = d.simulate(14.0, log=["x", "op.x_target"])
     assert isinstance(op, SimulatedOperator)
     assert res["x"][-1] == pytest.approx(1.3, abs=5e-3)
-    assert res["x"][: 4000].max() == pytest.approx(1.0, abs=1e-9)  # nothing before the instruction + delay
+    assert res["x"][:4000].max() == pytest.approx(1.0, abs=1e-9)  # nothing before the instruction + delay
 
 
 @pytest.mark.parametrize(

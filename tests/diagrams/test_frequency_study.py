@@ -6,7 +6,6 @@ import json
 
 import numpy as np
 import pytest
-
 from shad_diagrams.frequency import FrequencyStudy, analyse_term, chirp_estimate, fit_first_order, run
 
 W = np.logspace(-2.5, 2.5, 400)

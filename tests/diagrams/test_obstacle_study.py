@@ -6,10 +6,10 @@ import json
 
 import numpy as np
 import pytest
+from shad_diagrams.obstacle import ObstacleStudy, run, run_tracking
 
 import shad_blocks as sb
 from shad_blocks.shad import kinematics as K
-from shad_diagrams.obstacle import ObstacleStudy, run, run_tracking
 
 
 @pytest.fixture(scope="module")

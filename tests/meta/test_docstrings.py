@@ -15,7 +15,9 @@ import shad_blocks as sb
 PUBLIC_BLOCKS = [
     getattr(sb, name)
     for name in sb.__all__
-    if inspect.isclass(getattr(sb, name)) and issubclass(getattr(sb, name), sb.Block) and getattr(sb, name) is not sb.Block
+    if inspect.isclass(getattr(sb, name))
+    and issubclass(getattr(sb, name), sb.Block)
+    and getattr(sb, name) is not sb.Block
 ]
 
 
