@@ -55,7 +55,7 @@ class Diagram(Block):
     >>> _ = d.add("k", sb.Constant(2.0))
     >>> _ = d.add("i", sb.Integrator())
     >>> d.connect("k", "i")
-    >>> float(d.simulate(t_end=1.0)["i"][-1])
+    >>> round(float(d.simulate(t_end=1.0)["i"][-1]), 12)  # forward Euler: 100 steps of 0.01 * 2
     2.0
     """
 
