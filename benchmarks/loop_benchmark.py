@@ -3,7 +3,9 @@
 F(t) = 10*[t >= 1] + 2 sin(2 pi t); v_adm = ZOH{1/(100 s + 100)} F;
 v = v_adm + Kp (0.1 - x); x[k+1] = x[k] + dt v[k]; dt = 1 ms, 20 s.
 Prints x[20000] against the reference 0.11971201612110112 and steps/s for a
-single run (logging x) and per member for a batch of 1,000 Kp values.
+single run (logging x) and per member for a batch of 1,000 Kp values, both
+interpreted and compiled (``simulate(mode="compiled")``: one generated C loop),
+and the compile time on a cache miss (a fresh cache folder) and a hit.
 
 Run: python benchmarks/loop_benchmark.py
 """
@@ -11,6 +13,8 @@ Run: python benchmarks/loop_benchmark.py
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 import time
 
 import control
@@ -96,6 +100,33 @@ def main() -> None:
         plain_python()
     py = steps * 3 / (time.perf_counter() - t0)
     print(f"plain Python loop:        {py:12,.0f} steps/s")
+    compiled(steps, d, db, kps, res, res_b)
+
+
+def compiled(steps: int, d: sb.Diagram, db: sb.Diagram, kps: np.ndarray, res: sb.Results, res_b: sb.Results) -> None:
+    """The same runs with mode="compiled" (a fresh cache folder, so the first build is a miss)."""
+    from shad_blocks.cgen import run as crun
+
+    with tempfile.TemporaryDirectory(prefix="sb_bench_cache-") as cache:
+        os.environ["SHAD_BLOCKS_CACHE_DIR"] = cache
+        crun.clear_cache(disk=False)
+        first = d.simulate(T_END, log=["x"], mode="compiled")
+        second = build().simulate(T_END, log=["x"], mode="compiled")  # a new diagram, same structure
+        print(f"compile: miss {first.meta['compile_time_s']:.3f} s (cache {first.meta['compile_cache']}, "
+              f"code generation {first.meta['codegen_time_s'] * 1e3:.1f} ms); same structure again: "
+              f"{second.meta['compile_time_s']:.3f} s (cache {second.meta['compile_cache']})")
+        wall, rc = best_of(lambda: d.simulate(T_END, log=["x"], mode="compiled"), repeats=20)
+        print(f"x[20000] compiled = {float(rc['x'][-1])!r}, equal to interpreted: "
+              f"{bool(np.array_equal(rc['x'], res['x']))}")
+        loop = rc.meta["run_time_s"]
+        print(f"single run, compiled:     {steps / wall:12,.0f} steps/s  ({wall * 1e3:.2f} ms per simulate() call, "
+              f"logging x; the C loop alone {steps / loop:,.0f} steps/s)")
+        n = len(kps)
+        wall_b, rb = best_of(lambda: db.simulate(T_END, log=["x"], mode="compiled"), repeats=3)
+        print(f"batch of {n}, compiled:    {steps * n / wall_b:12,.0f} steps/s per member  ({wall_b:.3f} s; "
+              f"cache {rb.meta['compile_cache']}; equal to interpreted: "
+              f"{bool(np.array_equal(rb['x'], res_b['x']))})")
+        del os.environ["SHAD_BLOCKS_CACHE_DIR"]
 
 
 if __name__ == "__main__":

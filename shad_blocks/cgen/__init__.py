@@ -8,7 +8,11 @@ package; they differ only in the wrapper around it.
   works with (:class:`CBlock`, :class:`Slot`, C text helpers);
 * :mod:`.blocks` -- emitters of the block library;
 * :mod:`.shad` -- emitters of the SHAD robot blocks (:mod:`shad_blocks.shad`);
-* :mod:`.model` -- the whole model: the struct, the schedule, the interface.
+* :mod:`.model` -- the whole model: the struct, the schedule, the interface;
+* :mod:`.run` -- the compiled execution mode (``simulate(mode="compiled")``):
+  the model with its parameters and run constants as runtime data, one
+  struct per batch member, a C loop over the whole run, built with the system
+  C compiler and cached.
 
 >>> import shad_blocks as sb
 >>> from shad_blocks import cgen
@@ -28,8 +32,11 @@ from .emitter import (
     C_EMITTERS,
     CBlock,
     CodegenError,
+    Embedded,
+    RunConst,
     Slot,
     UnsupportedBlockError,
+    attr,
     cfloat,
     cstr,
     emitter_for,
@@ -46,6 +53,7 @@ from .model import (
     GeneratedModel,
     ScalarVariable,
     Variable,
+    build_model,
     element_names,
     generate_model,
     scalarize,
@@ -55,16 +63,20 @@ __all__ = [
     "C_EMITTERS",
     "CBlock",
     "CodegenError",
+    "Embedded",
     "GeneratedModel",
     "K_FIXED",
     "K_INPUT",
     "K_OUTPUT",
     "K_TIME",
     "K_TUNABLE",
+    "RunConst",
     "ScalarVariable",
     "Slot",
     "UnsupportedBlockError",
     "Variable",
+    "attr",
+    "build_model",
     "cfloat",
     "cstr",
     "element_names",

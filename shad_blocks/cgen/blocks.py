@@ -10,7 +10,7 @@ Step                                       amplitude, t_step, initial
 Ramp                                       slope, t_start, initial
 Sine                                       amplitude, frequency, phase, bias
 Chirp                                      f0, f1, t1, amplitude
-FromArray (zoh/linear, hold/error)         none: the table is embedded
+FromArray (zoh/linear, hold/error)         none: the table is embedded (runtime data when compiled)
 Gain (scalar/elementwise/matrix)           k
 Sum, Product, Mux, Demux, ZeroOrderHold    none
 Saturation                                 lower, upper
@@ -20,6 +20,7 @@ Integrator (forward/backward, trapezoid)   gain (tunable), x0 (fixed)
 UnitDelay                                  x0 (fixed)
 RateLimiter                                rising, falling (tunable), x0 (fixed)
 StateSpace / TransferFunction              x0 (fixed); the discretised A, B, C, D are embedded
+                                           (runtime data when compiled)
 WhiteNoise                                 std, mean (tunable), seed (fixed)
 BandLimitedNoise                           noise_power, mean (tunable), seed (fixed)
 =========================================  ==============================================
@@ -33,7 +34,7 @@ import numpy as np
 
 from .. import blocks as sb
 from ..core.rng import fnv1a64, mix64
-from .emitter import CBlock, cfloat, np_sum, register
+from .emitter import CBlock, attr, cfloat, np_sum, register
 
 # -- sources ------------------------------------------------------------------------
 TWO_PI = cfloat(2 * math.pi)
@@ -85,33 +86,32 @@ def _chirp(b: CBlock) -> None:
 
 @register(sb.FromArray)
 def _from_array(b: CBlock) -> None:
-    # the table is embedded (not an FMU parameter): times and values are fixed
-    tt = np.asarray(b.c.times[0], dtype=float)
-    vals = np.asarray(b.c.values[0], dtype=float)
-    T = len(tt)
+    # the table: embedded in an FMU (not an FMU parameter), runtime data of a compiled run
     y = b.y[0]
     n = y.size
-    times = b.data(tt)
-    table = b.data(vals.reshape(T, n))
-    eps = 1e-12 * max(1.0, abs(float(tt[-1])))
+    times = b.run_const(attr("times"))
+    T = times.shape[0]
+    table = b.run_const(lambda c: np.asarray(c.values, dtype=float).reshape(len(c.values), T * n))
+    t0, t_last = times[0], times[T - 1]
     o = b.output
     o.append(f"const double t = {b.time};")
     if b.block.extrapolation == "error":
-        o.append(f"if (t < {cfloat(tt[0] - 1e-12)} || t > {cfloat(tt[-1] + 1e-12)}) "
-                 + b.fail(f"time %g s is outside the table ({tt[0]:g}..{tt[-1]:g} s)", "t"))
-    o.append(f"const double tc = sb_npmin(sb_npmax(t, {cfloat(tt[0])}), {cfloat(tt[-1])});")
-    o.append(f"int64_t i = sb_search_right({times}, {T}, tc + {cfloat(eps)}) - 1;")
+        o.append(f"if (t < {t0} - 1e-12 || t > {t_last} + 1e-12) "
+                 + b.fail("time %g s is outside the table (%g..%g s)", "t", t0, t_last))
+    o.append(f"const double tc = sb_npmin(sb_npmax(t, {t0}), {t_last});")
+    o.append(f"const double eps = 1e-12 * sb_npmax(1.0, fabs({t_last}));")
+    o.append(f"int64_t i = sb_search_right({times.ptr()}, {T}, tc + eps) - 1;")
     o.append("if (i < 0) i = 0;")
     o.append(f"if (i > {T - 1}) i = {T - 1};")
     if b.block.interpolation == "zoh" or T == 1:
         for e in range(n):
-            o.append(f"{y[e]} = {table}[i * {n} + {e}];")
+            o.append(f"{y[e]} = {table.at(f'i * {n} + {e}')};")
     else:
         o.append(f"const int64_t j = (i + 1 < {T - 1}) ? i + 1 : {T - 1};")
-        o.append(f"const double span = (j > i) ? {times}[j] - {times}[i] : 1.0;")
-        o.append(f"const double w = (tc - {times}[i]) / span;")
+        o.append(f"const double span = (j > i) ? {times.at('j')} - {times.at('i')} : 1.0;")
+        o.append(f"const double w = (tc - {times.at('i')}) / span;")
         for e in range(n):
-            y0, y1 = f"{table}[i * {n} + {e}]", f"{table}[j * {n} + {e}]"
+            y0, y1 = table.at(f"i * {n} + {e}"), table.at(f"j * {n} + {e}")
             o.append(f"{y[e]} = {y0} + w * ({y1} - {y0});")
 
 
@@ -302,9 +302,10 @@ def _rate_limiter(b: CBlock) -> None:
 # -- LTI ----------------------------------------------------------------------------
 @register(sb.StateSpace, sb.TransferFunction)
 def _state_space(b: CBlock) -> None:
-    # the discretised matrices are embedded; only x0 is an FMU parameter (fixed)
+    # the discretised A, B, C, D: embedded in an FMU (only x0 is an FMU parameter, fixed),
+    # runtime data of a compiled run (a batch of systems compiles once)
     c = b.c
-    A, B, C, D = (np.asarray(getattr(c, n)[0], dtype=float) for n in "ABCD")
+    A, B, C, D = (b.run_const(attr(n)) for n in "ABCD")
     nx = A.shape[0]
     u, y = b.u[0], b.y[0]
     m, p = u.size, y.size
@@ -317,23 +318,22 @@ def _state_space(b: CBlock) -> None:
     b.state_init_from(x0)
     if c.scalar:  # first-order SISO: the block's elementwise path
         has_d = getattr(b.block.output, "__name__", "") == "_output_siso_d"
-        e = f"{cfloat(C[0, 0])} * {x[0]}"
+        e = f"{C[0]} * {x[0]}"
         if has_d:
-            e += f" + {cfloat(D[0, 0])} * {u[0]}"
+            e += f" + {D[0]} * {u[0]}"
         b.output.append(f"{y[0]} = {e};")
-        b.update.append(f"{x[0]} = {cfloat(A[0, 0])} * {x[0]} + {cfloat(B[0, 0])} * {u[0]};")
+        b.update.append(f"{x[0]} = {A[0]} * {x[0]} + {B[0]} * {u[0]};")
         return
+    has_d = bool(c.has_d)
     for r in range(p):
-        e = np_sum([f"({cfloat(C[r, j])} * {x[j]})" for j in range(nx)])
-        if c.has_d:
-            e += " + " + np_sum([f"({cfloat(D[r, j])} * {u[j]})" for j in range(m)])
+        e = np_sum([f"({C[r * nx + j]} * {x[j]})" for j in range(nx)])
+        if has_d:
+            e += " + " + np_sum([f"({D[r * m + j]} * {u[j]})" for j in range(m)])
         b.output.append(f"{y[r]} = {e};")
     b.update.append(f"double xn[{nx}];")
     for r in range(nx):
-        ax = np_sum([f"({cfloat(A[r, j])} * {x[j]})" for j in range(nx)])
-        bu = np_sum([f"({cfloat(B[r, j])} * {u[j]})" for j in range(m)])
+        ax = np_sum([f"({A[r * nx + j]} * {x[j]})" for j in range(nx)])
+        bu = np_sum([f"({B[r * m + j]} * {u[j]})" for j in range(m)])
         b.update.append(f"xn[{r}] = {ax} + {bu};")
     for r in range(nx):
         b.update.append(f"{x[r]} = xn[{r}];")
-
-

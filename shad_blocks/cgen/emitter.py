@@ -20,6 +20,18 @@ The arithmetic mirrors the numpy code of each block operation by operation
 ``add.reduce``), so the C run reproduces ``simulate()`` to the last bit
 except where libm and numpy's SIMD kernels or BLAS/LAPACK differ (a few ulp).
 
+Two uses, one generator. For an FMU (``runtime=False``) the run constants
+that only Python computes (discretised matrices, tables, the simulated
+operator's subject) are embedded as C literals (:class:`Embedded`). For a
+compiled run (``runtime=True``, see :mod:`.run`) the same emitter call
+(:meth:`CBlock.run_const`) gives slots in ``m->K`` / ``m->U`` that the runner
+fills per batch member from the context's ``ctx.consts``, and the parameters
+``m->P`` are filled per member from the resolved parameters: no parameter
+value is written into the generated source, so changing parameters never
+recompiles. What an emitter reads of ``b.c`` and ``b.params`` directly is
+built into the code; in a compiled batched run it must be equal for every
+member (checked: :class:`CodegenError` otherwise).
+
 Emitters are looked up by the block's *exact* class (a subclass may change
 behaviour); register one with :func:`register`.
 """
@@ -179,13 +191,114 @@ class Slot:
         """A C pointer to the first element (``&m->X[12]``)."""
         return f"&{self.array}[{self.offset}]"
 
+    def at(self, index: str) -> str:
+        """The element at a C index expression (``m->X[12 + (i)]``)."""
+        return f"{self.array}[{self.offset} + ({index})]"
+
+
+class Embedded:
+    """Run constants written into the C code as literals (the FMU export's :meth:`CBlock.run_const`).
+
+    Works like a :class:`Slot`: ``[i]`` is a C literal, ``ptr()`` embeds the
+    values as a ``static const`` array (once) and names it.
+    """
+
+    def __init__(self, builder: ModelBuilder, values: np.ndarray, kind: str = "double") -> None:
+        self._builder = builder
+        self.values = np.asarray(values)
+        self.kind = kind
+        self.shape: tuple[int, ...] = tuple(self.values.shape)
+        self._name: str | None = None
+
+    @property
+    def size(self) -> int:
+        return int(self.values.size)
+
+    def __getitem__(self, i: int) -> str:
+        if not 0 <= i < self.size:
+            raise IndexError(i)
+        v = self.values.reshape(-1)[i]
+        return cfloat(v) if self.kind == "double" else f"UINT64_C({int(v)})"
+
+    def elems(self) -> list[str]:
+        return [self[i] for i in range(self.size)]
+
+    def bcast(self, shape: tuple[int, ...], align: str = "leading") -> list[str]:
+        """Element literals broadcast to ``shape``."""
+        return [self[i] for i in index_map(self.shape, shape, align)]
+
+    def ptr(self) -> str:
+        """The name of a ``static const`` array holding the values."""
+        if self._name is None:
+            flat = self.values.reshape(-1)
+            if self.kind == "double":
+                items = [cfloat(v) for v in flat]
+                self._name = self._builder.add_data("double", items)
+            else:
+                self._name = self._builder.add_data("uint64_t", [f"UINT64_C({int(v)})" for v in flat])
+        return self._name
+
+    def at(self, index: str) -> str:
+        """The element at a C index expression."""
+        return f"{self.ptr()}[{index}]"
+
+
+@dataclass(frozen=True)
+class RunConst:
+    """A run constant a compiled run fills per member: ``get(ctx.consts[index])`` into ``slot``."""
+
+    index: int  # into ctx.consts
+    path: str
+    get: Callable[[Any], Any]
+    slot: Slot
+    kind: str  # "double" | "u64"
+
+
+def attr(name: str) -> Callable[[Any], np.ndarray]:
+    """A :meth:`CBlock.run_const` getter: the run constant ``c.<name>`` as a float array."""
+
+    def get(c: Any) -> np.ndarray:
+        return np.asarray(getattr(c, name), dtype=float)
+
+    get.__name__ = f"attr_{name}"
+    return get
+
+
+class _Reads:
+    """A block's run constants, recording which attributes an emitter reads (built into the code)."""
+
+    def __init__(self, consts: Any, seen: set[str]) -> None:
+        object.__setattr__(self, "_consts", consts)
+        object.__setattr__(self, "_seen", seen)
+
+    def __getattr__(self, name: str) -> Any:
+        value = getattr(self._consts, name)
+        self._seen.add(name)
+        return value
+
+
+class _ParamReads(dict):  # type: ignore[type-arg]
+    """Resolved parameters (member 0 of a batch), recording which ones an emitter reads."""
+
+    def __init__(self, values: dict[str, Any], seen: set[str]) -> None:
+        super().__init__(values)
+        self._seen = seen
+
+    def __getitem__(self, name: str) -> Any:
+        self._seen.add(name)
+        return super().__getitem__(name)
+
+    def get(self, name: str, default: Any = None) -> Any:
+        self._seen.add(name)
+        return super().get(name, default)
+
 
 class CBlock:
     """What an emitter sees of one leaf block, and where it writes its C."""
 
     def __init__(self, builder: ModelBuilder, path: str, block: Block, *, inputs: list[Slot],
                  outputs: list[Slot], state: Slot | None, consts: Any, params: dict[str, Any],
-                 dt: float, period: int, source: bool) -> None:
+                 dt: float, period: int, source: bool, runtime: bool = False, const_index: int = -1) -> None:
         self._builder = builder
         self.path = path
         #: the leaf block (typed Any: an emitter reads the attributes of its exact class)
@@ -193,10 +306,20 @@ class CBlock:
         self.u = inputs
         self.y = outputs
         self.x = state
-        #: the block's run constants (``Block.setup`` of an unbatched context)
-        self.c = consts
-        #: resolved parameter values of this leaf (defaults + overrides)
-        self.params = params
+        #: True for a compiled run: run constants and parameters are runtime data filled per
+        #: batch member (:meth:`run_const`, :meth:`param`); False for an FMU (embedded literals)
+        self.runtime = runtime
+        self._const_index = const_index
+        self._consts = consts
+        #: what the emitter read of ``c`` and ``params`` (built into the code; checked per member)
+        self.const_reads: set[str] = set()
+        self.param_reads: set[str] = set()
+        self._raw_params = params
+        #: the block's run constants (``Block.setup``; batched arrays in a compiled run: read
+        #: member 0 for what the code is built from, :meth:`run_const` for per-member values)
+        self.c: Any = _Reads(consts, self.const_reads) if runtime else consts
+        #: resolved parameter values of this leaf (defaults + overrides; member 0 of a batch)
+        self.params: dict[str, Any] = _ParamReads(params, self.param_reads) if runtime else params
         #: the diagram's base step and the block's own step (``dt * period``)
         self.dt = float(dt)
         self.dt_block = float(dt) * period
@@ -212,19 +335,24 @@ class CBlock:
 
     # -- resources -------------------------------------------------------------------
     def param(self, name: str, *, variability: str | None = None, scalar: bool = False,
-              description: str = "") -> Slot:
+              description: str = "", runtime_shape: tuple[int, ...] | None = None) -> Slot:
         """Expose parameter ``name`` as a model parameter; return its slot in ``m->P``.
 
         ``variability`` defaults to ``"tunable"`` (``"fixed"`` for parameters
         declared ``tunable=False``). Fixed parameters can only be set before
         the first step; setting one re-runs the ``init`` section.
+        ``runtime_shape``: in a compiled run, a value of one element gets a
+        slot of this shape (filled by broadcasting), so a scalar and a full
+        vector give the same code; an FMU keeps the value's own shape.
         """
         spec = self.block.params[name]
-        value = np.asarray(self.params[name], dtype=float)
+        value = np.asarray(self._raw_params[name], dtype=float)
         if scalar and value.size != 1:
             raise self.error(f"parameter {name!r} must be a scalar for the C export, got shape {value.shape}")
         if scalar:
             value = value.reshape(())
+        elif self.runtime and runtime_shape is not None and value.size == 1:
+            value = np.full(runtime_shape, float(value.reshape(-1)[0]))
         var = variability or ("tunable" if spec.tunable else "fixed")
         off = self._builder.alloc_param(f"{self.path}.{name}", value, var, description or spec.doc
                                         or f"{type(self.block).__name__} parameter {name}")
@@ -235,6 +363,29 @@ class CBlock:
         n = int(np.prod(shape)) if shape else 1
         off = self._builder.alloc_const(n, kind)
         return Slot("m->K" if kind == "double" else "m->U", off, tuple(shape))
+
+    def run_const(self, get: Callable[[Any], Any], kind: str = "double") -> Slot | Embedded:
+        """Run constants computed by the block's Python ``setup``: ``get(c)``, first axis the batch.
+
+        ``get`` maps the block's run constants to an array of shape
+        ``(B, *shape)`` (B = 1 or the batch size N). An FMU embeds member 0's
+        values as C literals (an :class:`Embedded`); a compiled run gets
+        :class:`Slot` s in ``m->K`` (``kind="u64"``: ``m->U``) that the runner fills
+        for every member from ``ctx.consts``. Either way the result is indexed
+        like a slot (``[i]``, ``ptr()``, ``at(expr)``, ``bcast``).
+        """
+        arr = np.asarray(get(self._consts))
+        if arr.ndim == 0:
+            raise self.error("run_const: get(c) must return an array with a leading batch axis")
+        if kind == "u64":
+            arr = arr.astype(np.uint64)
+        elif kind != "double":
+            raise ValueError(f"unknown constant kind {kind!r}")
+        if not self.runtime:
+            return Embedded(self._builder, np.asarray(arr[0], dtype=float if kind == "double" else np.uint64), kind)
+        slot = self.const(tuple(arr.shape[1:]), kind)
+        self._builder.add_run_const(RunConst(self._const_index, self.path, get, slot, kind))
+        return slot
 
     def data(self, values: Any, ctype: str = "double") -> str:
         """A ``static const`` array embedded in the C code; returns its name."""

@@ -37,7 +37,16 @@ import numpy as np
 from ..core.block import ALL_INPUTS, Batch, Block
 from ..core.compile import CompiledDiagram
 from ..core.diagram import Diagram
-from .emitter import CBlock, CodegenError, Slot, UnsupportedBlockError, cfloat, emitter_for, supported_types
+from .emitter import (
+    CBlock,
+    CodegenError,
+    RunConst,
+    Slot,
+    UnsupportedBlockError,
+    cfloat,
+    emitter_for,
+    supported_types,
+)
 
 # kinds of model variables (shared with the C wrappers)
 K_TIME, K_INPUT, K_OUTPUT, K_TUNABLE, K_FIXED = range(5)
@@ -110,6 +119,15 @@ class GeneratedModel:
     n_states: int = 0
     n_signals: int = 0
     description: str = ""
+    #: a compiled run's model (``runtime=True``): the parameters and :attr:`run_consts` are
+    #: filled per batch member at run time and no value is written into the source
+    runtime: bool = False
+    #: run constants filled from ``ctx.consts`` (compiled runs; empty for an FMU)
+    run_consts: list[RunConst] = field(default_factory=list)
+    #: signal offsets into ``m->S``, by signal index of the compiled diagram
+    signal_offsets: list[int] = field(default_factory=list)
+    #: state offsets into ``m->X``, by schedule index (-1: no state)
+    state_offsets: list[int] = field(default_factory=list)
 
     def by_name(self, name: str) -> Variable:
         for v in self.variables:
@@ -128,6 +146,10 @@ class ModelBuilder:
         self.nu = 0
         self.data: list[str] = []
         self.helpers: dict[str, str] = {}
+        self.run_consts: list[RunConst] = []
+
+    def add_run_const(self, rc: RunConst) -> None:
+        self.run_consts.append(rc)
 
     def alloc_param(self, name: str, value: np.ndarray, variability: str, description: str) -> int:
         if variability not in ("tunable", "fixed"):
@@ -241,6 +263,52 @@ def generate_model(diagram: Diagram, params: Mapping[str, Any] | None = None, *,
     ctx = cd.create_context(params)
     if ctx.batched or ctx.n_batch != 1:
         raise CodegenError("generated C runs one unbatched member: remove Batch(...) parameters")
+    return build_model(cd, ctx, expose_signals=expose_signals, model_identifier=model_identifier)
+
+
+def member_params(resolved: Mapping[str, Any]) -> dict[str, Any]:
+    """Member 0 of a leaf's resolved parameters (a :class:`Batch` replaced by its first value)."""
+    return {n: (v.values[0] if isinstance(v, Batch) else v) for n, v in resolved.items()}
+
+
+def _uniform(value: Any, n: int) -> bool:
+    """Whether a value an emitter read is the same for every one of ``n`` batch members.
+
+    A :class:`Batch` (a parameter) or an array / list whose first axis has
+    length ``n`` (a run constant) is checked member by member; anything else
+    is one value for all members.
+    """
+    if isinstance(value, Batch):
+        value = value.values
+    elif not (isinstance(value, (np.ndarray, list)) and n > 1 and len(value) == n):
+        return True
+    if isinstance(value, np.ndarray) and value.dtype != object:
+        return bool(np.array_equal(value, np.broadcast_to(value[:1], value.shape),
+                                   equal_nan=value.dtype.kind in "fc"))
+    first = value[0]
+    return all(v is first or _same(v, first) for v in value[1:])
+
+
+def _same(a: Any, b: Any) -> bool:
+    try:
+        return bool(np.all(a == b))
+    except Exception:  # noqa: BLE001 - objects without a usable ==
+        return False
+
+
+def build_model(cd: CompiledDiagram, ctx: Any, *, expose_signals: bool = False,
+                model_identifier: str | None = None, runtime: bool = False) -> GeneratedModel:
+    """The C model of compiled diagram ``cd`` for the context ``ctx`` (made by ``cd.create_context``).
+
+    ``runtime=False`` (an FMU): one unbatched member; parameter start values
+    and the run constants Python computes are written into the C code.
+    ``runtime=True`` (a compiled run, :mod:`.run`): ``ctx`` may be batched;
+    the code is built from member 0 and holds no parameter value (the
+    parameters and :attr:`GeneratedModel.run_consts` are filled per member
+    at run time), so every parameter set of the same structure gives the
+    same source. What an emitter builds into the code must then be equal for
+    all members; :class:`CodegenError` names the block and the value otherwise.
+    """
     nsched = len(cd.entries)
 
     # signals: every leaf output, then every exported input
@@ -255,12 +323,15 @@ def generate_model(diagram: Diagram, params: Mapping[str, Any] | None = None, *,
 
     builder = ModelBuilder()
     nx = 0
+    x_off: list[int] = []
     sections: dict[str, list[str]] = {"setup": [], "init": [], "output": [], "update": []}
 
     def emit(path: str, block: Block, b: CBlock, header: str, guard: str | None, src_period: int | None) -> None:
         fn = emitter_for(block)
         assert fn is not None
         fn(b)
+        if runtime and ctx.n_batch > 1:
+            _check_uniform(b, ctx.params[path], ctx.n_batch)
         title = f"/* {header} */"
         for sec in ("setup", "init"):
             body = getattr(b, sec)
@@ -282,27 +353,35 @@ def generate_model(diagram: Diagram, params: Mapping[str, Any] | None = None, *,
             else:
                 sections["update"].append(f"    {{ {title}\n{_lines(b.update, '        ')}    }}\n")
 
+    def leaf_params(path: str) -> dict[str, Any]:
+        return member_params(ctx.params[path]) if runtime else ctx.params[path]
+
     for si, path in enumerate(cd.sources):
         block = cd.leaves[path]
         per = cd.periods[path]
         outs = [sig(cd.sig_index[(path, p)]) for p in block.outputs]
         b = CBlock(builder, path, block, inputs=[], outputs=outs, state=None, consts=ctx.consts[nsched + si],
-                   params=ctx.params[path], dt=cd.dt, period=per, source=True)
+                   params=leaf_params(path), dt=cd.dt, period=per, source=True, runtime=runtime,
+                   const_index=nsched + si)
         emit(path, block, b, f"{path} ({type(block).__name__}, source, every {per} tick(s))", None, per)
 
     for e in cd.entries:
         state = None
         if e.stateful:
             state = Slot("m->X", nx, (e.block.num_states,))
+            x_off.append(nx)
             nx += e.block.num_states
+        else:
+            x_off.append(-1)
         b = CBlock(builder, e.path, e.block, inputs=[sig(j) for j in e.in_idx], outputs=[sig(j) for j in e.out_idx],
-                   state=state, consts=ctx.consts[e.index], params=ctx.params[e.path], dt=cd.dt,
-                   period=e.period, source=False)
+                   state=state, consts=ctx.consts[e.index], params=leaf_params(e.path), dt=cd.dt,
+                   period=e.period, source=False, runtime=runtime, const_index=e.index)
         guard = f"k % {e.period} == 0" if e.period > 1 else None
         emit(e.path, e.block, b, f"[{e.index}] {e.path} ({type(e.block).__name__}"
              + (f", every {e.period} ticks" if e.period > 1 else "") + ")", guard, None)
 
     # -- interface ----------------------------------------------------------------------
+    diagram = cd.diagram
     ft = feedthrough_inputs(cd)
     variables: list[Variable] = []
     for name, j in cd.ext_sig.items():
@@ -336,7 +415,7 @@ def generate_model(diagram: Diagram, params: Mapping[str, Any] | None = None, *,
         raise CodegenError(f"model_identifier {ident!r} is not a C identifier")
 
     np_ = len(builder.p0)
-    body = _model_c(cd, ns, nx, np_, builder, sections)
+    body = _model_c(cd, ns, nx, np_, builder, sections, embed_p0=not runtime)
     digest = hashlib.sha256()
     digest.update(body.encode())
     for v in variables:
@@ -346,7 +425,26 @@ def generate_model(diagram: Diagram, params: Mapping[str, Any] | None = None, *,
     header = _model_h(cd, ns, nx, np_, builder, guid)
     return GeneratedModel(diagram.name, ident, cd.dt, guid, variables, time_name,
                           {"model.h": header, "model.c": body}, nx, ns,
-                          f"shad-blocks diagram {diagram.name!r} (dt = {cd.dt!r} s)")
+                          f"shad-blocks diagram {diagram.name!r} (dt = {cd.dt!r} s)", runtime,
+                          list(builder.run_consts), sig_off, x_off)
+
+
+def _check_uniform(b: CBlock, resolved: Mapping[str, Any], n: int) -> None:
+    """Compiled batched run: what the emitter built into the code must not differ between members."""
+    for name in sorted(b.param_reads):
+        if name in resolved and not _uniform(resolved[name], n):
+            raise CodegenError(
+                f"block {b.path!r} ({type(b.block).__name__}): parameter {name!r} differs between the batch "
+                "members, but its C emitter builds it into the code; run the members with different "
+                f"{name!r} as separate runs or interpreted (mode=\"interpreted\")"
+            )
+    for name in sorted(b.const_reads):
+        if not _uniform(getattr(b._consts, name), n):
+            raise CodegenError(
+                f"block {b.path!r} ({type(b.block).__name__}): run constant {name!r} (from Block.setup) differs "
+                "between the batch members, but its C emitter builds it into the code; run those members "
+                "separately or interpreted (mode=\"interpreted\")"
+            )
 
 
 def _model_h(cd: CompiledDiagram, ns: int, nx: int, np_: int, builder: ModelBuilder, guid: str) -> str:
@@ -424,8 +522,9 @@ static SB_UNUSED int64_t sb_search_right(const double *a, int64_t n, double v) {
 
 
 def _model_c(cd: CompiledDiagram, ns: int, nx: int, np_: int, builder: ModelBuilder,
-             sections: dict[str, list[str]]) -> str:
-    p0 = ", ".join(cfloat(v) for v in builder.p0) or "0.0"
+             sections: dict[str, list[str]], embed_p0: bool = True) -> str:
+    # a compiled run fills the parameters per member: no value in its source
+    p0 = (", ".join(cfloat(v) for v in builder.p0) if embed_p0 else "") or "0.0"
     data = "\n".join(builder.data)
     helpers = "".join(f"\n/* helper: {name} */\n{code.strip()}\n" for name, code in builder.helpers.items())
     order = " -> ".join(e.path for e in cd.entries)

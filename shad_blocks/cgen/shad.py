@@ -19,6 +19,7 @@ ForwardKinematics      a
 Admittance             M, B (tunable: the zoh discretisation of 1/(M s + B) is
                        recomputed in C), x_d0 (fixed). Other methods than "zoh":
                        x_d0 only, the discretised coefficients are embedded
+                       (runtime data when compiled)
 VelocityCommand        Kp, avoidance, gamma, kg, U, center, radius, link_width,
                        beta, damping, min_manipulability, a; mode, subtask_form
                        and pinv_method are fixed at export (not numeric)
@@ -31,7 +32,7 @@ EncoderToAbsolute      th_i
 FTSensor               ranges, sign, bias, noise_std, cutoff, seed (fixed)
 SpeedCommandNoise      std, mean, hum_amplitude, hum_frequency, hum_phase, seed (fixed)
 WaypointTrajectory     waypoints, durations (fixed)
-SimulatedOperator      none: its run constants are embedded at export
+SimulatedOperator      none: its run constants are embedded at export (runtime data when compiled)
 =====================  ==========================================================
 
 Values set through a wrapper are checked in C where the Python run would
@@ -55,7 +56,7 @@ from ..shad.plant import DrivePlant, IdealKinematicPlant
 from ..shad.sensors import Encoder, EncoderToAbsolute, FTSensor, SpeedCommandNoise
 from ..shad.trajectory import WaypointTrajectory
 from .blocks import noise_key
-from .emitter import CBlock, Slot, cfloat, register
+from .emitter import CBlock, Slot, attr, cfloat, register
 
 TWO_PI = cfloat(2.0 * math.pi)
 
@@ -274,7 +275,7 @@ static int sb_shad_vc(const sb_shad_vc_par *p, const double *xd, const double *v
 
 def _vec(b: CBlock, name: str, n: int, *, variability: str | None = None) -> tuple[Slot, list[str]]:
     """Expose a scalar-or-(n,) parameter (the blocks' ``member_vector``): its slot and n element expressions."""
-    p = b.param(name, variability=variability)
+    p = b.param(name, variability=variability, runtime_shape=(n,))
     if p.size not in (1, n):
         raise b.error(f"parameter {name!r} must be a scalar or have shape ({n},), got shape {p.shape}")
     return p, [p[0 if p.size == 1 else i] for i in range(n)]
@@ -326,7 +327,7 @@ def _admittance(b: CBlock) -> None:
     for i in range(3):
         b.init += [f"{z[i]} = 0.0;", f"{xd[i]} = {x_d0[i]};"]
     dt = cfloat(b.dt_block)
-    if b.block.method == "zoh":
+    if b.block.method == "zoh" and not b.runtime:
         # control.tf([1], [M, B]) is realised as A = -(B/M), B = 1, C = 1/M, D = 0; its zoh
         # discretisation is a = exp(A dt), b = (exp(A dt) - 1)/A (scipy's expm, to an ulp)
         _, M = _vec(b, "M", 3)
@@ -343,9 +344,13 @@ def _admittance(b: CBlock) -> None:
             ]
         a_, b_, c_ = ([k[i] for i in range(3)] for k in (ka, kb, kc))
         d_ = None
-    else:  # the discretised coefficients of another method are embedded: M and B are fixed at export
-        coef = [np.broadcast_to(np.asarray(getattr(b.c, n), dtype=float).reshape(-1), (3,)) for n in "abcd"]
-        a_, b_, c_, dd = ([cfloat(v) for v in arr] for arr in coef)
+    else:  # the discretised coefficients Python computed: of another method than "zoh", embedded (M and B
+        # fixed at export) in an FMU; runtime data of a compiled run (also for "zoh": scipy's expm exactly)
+        def coef(name: str):  # (B, 3) per member
+            return lambda c: np.broadcast_to(np.asarray(getattr(c, name), dtype=float).reshape(
+                len(getattr(c, name)), -1), (len(getattr(c, name)), 3))
+
+        a_, b_, c_, dd = ([k[i] for i in range(3)] for k in (b.run_const(coef(n)) for n in "abcd"))
         d_ = dd if b.c.has_d else None
     u_d, u_s = b.u
     v_d, x_out = b.y
@@ -439,18 +444,22 @@ def _drive_plant(b: CBlock) -> None:
     for n in ("tau", "transmission", "rated_speed", "volts_at_rated", "v_limit"):
         _require_all(b, n, v[n], "{v} > 0.0 && isfinite({v})", "must be > 0")
     dt = cfloat(b.dt_block)
-    ka, kt, kv = b.const((4,)), b.const((4,)), b.const((4,))
+    if b.runtime:  # a compiled run: the constants of DrivePlant.setup (numpy's exp) per member
+        ka, kt, kv = (b.run_const(attr(n)) for n in ("a", "tau_1ma", "volts_per_unit"))
+    else:
+        ka, kt, kv = b.const((4,)), b.const((4,)), b.const((4,))
     for j in range(4):
         lo, hi = v["q_min"][j], v["q_max"][j]
         b.setup.append(f"if (!({lo} < {hi})) " + b.fail(
             f"parameters 'q_min' < 'q_max' required in every joint; joint {j} has [%.6g, %.6g]", lo, hi))
         b.setup.append(f"if (!m->started && !({q0[j]} >= {lo} && {q0[j]} <= {hi})) " + b.fail(
             f"parameter 'q0' puts joint {j} at %.6g, outside its range [%.6g, %.6g]", q0[j], lo, hi))
-        b.setup += [
-            f"{ka[j]} = exp(-{dt} / {v['tau'][j]});",
-            f"{kt[j]} = {v['tau'][j]} * (1.0 - {ka[j]});",
-            f"{kv[j]} = {v['volts_at_rated'][j]} * {v['transmission'][j]} / {v['rated_speed'][j]};",
-        ]
+        if not b.runtime:
+            b.setup += [
+                f"{ka[j]} = exp(-{dt} / {v['tau'][j]});",
+                f"{kt[j]} = {v['tau'][j]} * (1.0 - {ka[j]});",
+                f"{kv[j]} = {v['volts_at_rated'][j]} * {v['transmission'][j]} / {v['rated_speed'][j]};",
+            ]
     x = b.x
     q_out, qd_out, lim_out, sat_out = b.y
     noise = b.block.noise_input
@@ -525,9 +534,12 @@ def _ft_sensor(b: CBlock) -> None:
     _require_all(b, "noise_std", std, "{v} >= 0.0", "must be >= 0")
     b.require(f"fabs({sign}) == 1.0", "parameter 'sign' must be +1 or -1, got %.17g", sign)
     b.require(f"{cutoff} >= 0.0 && isfinite({cutoff})", "parameter 'cutoff' must be >= 0, got %.17g", cutoff)
-    alpha = b.const()
-    b.setup.append(f"{alpha[0]} = ({cutoff} > 0.0) ? -expm1({cfloat(-2.0 * math.pi)} * {cutoff} * "
-                   f"{cfloat(b.dt_block)}) : 1.0;")
+    if b.runtime:  # a compiled run: FTSensor.setup's alpha (numpy's expm1) per member
+        alpha = b.run_const(lambda c: np.asarray(c.alpha, dtype=float).reshape(len(c.alpha), -1)[:, :1])
+    else:
+        alpha = b.const()
+        b.setup.append(f"{alpha[0]} = ({cutoff} > 0.0) ? -expm1({cfloat(-2.0 * math.pi)} * {cutoff} * "
+                       f"{cfloat(b.dt_block)}) : 1.0;")
     f_s, sat = b.y
     u = b.u[0]
     x = b.x
@@ -564,8 +576,12 @@ def _speed_command_noise(b: CBlock) -> None:
         f"const double t = {b.time};",
     ]
     for j in range(4):
+        # the hum of joints with the same phase is one sin()
+        b.output.append(f"const double a{j} = {omega[0]} * t + {phase[j]};")
+        b.output.append(f"const double s{j} = " + "".join(f"(a{j} == a{i}) ? s{i} : " for i in range(j))
+                        + f"sin(a{j});")
         b.output.append(f"{y[j]} = {mean[j]} + {std[j]} * sb_normal({key}, idx + UINT64_C({j})) + "
-                        f"{amp[j]} * sin({omega[0]} * t + {phase[j]});")
+                        f"{amp[j]} * s{j};")
 
 
 # -- trajectory ----------------------------------------------------------------------
@@ -613,23 +629,35 @@ def _waypoint_trajectory(b: CBlock) -> None:
 
 @register(SimulatedOperator)
 def _simulated_operator(b: CBlock) -> None:
-    # The subject and the procedure are embedded as the run constants Python computed
-    # (no parameters): what the model depends on stays in SimulatedOperator.setup.
+    # The subject and the procedure are the run constants Python computed (no parameters): embedded
+    # in an FMU, filled per member in a compiled run (so a population of subjects compiles once).
+    # What the model depends on stays in SimulatedOperator.setup.
     assert b.x is not None
     c = b.c
     mj = b.helper("sb_shad_min_jerk", _MIN_JERK)
 
-    def one(name: str) -> str:
-        return cfloat(np.asarray(getattr(c, name), dtype=float).reshape(-1)[0])
+    slots: dict[str, str] = {}
 
-    n_buf, delay = int(c.n_buf), int(np.asarray(c.delay).reshape(-1)[0])
-    if not 1 <= delay <= n_buf - 1 or b.x.size != n_buf + 1:
-        raise b.error(f"reaction delay of {delay} ticks does not fit the delay line of {n_buf}")
-    key = int(np.asarray(c.key).reshape(-1)[0])
+    def one(name: str) -> str:  # a per-member scalar
+        if name not in slots:
+            slots[name] = b.run_const(lambda c: np.asarray(getattr(c, name), dtype=float).reshape(-1))[0]
+        return slots[name]
+
+    n_buf = int(c.n_buf)
+    if b.x.size != n_buf + 1:
+        raise b.error(f"state size {b.x.size} does not fit the delay line of {n_buf}")
+    if not b.runtime:
+        delay = int(np.asarray(c.delay).reshape(-1)[0])
+        if not 1 <= delay <= n_buf - 1:
+            raise b.error(f"reaction delay of {delay} ticks does not fit the delay line of {n_buf}")
+    d = one("delay")
+    b.require(f"{d} >= 1.0 && {d} <= {n_buf - 1}.0",
+              f"reaction delay of %.17g ticks does not fit the delay line of {n_buf}", d)
+    key = b.run_const(lambda c: np.asarray(c.key).reshape(-1), kind="u64")[0]
     proc = b.block.procedure
     h, mv, dist = float(proc.hold), float(proc.move), float(proc.distance)
     x_lower = one("x_lower")
-    x_up = cfloat(float(np.asarray(c.x_lower).reshape(-1)[0]) + dist)
+    x_up = "x_up"
     hist = b.x
     f_lag = hist[n_buf]
     f_h, x_target = b.y
@@ -644,9 +672,11 @@ def _simulated_operator(b: CBlock) -> None:
         f"{x_target[0]} = {x_lower} + {cfloat(dist)} * ((t >= {cfloat(h)} && t < {cfloat(2 * h + mv)}) ? 1.0 : 0.0);",
     ]
     dt = cfloat(c.dt)
+    di = f"(int64_t){d}"
     b.update += [
         "const double t = (double)k * SB_DT;",
-        f"const double seen = {hist[delay - 1]}, seen_before = {hist[delay]};",
+        f"const double x_up = {x_lower} + {cfloat(dist)};",
+        f"const double seen = {hist.at(di + ' - 1')}, seen_before = {hist.at(di)};",
         f"const double v_seen = (seen - seen_before) / {dt};",
         f"double xp = {x_lower}, vp = 0.0;",
         f"if (!(t < {cfloat(h + 1e-12)})) {{",
@@ -656,7 +686,7 @@ def _simulated_operator(b: CBlock) -> None:
         f"{one('react')}, &xp, &vp);",
         "}",
         f"double cmd = {one('FF')} * vp + {one('K')} * (xp - seen) + {one('D')} * (vp - v_seen);",
-        f"const double noise = ({one('c_sd')} * fabs(cmd) + {one('c_0')}) * sb_normal(UINT64_C({key}), "
+        f"const double noise = ({one('c_sd')} * fabs(cmd) + {one('c_0')}) * sb_normal({key}, "
         f"(uint64_t)nearbyint(t / {dt}));",
         f"cmd = sb_npmin(sb_npmax(cmd + noise, -{one('f_max')}), {one('f_max')});",
         f"{f_lag} = {one('lag')} * {f_lag} + (1.0 - {one('lag')}) * cmd;",

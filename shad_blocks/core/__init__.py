@@ -1,7 +1,7 @@
 """The framework: blocks, diagrams, compilation, contexts and results."""
 
 from .block import ALL_INPUTS, Batch, Block, InputPort, OutputPort, Param, ParamView
-from .compile import CompiledDiagram
+from .compile import CompiledDiagram, CompiledFallbackWarning
 from .context import Context
 from .diagram import Diagram
 from .errors import (
@@ -23,6 +23,7 @@ __all__ = [
     "BatchSizeError",
     "Block",
     "CompiledDiagram",
+    "CompiledFallbackWarning",
     "Context",
     "Diagram",
     "DiagramError",

@@ -9,6 +9,8 @@ shape of the C code the FMU export and the compiled mode generate.
 from __future__ import annotations
 
 import math
+import warnings
+from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -32,6 +34,10 @@ from .results import Results, iter_names
 
 #: Default ceiling on the memory a run's log may take; raise it with ``max_log_bytes``.
 DEFAULT_MAX_LOG_BYTES = 4 * 2**30
+
+
+class CompiledFallbackWarning(UserWarning):
+    """``simulate(mode="compiled", fallback=True)`` (or ``"auto"``) ran interpreted instead."""
 
 
 @dataclass
@@ -130,6 +136,8 @@ class CompiledDiagram:
         for name, (leaf, port) in flat.ext_outputs.items():
             self.aliases.setdefault(name, f"{leaf}.{port}")
         self._runners: dict[tuple, tuple[Callable[..., int], list[int]]] = {}
+        #: compiled mode: generated models and run constants per parameter set (shad_blocks.cgen.run)
+        self._compiled_models: OrderedDict = OrderedDict()
 
     # -- structure -------------------------------------------------------------
     def is_stale(self) -> bool:
@@ -237,6 +245,11 @@ class CompiledDiagram:
         ``params`` maps ``"block path.parameter"`` to a value (a
         :class:`~shad_blocks.core.block.Batch` for a batched one).
         """
+        resolved, N, batched = self._resolve(params, n_batch)
+        return self._context(resolved, N, batched)
+
+    def _resolve(self, params: Mapping[str, Any] | None, n_batch: int | None) -> tuple[dict, int, bool]:
+        """Resolved parameters ``{path: {name: value}}``, batch size and whether the run is batched."""
         resolved = {path: {n: p.value for n, p in b.params.items()} for path, b in self.leaves.items()}
         for key, value in (params or {}).items():
             path, _, pname = key.rpartition(".")
@@ -260,8 +273,10 @@ class CompiledDiagram:
             listed = ", ".join(f"{k} (N={v})" for k, v in sizes.items())
             extra = f", n_batch={n_batch}" if n_batch is not None else ""
             raise BatchSizeError(f"batched parameters disagree on the batch size: {listed}{extra}")
-        N = distinct.pop() if distinct else 1
+        return resolved, (distinct.pop() if distinct else 1), batched
 
+    def _context(self, resolved: dict[str, dict[str, Any]], N: int, batched: bool) -> Context:
+        """Run every block's setup and initial state for resolved parameters (see :meth:`create_context`)."""
         consts: dict[str, Any] = {}
         for path, block in self.leaves.items():
             vals: dict[str, Any] = {}
@@ -341,6 +356,8 @@ class CompiledDiagram:
         n_batch: int | None = None,
         progress: bool | None = None,
         max_log_bytes: int = DEFAULT_MAX_LOG_BYTES,
+        mode: str = "interpreted",
+        fallback: bool = False,
     ) -> Results:
         """Run from t = 0 to ``t_end`` and return the logged signals.
 
@@ -365,22 +382,54 @@ class CompiledDiagram:
             Show a progress bar; default: only for long runs on a terminal.
         max_log_bytes : int
             Refuse runs whose log would exceed this many bytes.
+        mode : {"interpreted", "compiled", "auto"}
+            ``"interpreted"`` (default): the generated Python loop.
+            ``"compiled"``: the whole run as one generated C loop (the C code
+            generator of the FMU export, built with the system C compiler and
+            cached; see :mod:`shad_blocks.cgen.run`); every block needs a C
+            emitter. ``"auto"``: compiled when every block has a C emitter,
+            else interpreted.
+        fallback : bool
+            With ``mode="compiled"``: run interpreted, with a warning, when
+            the diagram cannot be compiled (instead of raising
+            :class:`~shad_blocks.cgen.CodegenError`).
+
+        With ``mode="compiled"`` the result's ``meta`` also holds
+        ``compile_cache`` (``"hit"`` / ``"miss"``), ``compile_time_s``,
+        ``codegen_time_s`` and ``run_time_s``.
         """
+        if mode not in ("interpreted", "compiled", "auto"):
+            raise ParameterError(f"mode must be 'interpreted', 'compiled' or 'auto', got {mode!r}")
         n = _ticks(t_end, self.dt)
         if n_batch is None:
             n_batch = self._batch_of_inputs(inputs or {}, n)
         if not (isinstance(decimation, (int, np.integer)) and decimation >= 1):
             raise ParameterError(f"decimation must be a positive integer, got {decimation!r}")
+        fallback_reason = None
+        if mode != "interpreted":
+            from ..cgen import CodegenError
+            from ..cgen import run as crun
+
+            bad = crun.unsupported_blocks(self)
+            if bad and mode == "auto":  # documented: auto runs such diagrams interpreted, silently
+                fallback_reason = "no C emitter for " + ", ".join(f"block {p!r} ({t})" for p, t in bad)
+            else:
+                try:
+                    return crun.simulate_compiled(
+                        self, params, n_batch, n, inputs or {}, log, decimation, progress, max_log_bytes
+                    )
+                except CodegenError as exc:  # no C emitter, a batch differing in a built-in value, no compiler
+                    if mode == "compiled" and not fallback:
+                        raise
+                    fallback_reason = str(exc)
+                    how = "mode='compiled', fallback=True" if mode == "compiled" else "mode='auto'"
+                    warnings.warn(f"simulate({how}): running interpreted: {exc}", CompiledFallbackWarning,
+                                  stacklevel=3)
         ctx = self.create_context(params, n_batch)
         providers = self._input_providers(inputs or {}, n, ctx.n_batch)
         log_sig = self._log_selection(log)
         n_log = n // decimation + 1
-        nbytes = n_log * ctx.n_batch * sum(8 * int(np.prod(self.signals[j].shape)) for j in log_sig)
-        if nbytes > max_log_bytes:
-            raise DiagramError(
-                f"the log would take {nbytes / 2**30:.2f} GiB (limit {max_log_bytes / 2**30:.2f} GiB): "
-                "log fewer signals (log=[...]), decimate (decimation=...), or raise max_log_bytes"
-            )
+        self._check_log_size(n_log, ctx.n_batch, log_sig, max_log_bytes)
         buffers = [np.empty((n_log, ctx.n_batch, *self.signals[j].shape)) for j in log_sig]
         li = self.advance(
             ctx, n, providers=providers, log=(log_sig, buffers, decimation), progress=progress, final_outputs=True
@@ -388,9 +437,19 @@ class CompiledDiagram:
         assert li == n_log, (li, n_log)
         t = np.arange(n_log) * decimation * self.dt
         data = {self.signals[j].name: buf for j, buf in zip(log_sig, buffers)}
-        return Results(
-            t, data, ctx.batched, self.aliases, self.single_output, {"dt": self.dt, "diagram": self.diagram.name}
-        )
+        meta: dict[str, Any] = {"dt": self.dt, "diagram": self.diagram.name}
+        if fallback_reason is not None:
+            meta["mode"] = "interpreted"
+            meta["fallback_reason"] = fallback_reason
+        return Results(t, data, ctx.batched, self.aliases, self.single_output, meta)
+
+    def _check_log_size(self, n_log: int, n_batch: int, log_sig: Sequence[int], max_log_bytes: int) -> None:
+        nbytes = n_log * n_batch * sum(8 * int(np.prod(self.signals[j].shape)) for j in log_sig)
+        if nbytes > max_log_bytes:
+            raise DiagramError(
+                f"the log would take {nbytes / 2**30:.2f} GiB (limit {max_log_bytes / 2**30:.2f} GiB): "
+                "log fewer signals (log=[...]), decimate (decimation=...), or raise max_log_bytes"
+            )
 
     def advance(
         self,

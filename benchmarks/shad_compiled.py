@@ -1,0 +1,126 @@
+"""Compiled execution of the SHAD loops: interpreted vs ``simulate(mode="compiled")``.
+
+Prints
+
+1. the admittance loop of Fig. 4 at 1 kHz (drive plant with analog command
+   noise, noisy F/T sensor, null-space avoidance, P noise compensation,
+   driven by an exported ``f_human`` input): steps/s interpreted and compiled
+   (logging the controller's signals), the compile time on a cache miss (a
+   fresh cache folder) and on a hit, and the largest difference between the
+   two runs;
+2. the 80-run Table III study (:class:`shad_diagrams.admittance.AdmittanceStudy`:
+   8 admittance terms x 10 simulated operators, 24 s each, one batched run):
+   wall time compiled excluding compilation (the library is built first),
+   the C loop alone, and interpreted unless ``--quick``; the largest
+   difference of the Table III metrics between the two.
+
+Run: python benchmarks/shad_compiled.py [--quick] [--seconds S] [--threads N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+import numpy as np
+from shad_diagrams.admittance import LOGGED as STUDY_LOGGED
+from shad_diagrams.admittance import AdmittanceStudy, records
+from shad_diagrams.factories import admittance_loop
+
+import shad_blocks as sb
+from shad_blocks.cgen import run as crun
+from shad_blocks.shad.robot import simulated_robot
+
+LOG = ["vc.D", "vc.e", "vc.f", "vc.w_cmd", "q_abs", "adm.x_d"]
+
+
+def f_human(t: np.ndarray) -> np.ndarray:
+    """A slow circular push on the handle (N), vectorised over t."""
+    t = np.asarray(t, dtype=float)
+    w = 2.0 * np.pi * 0.2
+    return np.stack((4.0 * np.sin(w * t), 4.0 * (1.0 - np.cos(w * t)), 2.0 * np.sin(0.5 * w * t)), axis=-1)
+
+
+def shad_loop() -> sb.Diagram:
+    """The admittance loop with the drive plant, command noise, avoidance and P compensation."""
+    robot = simulated_robot(plant="drive", command_noise=True)
+    return admittance_loop(robot, avoidance=True, compensation=True)
+
+
+def best(fn, repeats: int) -> tuple[float, sb.Results]:
+    out, wall = None, float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        wall = min(wall, time.perf_counter() - t0)
+    return wall, out
+
+
+def max_diff(a: sb.Results, b: sb.Results) -> float:
+    return max(float(np.max(np.abs(a[n] - b[n]))) for n in a.names)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="skip the interpreted Table III run")
+    ap.add_argument("--seconds", type=float, default=15.0, help="simulated seconds of the admittance loop")
+    ap.add_argument("--threads", type=int, default=None, help="threads of the compiled batch (default: all CPUs)")
+    args = ap.parse_args()
+    crun.THREADS = args.threads
+    steps = int(round(args.seconds * 1000))
+    inputs = {"f_human": f_human}
+
+    with tempfile.TemporaryDirectory(prefix="sb_bench_cache-") as cache:
+        os.environ["SHAD_BLOCKS_CACHE_DIR"] = cache
+        crun.clear_cache(disk=False)
+        print(f"== admittance loop, drive plant + command noise + avoidance + P compensation, {args.seconds:g} s "
+              "at 1 kHz ==")
+        first = shad_loop().simulate(0.01, inputs=inputs, log=LOG, mode="compiled")
+        hit = shad_loop().simulate(0.01, inputs=inputs, log=LOG, mode="compiled")  # a new diagram, same structure
+        print(f"compile: miss {first.meta['compile_time_s']:.3f} s (code generation "
+              f"{first.meta['codegen_time_s'] * 1e3:.1f} ms), same structure again {hit.meta['compile_time_s']:.3f} s "
+              f"(cache {hit.meta['compile_cache']})")
+        d = shad_loop()
+        wall_i, ref = best(lambda: d.simulate(args.seconds, inputs=inputs, log=LOG), 2)
+        wall_c, got = best(lambda: d.simulate(args.seconds, inputs=inputs, log=LOG, mode="compiled"), 5)
+        print(f"interpreted: {steps / wall_i:12,.0f} steps/s ({wall_i:.3f} s)")
+        print(f"compiled:    {steps / wall_c:12,.0f} steps/s ({wall_c * 1e3:.1f} ms per simulate() call; the C loop "
+              f"alone {steps / got.meta['run_time_s']:,.0f} steps/s) -> {wall_i / wall_c:.0f}x")
+        print(f"max |compiled - interpreted| over {len(LOG)} logged signals: {max_diff(ref, got):.2e}")
+
+        study = AdmittanceStudy()
+        T = study.procedure.duration
+        n_runs = len(study.table) * study.n_subjects
+        print(f"\n== Table III study: {n_runs} runs of {T:g} s at 1 kHz, one batched simulation ==")
+        t0 = time.perf_counter()
+        warm = study.diagram().simulate(0.01, log=STUDY_LOGGED, mode="compiled")
+        print(f"compile (first run of the structure): {warm.meta['compile_time_s']:.3f} s "
+              f"({time.perf_counter() - t0:.2f} s with the setup of {n_runs} members)")
+        runs = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            res_c = study.diagram().simulate(T, log=STUDY_LOGGED, mode="compiled")
+            runs.append((time.perf_counter() - t0, res_c))
+        wall, res_c = min(runs, key=lambda r: r[0])
+        member_ticks = n_runs * (int(round(T * 1000)) + 1)
+        print(f"compiled, excluding compilation: {wall:.3f} s wall per study (cache {res_c.meta['compile_cache']}; "
+              f"new diagram: setup + code generation + C loop), C loop {res_c.meta['run_time_s']:.3f} s "
+              f"({member_ticks / res_c.meta['run_time_s']:,.0f} member-steps/s, "
+              f"{crun._threads(n_runs, member_ticks // n_runs)} thread(s))")
+        if not args.quick:
+            t0 = time.perf_counter()
+            res_i = study.diagram().simulate(T, log=STUDY_LOGGED)
+            wall_i = time.perf_counter() - t0
+            print(f"interpreted: {wall_i:.2f} s wall -> compiled is {wall_i / wall:.0f}x faster")
+            print(f"max |compiled - interpreted| over the logged signals: {max_diff(res_i, res_c):.2e}")
+            ri, rc = records(study, res_i), records(study, res_c)
+            keys = ("mse_mean", "effort_mean", "min_clearance_mm")
+            rel = max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-300) for a, b in zip(ri, rc) for k in keys)
+            print(f"Table III metrics ({', '.join(keys)}): largest relative difference {rel:.2e}")
+        del os.environ["SHAD_BLOCKS_CACHE_DIR"]
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,663 @@
+"""Compiled execution: the whole run as one generated C loop (``simulate(mode="compiled")``).
+
+The C model of the diagram comes from the same generator as the FMU export
+(:func:`.model.build_model` with ``runtime=True``); this module adds the run
+wrapper around it, builds it with the system C compiler into a shared
+library, loads it with :mod:`ctypes` and runs it on the context that
+``CompiledDiagram.create_context`` made.
+
+Layout
+------
+* **One struct per batch member.** A batched run is an array of
+  ``sb_model`` structs, one per member. The parameters ``m->P`` are filled
+  per member from the resolved parameters (a :class:`~shad_blocks.core.block.Batch`
+  gives one row per member), the run constants only Python computes
+  (discretised matrices, tables, the simulated operator's subject) per member
+  from ``ctx.consts`` (:attr:`GeneratedModel.run_consts`), and the C
+  ``setup`` section derives the remaining constants from ``m->P`` with the
+  blocks' own arithmetic. No parameter value is in the source, so a sweep,
+  or any change of parameters, costs one compilation.
+* **The loop.** ``sb_run_ticks`` runs, per tick: copy the exported inputs
+  of the tick, the outputs (sources at their held tick, blocks in schedule
+  order, multi-rate blocks when ``k % period == 0``), the log row when
+  ``k % decimation == 0`` straight into the numpy buffers ``(T, N, *shape)``,
+  then every state update. The batch loop is inside the time loop in
+  blocks of ticks: for each block of ticks, each member runs the block
+  (members are independent, so this is the tick-major order of the
+  interpreted path; a member's struct stays in the L1 cache for a block and
+  the block's log rows in L2). A batch is split between threads (ctypes
+  releases the GIL; :data:`THREADS`); a single run is one call, one loop.
+* **Inputs.** Exported inputs are evaluated by the same providers as the
+  interpreted path, chunk by chunk, and read by the loop from the table.
+* **Errors.** A block's run-time error (the emitters' ``fail``: singular
+  configuration of the exact pseudo-inverse, a time outside a table, ...)
+  stops the run; the earliest failing tick over all members is reported as a
+  :class:`~shad_blocks.core.errors.SimulationError` with the C message, which
+  names the block and the tick.
+* **Cache.** The library is keyed by the SHA-256 of the generated source, the
+  compiler's identity and the flags; it is kept in memory and on disk in
+  :func:`cache_dir`. The generated model of a (diagram, parameters, batch
+  size) is memoised on the compiled diagram.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..core.block import Batch
+from ..core.errors import SimulationError
+from ..core.results import Results
+from .emitter import CodegenError, UnsupportedBlockError, emitter_for
+from .model import K_FIXED, K_TUNABLE, GeneratedModel, build_model, unsupported_message
+
+if TYPE_CHECKING:
+    from ..core.compile import CompiledDiagram
+    from ..core.context import Context
+
+#: gcc flags of the compiled mode: those of the FMU export (no FMA contraction, no
+#: fast-math, so the C arithmetic is numpy's)
+CFLAGS: tuple[str, ...] = ("-O2", "-shared", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off")
+
+
+def host_cflags() -> tuple[str, ...]:
+    """Flags for this machine: ``-mfma`` where the CPU has FMA, so the emitters' explicit ``fma()``
+    (BLAS's fused kernels) is one instruction instead of a libm call. Same results: ``fma`` is
+    exact either way, and ``-ffp-contract=off`` still forbids contracting anything else."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return ("-mfma",) if "fma" in line.split(":", 1)[1].split() else ()
+    except OSError:
+        pass
+    return ()
+
+
+#: How the refusal of ``mode="compiled"`` names the way out.
+FALLBACK_HINT = "or pass fallback=True (or mode=\"auto\") to run it interpreted"
+
+#: Input tables are evaluated in chunks of at most this many doubles.
+_INPUT_CHUNK_DOUBLES = 1 << 22
+
+#: Threads of a batched run (members are split between them; None: ``$SHAD_BLOCKS_THREADS``, else
+#: every CPU this process may use). The results do not depend on it.
+THREADS: int | None = None
+
+#: Member-ticks below which a batched run stays on one thread.
+_MIN_THREAD_WORK = 50_000
+
+#: A batched run goes through its ticks in blocks whose log and input rows take about this many bytes.
+_BLOCK_BYTES = 256 * 1024
+
+_LAYOUT_FIELDS = ("size", "S", "X", "P", "K", "U", "msg", "tick", "ns", "nx", "np", "nk", "nu", "msg_len")
+
+_RUN_C = r"""
+/* ---- compiled run of shad_blocks (shad_blocks.cgen.run): one sb_model per batch member ---- */
+#include <stddef.h>
+
+#define SB_API __attribute__((visibility("default")))
+
+SB_API void sb_run_layout(int64_t *out) {
+    out[0] = (int64_t)sizeof(sb_model);
+    out[1] = (int64_t)offsetof(sb_model, S);
+    out[2] = (int64_t)offsetof(sb_model, X);
+    out[3] = (int64_t)offsetof(sb_model, P);
+    out[4] = (int64_t)offsetof(sb_model, K);
+    out[5] = (int64_t)offsetof(sb_model, U);
+    out[6] = (int64_t)offsetof(sb_model, msg);
+    out[7] = (int64_t)offsetof(sb_model, tick);
+    out[8] = SB_NS;
+    out[9] = SB_NX;
+    out[10] = SB_NP;
+    out[11] = SB_NK;
+    out[12] = SB_NU;
+    out[13] = (int64_t)sizeof(((sb_model *)0)->msg);
+}
+
+SB_API void sb_run_init(sb_model *ms, int64_t n) {
+    for (int64_t i = 0; i < n; i++) sb_init(ms + i);
+}
+
+/* constants from the parameters, initial states: -1, or the first member whose setup failed */
+SB_API int64_t sb_run_configure(sb_model *ms, int64_t n) {
+    for (int64_t i = 0; i < n; i++) {
+        if (sb_configure(ms + i)) return i;
+    }
+    return -1;
+}
+
+/* Ticks k0..k1-1 of members i0..i1-1 of n: inputs, outputs, log row (k % dec == 0), updates (k < kup).
+ * Blocks of `blk` ticks, member by member within a block (members are independent; a block's log
+ * rows and input rows stay in the cache while every member writes them).
+ * in_desc: (offset in S, size, rows B) per input, table (k1-k0, B, size) at in_ptr;
+ * log_desc: (offset in S, size) per logged signal, buffer (rows, n, size) at log_ptr; the row of
+ * tick k is li0 + k / dec - ceil(k0 / dec).
+ * Returns the next log row, or -1 with fail = {member, tick} of the earliest failure. */
+SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, int64_t i1, int64_t n, int64_t k0, int64_t k1, int64_t kup,
+                            int64_t dec, int64_t li0, int64_t n_in, const int64_t *in_desc,
+                            const double *const *in_ptr, int64_t n_log, const int64_t *log_desc,
+                            double *const *log_ptr, int64_t blk, int64_t *fail) {
+    int64_t kstop = k1;
+    const int64_t row0 = li0 - (k0 + dec - 1) / dec;
+    fail[0] = -1;
+    fail[1] = -1;
+    if (blk < 1) blk = 1;
+    for (int64_t kb = k0; kb < kstop; kb += blk) {
+        for (int64_t i = i0; i < i1; i++) {
+            sb_model *m = ms + i;
+            const int64_t ke = (kb + blk < kstop) ? kb + blk : kstop;
+            for (int64_t k = kb; k < ke; k++) {
+                m->tick = k;
+                for (int64_t a = 0; a < n_in; a++) {
+                    const int64_t off = in_desc[3 * a], size = in_desc[3 * a + 1], rows = in_desc[3 * a + 2];
+                    const double *src = in_ptr[a] + ((k - k0) * rows + (rows == 1 ? 0 : i)) * size;
+                    for (int64_t e = 0; e < size; e++) m->S[off + e] = src[e];
+                }
+                if (sb_outputs(m)) {
+                    fail[0] = i;
+                    fail[1] = k;
+                    kstop = k; /* the other members need not run past the earliest failure */
+                    break;
+                }
+                if (n_log && k % dec == 0) {
+                    const int64_t li = row0 + k / dec;
+                    for (int64_t l = 0; l < n_log; l++) {
+                        const int64_t off = log_desc[2 * l], size = log_desc[2 * l + 1];
+                        double *dst = log_ptr[l] + (li * n + i) * size;
+                        for (int64_t e = 0; e < size; e++) dst[e] = m->S[off + e];
+                    }
+                }
+                if (k < kup) {
+                    sb_updates(m);
+                    m->started = 1;
+                }
+            }
+        }
+    }
+    if (fail[0] >= 0) return -1;
+    return k1 > k0 ? row0 + (k1 - 1) / dec + 1 : li0;
+}
+"""
+
+
+# -- build and cache ------------------------------------------------------------------
+def cache_dir() -> Path:
+    """Where compiled libraries are kept: ``$SHAD_BLOCKS_CACHE_DIR``, else the user cache dir.
+
+    The user cache dir is ``$XDG_CACHE_HOME/shad_blocks/compiled`` (default
+    ``~/.cache/...``); when it is not writable, a folder in the temp dir.
+    Delete the folder (or call :func:`clear_cache`) to rebuild everything.
+    """
+    env = os.environ.get("SHAD_BLOCKS_CACHE_DIR")
+    candidates = [Path(env)] if env else []
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    candidates.append(Path(base) / "shad_blocks" / "compiled")
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    candidates.append(Path(tempfile.gettempdir()) / f"shad_blocks-{uid}" / "compiled")
+    for d in candidates:
+        try:
+            d.mkdir(parents=True, exist_ok=True)
+            if os.access(d, os.W_OK):
+                return d
+        except OSError:
+            continue
+    raise CodegenError(f"no writable cache folder for compiled runs (tried {', '.join(map(str, candidates))})")
+
+
+@dataclass
+class Library:
+    """A loaded compiled-run library and the struct layout it reports."""
+
+    key: str
+    path: Path
+    dll: ctypes.CDLL
+    layout: dict[str, int]
+    fn: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class BuildInfo:
+    """How the library of a run was obtained."""
+
+    cache: str  # "hit" (memory or disk) or "miss" (compiled now)
+    where: str  # "memory", "disk" or "compiled"
+    compile_time_s: float  # the C compiler's time (0 on a hit)
+    key: str
+    path: Path
+
+
+_LIBS: dict[str, Library] = {}
+_HOST: list[tuple[str, ...]] = []
+
+
+def _host_flags() -> tuple[str, ...]:  # looked up once per process
+    if not _HOST:
+        _HOST.append(host_cflags())
+    return _HOST[0]
+
+_LOCK = threading.Lock()
+_COMPILER_IDS: dict[str, str] = {}
+
+
+_WHICH: dict[str, str | None] = {}
+
+
+def _compiler(cc: str | None) -> str:
+    compiler = cc or os.environ.get("CC") or "gcc"
+    if compiler not in _WHICH:
+        _WHICH[compiler] = shutil.which(compiler)
+    if _WHICH[compiler] is None:
+        del _WHICH[compiler]  # look again next time (it may be installed by then)
+        raise CodegenError(f"compiled mode: C compiler {compiler!r} not found: install gcc (or set $CC)")
+    return compiler
+
+
+def _compiler_id(compiler: str) -> str:
+    """The compiler's path and version (part of the cache key), looked up once per process."""
+    if compiler not in _COMPILER_IDS:
+        try:
+            out = subprocess.run([compiler, "--version"], capture_output=True, text=True, timeout=30).stdout
+        except (OSError, subprocess.SubprocessError):
+            out = ""
+        _COMPILER_IDS[compiler] = f"{_WHICH.get(compiler)}|{out.splitlines()[0] if out else '?'}"
+    return _COMPILER_IDS[compiler]
+
+
+def run_source(gm: GeneratedModel) -> str:
+    """The one C translation unit of a compiled run: model.h, model.c and the run wrapper."""
+    body = gm.files["model.c"].replace('#include "model.h"\n', gm.files["model.h"], 1)
+    return body + _RUN_C
+
+
+def library(source: str, cc: str | None = None, extra_cflags: Sequence[str] = ()) -> tuple[Library, BuildInfo]:
+    """Load (from memory or the disk cache) or build the library of ``source``."""
+    compiler = _compiler(cc)
+    flags = (*CFLAGS, *_host_flags(), *extra_cflags)
+    digest = hashlib.sha256()
+    digest.update(_compiler_id(compiler).encode())
+    digest.update("\0".join(flags).encode())
+    digest.update(b"\0")
+    digest.update(source.encode())
+    key = digest.hexdigest()[:32]
+    with _LOCK:
+        lib = _LIBS.get(key)
+        if lib is not None:
+            return lib, BuildInfo("hit", "memory", 0.0, key, lib.path)
+        folder = cache_dir()
+        so = folder / f"sb_{key}.so"
+        where, seconds = "disk", 0.0
+        if not so.is_file():
+            seconds = _compile(compiler, flags, source, folder, so)
+            where = "compiled"
+        lib = _load(key, so)
+        _LIBS[key] = lib
+    return lib, BuildInfo("miss" if where == "compiled" else "hit", where, seconds, key, so)
+
+
+def _compile(compiler: str, flags: Sequence[str], source: str, folder: Path, so: Path) -> float:
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="sb_build-", dir=folder) as tmp:
+        src = Path(tmp) / "run.c"
+        src.write_text(source)
+        out = Path(tmp) / "run.so"
+        cmd = [compiler, *flags, str(src), "-o", str(out), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise CodegenError(f"compiled mode: compiling the run failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
+        (folder / (so.stem + ".c")).write_text(source)  # kept for inspection
+        os.replace(out, so)  # atomic: another process sees the whole library or none
+    return time.perf_counter() - t0
+
+
+def _load(key: str, so: Path) -> Library:
+    dll = ctypes.CDLL(str(so))
+    i64, vp = ctypes.c_int64, ctypes.c_void_p
+    fns = {}
+    for name, res, args in (
+        ("sb_run_layout", None, [vp]),
+        ("sb_run_init", None, [vp, i64]),
+        ("sb_run_configure", i64, [vp, i64]),
+        ("sb_run_ticks", i64, [vp, i64, i64, i64, i64, i64, i64, i64, i64, i64, vp, vp, i64, vp, vp, i64, vp]),
+    ):
+        f = getattr(dll, name)
+        f.restype = res
+        f.argtypes = args
+        fns[name] = f
+    out = np.zeros(len(_LAYOUT_FIELDS), dtype=np.int64)
+    fns["sb_run_layout"](out.ctypes.data)
+    return Library(key, so, dll, dict(zip(_LAYOUT_FIELDS, (int(v) for v in out))), fns)
+
+
+def clear_cache(disk: bool = True) -> None:
+    """Forget the libraries loaded in this process; with ``disk`` also delete the cache folder's files."""
+    with _LOCK:
+        _LIBS.clear()
+        if disk:
+            for f in cache_dir().glob("sb_*"):
+                if f.is_file():
+                    f.unlink(missing_ok=True)
+
+
+# -- the generated model of a run (memoised) ------------------------------------------
+def check_compilable(cd: CompiledDiagram) -> None:
+    """Raise :class:`UnsupportedBlockError` naming every block (path and type) without a C emitter."""
+    bad = [(p, b) for p, b in cd.leaves.items() if emitter_for(b) is None]
+    if bad:
+        raise UnsupportedBlockError(unsupported_message(cd, bad, "run compiled (mode=\"compiled\") the",
+                                                        FALLBACK_HINT))
+
+
+def unsupported_blocks(cd: CompiledDiagram) -> list[tuple[str, str]]:
+    """(path, type) of the blocks without a C emitter."""
+    return [(p, type(b).__name__) for p, b in cd.leaves.items() if emitter_for(b) is None]
+
+
+def _value_key(v: Any) -> Any:
+    if isinstance(v, Batch):
+        return ("batch", _value_key(v.values))
+    if isinstance(v, np.ndarray):
+        if v.dtype == object:
+            return ("objects", v.shape, tuple(_value_key(x) for x in v.ravel()))
+        return ("array", v.dtype.str, v.shape, v.tobytes())
+    if isinstance(v, float):
+        return ("float", repr(v))
+    if isinstance(v, (bool, int, str, type(None))):
+        return (type(v).__name__, v)
+    if isinstance(v, (list, tuple)):
+        return (type(v).__name__, tuple(_value_key(x) for x in v))
+    return ("object", id(v))  # the memo entry keeps the object alive, so its id stays its own
+
+
+def _params_key(resolved: Mapping[str, Mapping[str, Any]], n_batch: int) -> tuple:
+    return (n_batch, tuple((path, name, _value_key(resolved[path][name]))
+                           for path in sorted(resolved) for name in sorted(resolved[path])))
+
+
+_MEMO_LOCK = threading.Lock()
+#: parameter sets whose context and generated model a compiled diagram keeps
+_MEMO_SIZE = 16
+
+
+@dataclass
+class _Prepared:
+    ctx: Context  # its parameters, batch size and run constants (never its states: C sets those)
+    gm: GeneratedModel
+    source: str
+    codegen_time_s: float
+
+
+def prepared(cd: CompiledDiagram, params: Mapping[str, Any] | None, n_batch: int | None) -> tuple[_Prepared, bool]:
+    """The context and generated model of a run, memoised per (parameters, batch size); (prepared, memo hit).
+
+    The memo holds the blocks' run constants, which ``Block.setup`` computes
+    from the parameters alone: a repeated run skips the setup (discretising
+    an LTI block costs milliseconds) and the code generation. Parameter
+    values are compared by value (numbers, arrays, strings) or, for other
+    objects (a ``control.TransferFunction``), by identity: such objects are
+    taken as immutable.
+    """
+    resolved, N, batched = cd._resolve(params, n_batch)
+    memo = cd._compiled_models
+    key = (batched, _params_key(resolved, N))
+    with _MEMO_LOCK:
+        hit = memo.get(key)
+        if hit is not None:
+            memo.move_to_end(key)
+            return hit, True
+    ctx = cd._context(resolved, N, batched)
+    t0 = time.perf_counter()
+    gm = build_model(cd, ctx, runtime=True, model_identifier="sb_run")
+    prep = _Prepared(ctx, gm, run_source(gm), time.perf_counter() - t0)
+    with _MEMO_LOCK:
+        memo[key] = prep
+        while len(memo) > _MEMO_SIZE:
+            memo.popitem(last=False)
+    return prep, False
+
+
+# -- running --------------------------------------------------------------------------
+def _view(buf: np.ndarray, lay: dict[str, int], n: int, field_name: str, count: int, dtype: Any) -> np.ndarray:
+    """The ``field_name`` array of every member's struct, as an (n, count) strided view."""
+    return np.ndarray((n, count), dtype=dtype, buffer=buf, offset=lay[field_name], strides=(lay["size"], 8))
+
+
+def _fill_params(gm: GeneratedModel, ctx: Context, P: np.ndarray) -> None:
+    n = ctx.n_batch
+    for v in gm.variables:
+        if v.kind not in (K_TUNABLE, K_FIXED):
+            continue
+        path, _, pname = v.name.rpartition(".")
+        value = ctx.params[path][pname]
+        if isinstance(value, Batch):
+            arr = np.asarray(value.values, dtype=float).reshape(len(value), -1)
+        else:
+            arr = np.asarray(value, dtype=float).reshape(1, -1)
+        if arr.shape[1] not in (1, v.size) or arr.shape[0] not in (1, n):  # one value: broadcast (runtime_shape)
+            raise CodegenError(f"parameter {v.name!r}: {arr.shape[1]} values per member for a slot of {v.size} "
+                               f"(batch rows {arr.shape[0]}, N = {n})")
+        P[:, v.offset:v.offset + v.size] = arr
+
+
+def _fill_run_consts(gm: GeneratedModel, ctx: Context, K: np.ndarray, U: np.ndarray) -> None:
+    n = ctx.n_batch
+    for rc in gm.run_consts:
+        raw = np.asarray(rc.get(ctx.consts[rc.index]))
+        arr = raw.reshape(raw.shape[0], -1) if raw.ndim else raw.reshape(1, 1)
+        size = rc.slot.size
+        if arr.shape[1] != size or arr.shape[0] not in (1, n):
+            raise CodegenError(f"block {rc.path!r}: run constant of {arr.shape[1]} values per member "
+                               f"({arr.shape[0]} rows) for a slot of {size} (N = {n})")
+        dst = K if rc.kind == "double" else U
+        dst[:, rc.slot.offset:rc.slot.offset + size] = arr.astype(np.float64 if rc.kind == "double" else np.uint64)
+
+
+def _message(buf: np.ndarray, lay: dict[str, int], member: int) -> str:
+    start = member * lay["size"] + lay["msg"]
+    raw = bytes(buf[start:start + lay["msg_len"]])
+    return raw.split(b"\0", 1)[0].decode("utf-8", "replace")
+
+
+@dataclass
+class CompiledRun:
+    """The structs of a (batched) compiled run and the library that steps them."""
+
+    lib: Library
+    gm: GeneratedModel
+    n_batch: int
+    buf: np.ndarray
+
+    @classmethod
+    def create(cls, lib: Library, gm: GeneratedModel, ctx: Context) -> CompiledRun:
+        lay, n = lib.layout, ctx.n_batch
+        if (lay["ns"], lay["nx"]) != (gm.n_signals, gm.n_states):
+            raise CodegenError("compiled mode: the library does not fit the generated model (stale cache?)")
+        buf = np.zeros(n * lay["size"], dtype=np.uint8)
+        run = cls(lib, gm, n, buf)
+        lib.fn["sb_run_init"](buf.ctypes.data, n)
+        _fill_params(gm, ctx, run.view("P", max(lay["np"], 1)))
+        _fill_run_consts(gm, ctx, run.view("K", max(lay["nk"], 1)), run.view("U", max(lay["nu"], 1), np.uint64))
+        bad = lib.fn["sb_run_configure"](buf.ctypes.data, n)
+        if bad >= 0:
+            raise SimulationError(_member(_message(buf, lay, bad), bad, n) + " (setup, before tick 0)")
+        return run
+
+    def view(self, field_name: str, count: int, dtype: Any = np.float64) -> np.ndarray:
+        return _view(self.buf, self.lib.layout, self.n_batch, field_name, count, dtype)
+
+    def states(self) -> np.ndarray:
+        """Every member's state vector, shape (N, n_states) (a copy)."""
+        return self.view("X", max(self.lib.layout["nx"], 1))[:, : self.gm.n_states].copy()
+
+    def ticks(self, k0: int, k1: int, kup: int, dec: int, li: int,
+              inputs: Sequence[tuple[int, int, np.ndarray]], logs: Sequence[tuple[int, int, np.ndarray]]) -> int:
+        """Run ticks k0..k1-1 and return the next log row.
+
+        ``inputs``: (S offset, size, table (k1-k0, B, size)); ``logs``: (S offset, size, buffer (rows, N, size)).
+        """
+        n = self.n_batch
+        in_desc = np.array([(off, size, tab.shape[1]) for off, size, tab in inputs] or [(0, 0, 1)], dtype=np.int64)
+        in_ptr = np.array([tab.ctypes.data for _, _, tab in inputs] or [0], dtype=np.uintp)
+        log_desc = np.array([(off, size) for off, size, _ in logs] or [(0, 0)], dtype=np.int64)
+        log_ptr = np.array([b.ctypes.data for _, _, b in logs] or [0], dtype=np.uintp)
+        # blocks of ticks whose log and input rows of all members take about _BLOCK_BYTES
+        row = 8 * (sum(size for _, size, _ in logs) / dec + sum(size for _, size, _ in inputs))
+        blk = max(16, int(_BLOCK_BYTES / max(1.0, row * n))) if n > 1 else k1 - k0
+        fn = self.lib.fn["sb_run_ticks"]
+        args = (k0, k1, kup, dec, li, len(inputs), in_desc.ctypes.data, in_ptr.ctypes.data,
+                len(logs), log_desc.ctypes.data, log_ptr.ctypes.data, blk)
+        n_threads = _threads(n, k1 - k0)
+        # more parts than threads: a thread on a busier core takes fewer of them
+        n_parts = 1 if n_threads == 1 else min(n, 4 * n_threads)
+        bounds = [n * t // n_parts for t in range(n_parts + 1)]
+        fails = np.full((n_parts, 2), -1, dtype=np.int64)
+
+        def part(t: int) -> int:  # ctypes releases the GIL: the parts run in parallel
+            return int(fn(self.buf.ctypes.data, bounds[t], bounds[t + 1], n, *args, fails[t].ctypes.data))
+
+        if n_parts == 1:
+            outs = [part(0)]
+        else:
+            with ThreadPoolExecutor(n_threads) as pool:
+                outs = list(pool.map(part, range(n_parts)))
+        if min(outs) < 0:
+            failed = [(int(f[1]), int(f[0])) for f in fails if f[0] >= 0]
+            _, member = min(failed)  # the earliest tick (then the first member) fails the run
+            raise SimulationError(_member(_message(self.buf, self.lib.layout, member), member, n))
+        return outs[0]
+
+
+def _threads(n: int, ticks: int) -> int:
+    """Threads for a batch of ``n`` members over ``ticks`` ticks (members are split between them)."""
+    want = THREADS if THREADS is not None else int(os.environ.get("SHAD_BLOCKS_THREADS", "0") or 0)
+    if want <= 0:
+        try:
+            want = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            want = os.cpu_count() or 1
+    if n * ticks < _MIN_THREAD_WORK:  # not worth a thread
+        return 1
+    return max(1, min(want, n))
+
+
+def _member(msg: str, member: int, n: int) -> str:
+    return f"{msg} [batch member {member}]" if n > 1 else msg
+
+
+def simulate_compiled(
+    cd: CompiledDiagram,
+    params: Mapping[str, Any] | None,
+    n_batch: int | None,
+    n: int,
+    inputs: Mapping[str, Any],
+    log: Sequence[str] | str | None,
+    decimation: int,
+    progress: bool | None = None,
+    max_log_bytes: int | None = None,
+    cc: str | None = None,
+) -> Results:
+    """Run ``n`` ticks from tick 0 as one C loop and return the :class:`Results`.
+
+    What ``CompiledDiagram.simulate(mode="compiled")`` runs: the same
+    parameter, input and log checks as the interpreted path, then the
+    compiled loop. Raises :class:`CodegenError` (before running anything)
+    when the diagram cannot be compiled.
+    """
+    from ..core.compile import DEFAULT_MAX_LOG_BYTES, _progress
+
+    t_all = time.perf_counter()
+    check_compilable(cd)
+    prep, memo_hit = prepared(cd, params, n_batch)
+    ctx, gm = prep.ctx, prep.gm
+    N = ctx.n_batch
+    providers = cd._input_providers(inputs, n, N)
+    missing = [name for name in cd.ext_sig if name not in providers]
+    if missing:
+        from ..core.errors import WiringError
+
+        raise WiringError(
+            f"Diagram {cd.diagram.name!r}: no value for exported input(s) {missing}: "
+            "pass inputs={name: value} (a constant, an array over ticks or a function of t)"
+        )
+    log_sig = cd._log_selection(log)
+    n_log = n // decimation + 1
+    cd._check_log_size(n_log, N, log_sig, DEFAULT_MAX_LOG_BYTES if max_log_bytes is None else max_log_bytes)
+    lib, info = library(prep.source, cc)
+    run = CompiledRun.create(lib, gm, ctx)
+    buffers = [np.empty((n_log, N, *cd.signals[j].shape)) for j in log_sig]
+    logs = [(gm.signal_offsets[j], _size(cd.signals[j].shape), buf) for j, buf in zip(log_sig, buffers)]
+    ext = list(cd.ext_sig.items())
+    in_elems = sum(_size(cd.signals[j].shape) for _, j in ext)
+    k_stop = n + 1  # the outputs at the final tick too, without an update
+    chunk = k_stop
+    if ext:
+        chunk = max(1, min(k_stop, _INPUT_CHUNK_DOUBLES // max(1, in_elems * N)))
+    bar = _progress(progress, k_stop)
+    if bar is not None:
+        chunk = min(chunk, max(1, k_stop // 100))
+    t_run = time.perf_counter()
+    li, k = 0, 0
+    while k < k_stop:
+        k1 = min(k + chunk, k_stop)
+        tables = [(gm.signal_offsets[j], *_input_table(cd, name, j, providers[name], k, k1, N)) for name, j in ext]
+        li = run.ticks(k, k1, n, decimation, li, tables, logs)
+        if bar is not None:
+            bar.update(k1 - k)
+        k = k1
+    if bar is not None:
+        bar.close()
+    run_time = time.perf_counter() - t_run
+    assert li == n_log, (li, n_log)
+    t = np.arange(n_log) * decimation * cd.dt
+    data = {cd.signals[j].name: buf for j, buf in zip(log_sig, buffers)}
+    meta = {
+        "dt": cd.dt,
+        "diagram": cd.diagram.name,
+        "mode": "compiled",
+        "compile_cache": info.cache,
+        "compile_cache_where": info.where,
+        "compile_time_s": info.compile_time_s,
+        "codegen_time_s": 0.0 if memo_hit else prep.codegen_time_s,
+        "run_time_s": run_time,
+        "total_time_s": time.perf_counter() - t_all,
+        "library": str(info.path),
+    }
+    return Results(t, data, ctx.batched, cd.aliases, cd.single_output, meta)
+
+
+def _size(shape: tuple[int, ...]) -> int:
+    return int(np.prod(shape)) if shape else 1
+
+
+def _input_table(cd: CompiledDiagram, name: str, j: int, provider: Callable[[np.ndarray], np.ndarray],
+                 k0: int, k1: int, N: int) -> tuple[int, np.ndarray]:
+    """The values of exported input ``name`` over ticks k0..k1-1: (size, table (k1-k0, B, size))."""
+    from ..core.block import shape_str
+    from ..core.errors import DiagramError
+
+    sig = cd.signals[j]
+    ticks = np.arange(k0, k1)
+    arr = np.asarray(provider(ticks), dtype=float)
+    if arr.shape == (len(ticks), *sig.shape):
+        arr = arr[:, None]
+    if (arr.ndim != len(sig.shape) + 2 or arr.shape[0] != len(ticks) or arr.shape[2:] != sig.shape
+            or arr.shape[1] not in (1, N)):
+        raise DiagramError(
+            f"signal {sig.name!r}: got values of shape {arr.shape} for {len(ticks)} ticks; declared "
+            f"{shape_str(sig.shape)}, so expected {(len(ticks), N, *sig.shape)} or {(len(ticks), 1, *sig.shape)}"
+        )
+    size = int(np.prod(sig.shape)) if sig.shape else 1
+    return size, np.ascontiguousarray(arr.reshape(len(ticks), arr.shape[1], size))
