@@ -75,7 +75,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -591,3 +591,261 @@ def velocity_command(
             a=a,
         )
     return w + f, f
+
+
+# --------------------------------------------------------------------------
+# private fast path for the blocks
+# --------------------------------------------------------------------------
+#: The fast path leaves a batch member to the checked functions when its planar
+#: Gram matrix ``G = Jp Jp^T`` (plus ``damping^2 I``) has ``tr(G)^2 >= _KAPPA_MAX
+#: det(G)``, i.e. a condition number above about ``_KAPPA_MAX``. Its closed-form
+#: 2x2 solve and LAPACK's LU then differ by up to ~0.75 kappa eps relative
+#: (measured), so below the bound the two agree to ~2e-13; above it the
+#: checked path computes the member exactly as :func:`velocity_command` does.
+_KAPPA_MAX = 1e3
+#: Relative margin on ``min_manipulability`` below which the singularity
+#: verdict (raise or not) is left to :func:`~shad_blocks.shad.kinematics.pseudo_inverse`.
+_THRESHOLD_MARGIN = 1e-6
+#: Column orders (1, 2, 0) and (2, 0, 1), for the cross product of the x and y rows of the lever arms.
+_ROT = np.array([1, 2, 0, 2, 0, 1])
+
+
+class _VCSettings:
+    """Validated settings of :func:`_velocity_command_unchecked`, shaped for broadcasting.
+
+    Every per-member value is an array with the batch axis first (length 1
+    when the batch shares it), already in the shape it is used in; constants
+    are pre-broadcast to the (1, ...) shapes of a single run, where numpy's
+    same-shape loops are fastest. Build it with :func:`_prepare_velocity_command`.
+    """
+
+    __slots__ = ("a", "paper", "softmin", "damped", "avoid", "mask", "ngamma", "kgg", "nbeta", "beta", "center",
+                 "rw", "lam2", "inv1", "kthr", "kappa", "logU")
+    a: NDArray[np.float64]  # link lengths, (1, 2, 3)
+    paper: bool  # mode == "paper"
+    softmin: bool  # subtask_form == "softmin"
+    damped: bool  # pinv_method == "damped"
+    avoid: bool  # some member avoids
+    mask: NDArray[np.bool_] | None  # (B, 1) avoidance flags when they differ between members
+    ngamma: Any  # -gamma
+    kgg: Any  # kg * gamma
+    nbeta: Any  # -beta, against (B, 3)
+    beta: Any
+    center: NDArray[np.float64]  # (1 or B, 2, 3)
+    rw: NDArray[np.float64]  # radius +- link_width / 2, (1 or B, 3)
+    lam2: Any  # damping^2 (0 for the exact pseudo-inverse), against (B, 2)
+    inv1: Any  # 1 / (1 + damping^2)
+    kthr: Any  # _KAPPA_MAX * (min_manipulability (1 + margin))^2
+    kappa: NDArray[np.float64]  # [_KAPPA_MAX]
+    logU: NDArray[np.float64] | None  # log(weights), soft-min only
+
+
+def _per_member(value: ArrayLike) -> Any:
+    """A float array (B,), or (1,) for a value shared by the batch (numpy's same-shape loops are fastest)."""
+    return np.asarray(value, dtype=float).reshape(-1)
+
+
+def _prepare_velocity_command(
+    weights: NDArray[np.float64],
+    *,
+    avoid: ArrayLike,
+    gamma: ArrayLike,
+    kg: ArrayLike,
+    beta: ArrayLike,
+    center: ArrayLike,
+    radius: ArrayLike,
+    link_width: ArrayLike,
+    damping: ArrayLike,
+    min_manipulability: ArrayLike,
+    mode: str,
+    subtask_form: str,
+    pinv_method: str,
+    a: NDArray[np.float64],
+) -> _VCSettings | None:
+    """Arrange already validated settings for :func:`_velocity_command_unchecked`.
+
+    ``avoid``, ``gamma``, ``kg``, ``beta``, ``radius``, ``link_width``,
+    ``damping`` and ``min_manipulability`` are floats or arrays (B,) over the
+    batch; ``center`` is (2,) or (B, 2); ``weights`` (1 or B, 3); ``a`` (3,).
+    Nothing is validated: the caller (the block's setup) has done it. Returns
+    None when the fast path can never be used (a soft-min subtask with a
+    member whose weights are all zero: the checked function raises for it).
+    """
+    s = _VCSettings()
+    s.a = np.broadcast_to(np.asarray(a, dtype=float), (1, 2, 3)).copy()
+    s.paper = mode == "paper"
+    s.softmin = subtask_form == "softmin"
+    s.damped = pinv_method == "damped"
+    on = np.asarray(avoid, dtype=bool)
+    s.avoid = bool(np.any(on))
+    s.mask = None if (not s.avoid or np.all(on)) else on.reshape(-1, 1)
+    gamma_ = _per_member(gamma)
+    s.ngamma = -gamma_  # (-gamma) * sum, as in subtask()
+    s.kgg = _per_member(kg) * gamma_
+    beta_ = _per_member(beta)
+    s.beta = beta_
+    s.nbeta = -beta_[:, None]
+    c = np.asarray(center, dtype=float).reshape(-1, 2)
+    s.center = np.broadcast_to(c[:, :, None], (len(c), 2, 3)).copy()  # against (B, xy, link) arrays
+    r, lw = (np.asarray(v, dtype=float).reshape(-1, 1) for v in (radius, link_width))
+    rw = r - 0.5 * lw if s.paper else r + 0.5 * lw  # as in _closest
+    s.rw = np.broadcast_to(rw, (len(rw), 3)).copy()
+    lam2 = _per_member(damping) ** 2 if s.damped else np.zeros(1)
+    s.lam2 = lam2[:, None]
+    s.inv1 = 1.0 / (1.0 + lam2)
+    thr = np.zeros(1) if s.damped else _per_member(min_manipulability) * (1.0 + _THRESHOLD_MARGIN)
+    s.kthr = _KAPPA_MAX * thr * thr
+    s.kappa = np.full(1, _KAPPA_MAX)
+    s.logU = None
+    if s.softmin:
+        U = np.asarray(weights, dtype=float)
+        if np.any(np.all(U == 0.0, axis=-1)):
+            return None
+        with np.errstate(divide="ignore"):
+            s.logU = np.log(U)
+    return s
+
+
+def _velocity_command_unchecked(
+    q: NDArray[np.float64],
+    X_d: NDArray[np.float64],
+    V_d: NDArray[np.float64],
+    Kp: NDArray[np.float64],
+    weights: NDArray[np.float64],
+    s: _VCSettings,
+) -> tuple[Any, ...] | None:
+    """:func:`velocity_command` plus its diagnostics, without validation, for the block.
+
+    ``q`` (B, 4), ``X_d``, ``V_d``, ``Kp`` and ``weights`` (B, 3), any of
+    them with a batch axis of 1 instead, and ``s`` from
+    :func:`_prepare_velocity_command` (``weights`` must be the array it was
+    prepared with). Returns None or ``(w_cmd, f, D, y_a, e, bad)``:
+
+    * ``D`` (:func:`link_clearances`), ``y_a`` (:func:`subtask` /
+      :func:`soft_min_subtask`) and ``e = X_d - forward_kinematics(q)`` are
+      computed with the same arithmetic as the public functions and are
+      bit-identical to them;
+    * ``w_cmd`` and ``f`` use closed forms: the 2x2 planar block of ``J J^T``
+      is inverted by Cramer's rule and, for the exact pseudo-inverse, the
+      null-space projector is ``n n^T / |n|^2`` with ``n`` the null vector of
+      the planar Jacobian (the cross product of its rows). They agree with
+      :func:`velocity_command` to O(kappa eps), see :data:`_KAPPA_MAX`.
+
+    ``bad`` is None, or a boolean array over the batch (length 1 meaning
+    every member) marking the members the fast path does not vouch for: a
+    Gram matrix below the singularity threshold or with a condition number
+    above :data:`_KAPPA_MAX`, or an obstacle centre exactly on a link (with
+    avoidance). Their values are placeholders; the caller recomputes them
+    with the checked functions, which raise or compute exactly as they
+    always did. The whole call returns None for a non-finite input (the
+    checked functions then raise). Nothing warns or raises here.
+
+    Per-member settings in ``s`` make a batch one vectorised evaluation; each
+    member's result is the one it would get on its own.
+    """
+    if not np.isfinite(q).all():  # before cos/sin, which would warn on inf
+        return None
+    B = q.shape[0]
+    # Joint points as in kinematics._points, laid out (B, xy, point).
+    phi = np.add.accumulate(q[:, 1:], axis=1)  # np.cumsum without its wrapper
+    pts = np.empty((B, 2, 3))
+    np.cos(phi, out=pts[:, 0])
+    np.sin(phi, out=pts[:, 1])
+    pts *= s.a
+    np.add.accumulate(pts, axis=2, out=pts)  # joint 3, joint 4, end effector
+    start = np.zeros((B, 2, 3))  # base, joint 3, joint 4: where each link starts
+    start[:, :, 1:] = pts[:, :, :2]
+    ee = pts[:, :, 2]
+    e = X_d - np.concatenate((ee, q[:, :1]), axis=1)
+    u = V_d + Kp * e
+    if not np.isfinite(u).all():
+        return None
+    # Task part w = J* u. Lever arms r_j = ee - p_j; the planar Jacobian is [-r_y; r_x].
+    r = ee[:, :, None] - start
+    Sd = np.add.reduce(r * r, axis=2)  # (sum r_x^2, sum r_y^2)
+    if s.damped:
+        Sd = Sd + s.lam2
+    sxy = np.add.reduce(r[:, 0] * r[:, 1], axis=1)
+    Sxx, Syy = Sd[:, 0], Sd[:, 1]
+    det = Sxx * Syy - sxy * sxy
+    tr = Sxx + Syy
+    ok = s.kappa * det > tr * tr + s.kthr
+    bad = None
+    if not ok.all():
+        bad = ~ok
+        det = np.where(ok, det, 1.0)  # placeholder values, no division by zero
+    # (J J^T)^-1 u by Cramer's rule, in the frame rotated by -90 deg: w_j = r_xj y_0 - r_yj y_1.
+    ux, uy = u[:, 0], u[:, 1]
+    y = np.empty((max(len(det), len(u)), 2))
+    np.divide(Syy * uy + sxy * ux, det, out=y[:, 0])
+    np.divide(Sxx * ux + sxy * uy, det, out=y[:, 1])
+    ry = r * y[:, :, None]
+    w = np.empty((len(ry), 4))
+    w[:, 0] = u[:, 2] * s.inv1 if s.damped else u[:, 2]
+    np.subtract(ry[:, 0], ry[:, 1], out=w[:, 1:])
+    # Clearances, as in _closest.
+    d = pts - start
+    to_c = s.center - start
+    length = np.hypot(d[:, 0], d[:, 1])
+    tcd = to_c * d
+    t = (tcd[:, 0] + tcd[:, 1]) / (length * length)
+    if not s.paper:  # np.clip(t, 0, 1) without its wrapper
+        np.maximum(t, 0.0, out=t)
+        np.minimum(t, 1.0, out=t)
+    foot = start + t[:, None, :] * d
+    v = s.center - foot
+    dist = np.hypot(v[:, 0], v[:, 1])
+    if s.paper:
+        D = np.abs(d[:, 0] * to_c[:, 1] - d[:, 1] * to_c[:, 0]) / length - s.rw
+    else:
+        D = dist - s.rw
+    # Subtask value, as in subtask / soft_min_subtask.
+    if s.softmin:
+        z = s.nbeta * D + s.logU
+        zmax = np.maximum.reduce(z, axis=-1, keepdims=True)
+        ez = np.exp(z - zmax)
+        total = np.add.reduce(ez, axis=-1, keepdims=True)
+        m = -(zmax[..., 0] + np.log(total[..., 0])) / s.beta
+        ya = np.exp(s.ngamma * m)
+    else:
+        ya = np.exp(s.ngamma * np.add.reduce(weights * D, axis=-1))
+    if not s.avoid:
+        return w, np.zeros((max(len(w), len(D)), 4)), D, ya, e, bad
+    if not np.minimum.reduce(dist, axis=None) > 0.0:  # centre on a link: the gradient takes the link normal
+        off = np.minimum.reduce(dist, axis=1) > 0.0
+        bad = ~off if bad is None else bad | ~off
+        dist = np.where(off[:, None], dist, 1.0)  # placeholder values, no division by zero
+    # Clearance gradient: dD_i/dth_j = -(foot_i - p_j) x n_i (_clearance_jacobian) = n_i x (c - p_j),
+    # because foot_i - p_j = (c - p_j) - |v_i| n_i. So S_j = sum_{i >= j} U_i dD_i/dth_j = W_j x (c - p_j)
+    # with the suffix sums W_j = sum_{i >= j} U_i n_i (p_i instead of U_i for the soft-min).
+    Un = ((ez / total if s.softmin else weights) / dist)[:, None, :] * v
+    W = np.empty(Un.shape)
+    np.add.accumulate(Un[:, :, ::-1], axis=2, out=W[:, :, ::-1])
+    S = W[:, 0] * to_c[:, 1] - W[:, 1] * to_c[:, 0]  # J_s = -gamma y_a S
+    # f = (I - J*J) g = k_g gamma y_a^2 P S, P = I - J*J (symmetric; a projector for the exact J*).
+    if s.damped:
+        fp = _damped_projection(_damped_projection(S, r, Sd, sxy, det), r, Sd, sxy, det)
+    else:
+        # P = n n^T / |n|^2 with n = r_x x r_y, the null vector of [-r_y; r_x].
+        rr = r.take(_ROT, axis=2)
+        n = rr[:, 0, :3] * rr[:, 1, 3:] - rr[:, 1, :3] * rr[:, 0, 3:]
+        nn = np.add.reduce(n * n, axis=1)  # = det(Jp Jp^T) (Cauchy-Binet)
+        if bad is not None:
+            nn = np.where(bad, 1.0, nn)
+        fp = (np.add.reduce(n * S, axis=1) / nn)[:, None] * n
+    fp = (s.kgg * (ya * ya))[:, None] * fp
+    f = np.zeros((len(fp), 4))
+    f[:, 1:] = fp
+    if s.mask is not None:
+        f = np.where(s.mask, f, 0.0)
+    return w + f, f, D, ya, e, bad
+
+
+def _damped_projection(
+    x: NDArray[np.float64], r: NDArray[np.float64], Sd: NDArray[np.float64], sxy: NDArray[np.float64],
+    det: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """``(I - Jp^T (Jp Jp^T + lambda^2 I)^-1 Jp) x`` over the planar joints (damped pseudo-inverse)."""
+    gx = np.add.reduce(r * x[:, None, :], axis=2)  # (r_x . x, r_y . x)
+    y = (Sd[:, ::-1] * gx - sxy[:, None] * gx[:, ::-1]) / det[:, None]
+    return x - np.add.reduce(r * y[:, :, None], axis=1)

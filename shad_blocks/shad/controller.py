@@ -73,7 +73,10 @@ class ForwardKinematics(Block):
         return _links(p)
 
     def output(self, t: float, x: np.ndarray | None, u: tuple, c: np.ndarray) -> tuple:
-        return (kin.forward_kinematics(u[0], c),)
+        q = u[0]
+        if np.isfinite(q).all():  # c was validated by setup: skip the checks, same arithmetic
+            return (kin._forward_kinematics_unchecked(q, c),)
+        return (kin.forward_kinematics(q, c),)  # raises, naming q
 
 
 class Admittance(Block):
@@ -188,9 +191,10 @@ class Admittance(Block):
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
         dF = u[0] - u[1]
-        z_next = c.a * x[:, :3] + c.b * dF
-        xd_next = x[:, 3:] + c.dt * self._velocity(x, u, c)
-        return np.concatenate(np.broadcast_arrays(z_next, xd_next), axis=1)
+        out = np.empty(x.shape)
+        np.add(c.a * x[:, :3], c.b * dF, out=out[:, :3])
+        np.add(x[:, 3:], c.dt * self._velocity(x, u, c), out=out[:, 3:])
+        return out
 
 
 @dataclass(frozen=True)
@@ -257,9 +261,13 @@ class VelocityCommand(Block):
     a : array_like, shape (3,)
         Link lengths in m; not batchable.
 
-    Every numeric parameter except ``a`` is batchable. ``Kp`` and ``U`` run
-    vectorised; the others are floats in ``velocity_command``, so a batch
-    is evaluated once per distinct combination of their values.
+    Every numeric parameter except ``a`` is batchable, and a batch runs as
+    one vectorised evaluation (a private fast path of the same maths without
+    the per-call argument checks; each member gets the result of its own
+    run). Members near a singularity (condition number of ``J J^T`` above
+    ~1e3) are computed by ``velocity_command`` itself, once per distinct
+    combination of the float settings, and errors are those of
+    ``velocity_command``.
 
     Ports
     -----
@@ -382,16 +390,69 @@ class VelocityCommand(Block):
 
     def output(self, t: float, x: np.ndarray | None, u: tuple, c: Any) -> tuple:
         x_d, v_d, q = u
-        if c.single is not None:  # one set of float settings: the whole batch in one call
+        # The fast path: the whole batch in one vectorised evaluation without re-validating
+        # the settings (setup did), bit-identical D, y_a and e, w_cmd and f to O(kappa eps).
+        cache = self.__dict__.get("_fast_cache")
+        if cache is None or cache[0] is not c:
+            cache = (c, _fast_settings(c))
+            self._fast_cache = cache
+        res = None if cache[1] is None else av._velocity_command_unchecked(q, x_d, v_d, c.Kp, c.U, cache[1])
+        if res is None:  # a non-finite input (or a soft-min without weights): the checked path raises
+            return self._checked(x_d, v_d, q, c)
+        outs, bad = res[:5], res[5]
+        if bad is None:
+            return outs
+        # Near-singular members (or an obstacle centre on a link): recompute them the checked way.
+        members = np.flatnonzero(np.broadcast_to(bad, (c.n,)))
+        try:
+            exact = self._checked(x_d, v_d, q, c, members)
+        except Exception:
+            return self._checked(x_d, v_d, q, c)  # fails with the message of the whole checked run
+        merged = []
+        for o, v in zip(outs, exact):
+            full = np.array(np.broadcast_to(o, (c.n, *o.shape[1:])))
+            full[members] = v[members]
+            merged.append(full)
+        return tuple(merged)
+
+    def _checked(self, x_d: np.ndarray, v_d: np.ndarray, q: np.ndarray, c: Any,
+                 members: np.ndarray | None = None) -> tuple:
+        """The checked path: the public functions, group by group of float settings.
+
+        With ``members`` only those rows of the (n, ...) results are computed
+        (the others are left uninitialised).
+        """
+        if c.single is not None and members is None:  # one set of float settings: the whole batch in one call
             return self._command(q, x_d, v_d, c.Kp, c.U, c.single, c)
         n = c.n
         q, x_d, v_d, Kp, U = (np.broadcast_to(v, (n, *v.shape[1:])) for v in (q, x_d, v_d, c.Kp, c.U))
+        groups = c.groups if c.single is None else [(np.arange(n), c.single)]
+        if members is not None:
+            groups = [(idx, s) for idx, s in ((np.intersect1d(g, members), s) for g, s in groups) if len(idx)]
         outs = [np.empty((n, 4)), np.empty((n, 4)), np.empty((n, 3)), np.empty(n), np.empty((n, 3))]
-        for idx, s in c.groups:
+        for idx, s in groups:
             part = self._command(q[idx], x_d[idx], v_d[idx], Kp[idx], U[idx], s, c)
             for o, v in zip(outs, part):
                 o[idx] = v
         return tuple(outs)
+
+
+def _fast_settings(c: Any) -> av._VCSettings | None:
+    """VelocityCommand's run constants as per-member settings of the vectorised fast path."""
+    def values(s: _Settings) -> dict[str, Any]:
+        ob = s.obstacle
+        return {"avoid": s.avoid, "gamma": s.gamma, "kg": s.kg, "beta": s.beta, "radius": ob.radius,
+                "link_width": ob.link_width, "damping": s.damping, "min_manipulability": s.min_manipulability,
+                "center": ob.center}
+
+    if c.single is not None:
+        v: dict[str, Any] = values(c.single)
+    else:
+        v = {k: np.empty((c.n, 2) if k == "center" else c.n) for k in values(c.groups[0][1])}
+        for idx, s in c.groups:
+            for k, val in values(s).items():
+                v[k][idx] = val
+    return av._prepare_velocity_command(c.U, mode=c.mode, subtask_form=c.form, pinv_method=c.pinv, a=c.a, **v)
 
 
 class PCompensation(Block):

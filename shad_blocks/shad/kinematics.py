@@ -143,6 +143,24 @@ def _points(q: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.float6
     return np.concatenate((base, np.cumsum(links, axis=-2)), axis=-2)
 
 
+def _forward_kinematics_unchecked(q: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`forward_kinematics` without validation, for the blocks' per-tick use.
+
+    ``q`` must be a finite float array (..., 4) and ``a`` validated link
+    lengths (3,); nothing is checked. The arithmetic is that of
+    :func:`forward_kinematics` operation by operation (the same cumulative
+    sums of the same products), so the result is bit-identical; only the
+    intermediate arrays are laid out as (..., 2, 3) instead of being stacked.
+    """
+    phi = np.add.accumulate(q[..., 1:], axis=-1)  # np.cumsum without its wrapper
+    links = np.empty(q.shape[:-1] + (2, 3))
+    np.cos(phi, out=links[..., 0, :])
+    np.sin(phi, out=links[..., 1, :])
+    links *= a
+    # A sum of three along the last axis is sequential, like the cumsum of _points.
+    return np.concatenate((np.add.reduce(links, axis=-1), q[..., :1]), axis=-1)
+
+
 def forward_kinematics(q: ArrayLike, a: ArrayLike = LINKS) -> NDArray[np.float64]:
     """End-effector position ``X = [x, y, z]``.
 

@@ -161,7 +161,8 @@ class DrivePlant(Block):
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
         wanted = u[0] * c.volts_per_unit  # analog command before the DAQ's range
         sat = np.abs(wanted) > c.v_limit
-        volts = np.clip(wanted, -c.v_limit, c.v_limit)
+        # np.clip(wanted, -v_limit, v_limit) without its wrapper (the bounds are nonzero: same values)
+        volts = np.minimum(np.maximum(wanted, -c.v_limit), c.v_limit)
         if self.noise_input:
             volts = volts + u[1]
         r = volts / c.volts_per_unit  # speed the drive is asked for, joint units
@@ -171,9 +172,14 @@ class DrivePlant(Block):
         # End stops: hold the joint there; a stalled motor has zero speed unless backing off.
         hi = q_next >= c.q_max
         lo = q_next <= c.q_min
-        q_next = np.where(hi, c.q_max, np.where(lo, c.q_min, q_next))
-        w_next = np.where(hi, np.minimum(w_next, 0.0), np.where(lo, np.maximum(w_next, 0.0), w_next))
-        return np.concatenate(np.broadcast_arrays(w_next, q_next, sat.astype(float)), axis=1)
+        if (hi | lo).any():
+            q_next = np.where(hi, c.q_max, np.where(lo, c.q_min, q_next))
+            w_next = np.where(hi, np.minimum(w_next, 0.0), np.where(lo, np.maximum(w_next, 0.0), w_next))
+        out = np.empty(x.shape)  # (w, q, sat) of the next step, as np.concatenate(np.broadcast_arrays(...))
+        out[:, :4] = w_next
+        out[:, 4:8] = q_next
+        out[:, 8:] = sat
+        return out
 
 
 class IdealKinematicPlant(Block):

@@ -197,12 +197,29 @@ class FTSensor(Block):
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         return c.y0
 
-    @staticmethod
-    def _clipped(t: float, u: tuple, c: Any) -> tuple[np.ndarray, np.ndarray]:
-        k = np.uint64(tick_of(t, c.dt))
-        noise = c.std * standard_normal(c.key, k * np.uint64(3) + c.el)
+    #: ticks of noise drawn at once (per member and axis: at most 2**16 samples)
+    _NOISE_CHUNK = 512
+
+    def _noise(self, k: int, c: Any) -> np.ndarray:
+        """The standard-normal samples of tick ``k``, (B, 3).
+
+        They are a pure function of (key, sample number), so drawing the
+        samples of the next ticks together, one vectorised call, gives
+        exactly the values of one call per tick.
+        """
+        cache = self.__dict__.get("_noise_cache")
+        if cache is None or cache[0] is not c or not 0 <= k - cache[1] < len(cache[2]):
+            m = max(1, min(self._NOISE_CHUNK, 2**16 // c.key.size))
+            ticks = np.arange(k, k + m, dtype=np.uint64)
+            cache = (c, k, standard_normal(c.key[None], ticks[:, None, None] * np.uint64(3) + c.el))
+            self._noise_cache = cache
+        return cache[2][k - cache[1]]
+
+    def _clipped(self, t: float, u: tuple, c: Any) -> tuple[np.ndarray, np.ndarray]:
+        noise = c.std * self._noise(tick_of(t, c.dt), c)
         raw = c.sign * u[0] + c.bias + noise
-        return np.clip(raw, -c.ranges, c.ranges), np.abs(raw) > c.ranges
+        # np.clip(raw, -ranges, ranges) without its wrapper (the bounds are nonzero: same values)
+        return np.minimum(np.maximum(raw, -c.ranges), c.ranges), np.abs(raw) > c.ranges
 
     @staticmethod
     def _filtered(x: np.ndarray, clipped: np.ndarray, c: Any) -> np.ndarray:
