@@ -15,9 +15,6 @@ the plain sample sum, as the paper states it).
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,6 +26,7 @@ from shad_blocks.shad import params as P
 from shad_blocks.shad.human import SimulatedOperator, TrialProcedure, operator_population
 from shad_blocks.shad.robot import simulated_robot
 
+from ._io import write_json
 from .factories import admittance_loop, start_position
 from .metrics import trial_effort, trial_mse
 
@@ -202,8 +200,8 @@ def run(out: Path, study: AdmittanceStudy | None = None) -> dict[str, Any]:
     recs = records(study, res)
     found = findings(recs)
     out.mkdir(parents=True, exist_ok=True)
-    _write_json(out / "admittance_study.json", recs)
-    _write_json(out / "admittance_findings.json", found)
+    write_json(out / "admittance_study.json", recs)
+    write_json(out / "admittance_findings.json", found)
     _figure(out, recs)
     return {
         "experiments": [
@@ -211,14 +209,6 @@ def run(out: Path, study: AdmittanceStudy | None = None) -> dict[str, Any]:
         ],
         "findings": {k: v["holds"] for k, v in found.items()},
     }
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
 
 
 def _figure(out: Path, recs: list[dict[str, Any]]) -> None:

@@ -42,18 +42,35 @@ def _check_robot(robot: sb.Block, needs: tuple[str, ...], outs: tuple[str, ...])
         )
 
 
-def _controller_tail(d: sb.Diagram, th_i: Any, compensation: bool, Kq: Any) -> None:
-    """Encoders -> absolute q -> velocity command [-> P compensation] -> robot."""
+def _controller_tail(d: sb.Diagram, th_i: Any, compensation: bool, Kq: Any, *, robot: bool = True) -> str:
+    """Encoders -> absolute q -> velocity command [-> P compensation]; returns the command port.
+
+    With ``robot`` the encoders come from ``robot.q_enc`` and the command goes
+    to ``robot.w_cmd``; otherwise the caller exports both.
+    """
     d.add("q_abs", EncoderToAbsolute(th_i=th_i))
-    d.connect("robot.q_enc", "q_abs")
     d.connect("q_abs", "vc.q")
+    command = "vc.w_cmd"
     if compensation:
         d.add("pcomp", PCompensation(th_i=th_i, Kq=Kq))
         d.connect("vc.w_cmd", "pcomp.w_cmd")
         d.connect("q_abs", "pcomp.q")
-        d.connect("pcomp", "robot.w_cmd")
-    else:
-        d.connect("vc.w_cmd", "robot.w_cmd")
+        command = "pcomp.w_out"
+    if robot:
+        d.connect("robot.q_enc", "q_abs")
+        d.connect(command, "robot.w_cmd")
+    return command
+
+
+def _admittance_front(d: sb.Diagram, M: Any, B: Any, th_i: Any, avoidance: bool,
+                      controller: Mapping[str, Any] | None, links: Any) -> None:
+    """F_D = 0 -> admittance (eq. 11) -> X_d, V_d -> velocity command (its q and F_S left to the caller)."""
+    d.add("f_d", sb.Constant(np.zeros(3), unit="N"))
+    d.add("adm", Admittance(M=M, B=B, x_d0=start_position(th_i, links)))
+    d.add("vc", VelocityCommand(avoidance=avoidance, a=links, **dict(controller or {})))
+    d.connect("f_d", "adm.f_d")
+    d.connect("adm.x_d", "vc.x_d")
+    d.connect("adm.v_d", "vc.v_d")
 
 
 def tracking_loop(
@@ -164,16 +181,10 @@ def admittance_loop(
     """
     robot = robot if robot is not None else simulated_robot(th_i=th_i)
     _check_robot(robot, ("w_cmd",), ("q_enc", "f_meas"))
-    x0 = np.asarray(start_position(th_i, links))
     d = sb.Diagram(name, dt=dt)
     d.add("robot", robot)
-    d.add("f_d", sb.Constant(np.zeros(3), unit="N"))
-    d.add("adm", Admittance(M=M, B=B, x_d0=x0))
-    d.add("vc", VelocityCommand(avoidance=avoidance, a=links, **dict(controller or {})))
-    d.connect("f_d", "adm.f_d")
+    _admittance_front(d, M, B, th_i, avoidance, controller, links)
     d.connect("robot.f_meas", "adm.f_s")
-    d.connect("adm.x_d", "vc.x_d")
-    d.connect("adm.v_d", "vc.v_d")
     _controller_tail(d, th_i, compensation, Kq)
     if "f_human" in robot.inputs:
         if operator is not None:
@@ -240,23 +251,11 @@ def admittance_controller(
     x_d : out, (3,), m. Desired handle position.
     """
     d = sb.Diagram(name, dt=dt)
-    d.add("f_d", sb.Constant(np.zeros(3), unit="N"))
-    d.add("adm", Admittance(M=M, B=B, x_d0=start_position(th_i, links)))
-    d.add("vc", VelocityCommand(avoidance=avoidance, a=links, **dict(controller or {})))
-    d.add("q_abs", EncoderToAbsolute(th_i=th_i))
-    d.connect("f_d", "adm.f_d")
-    d.connect("adm.x_d", "vc.x_d")
-    d.connect("adm.v_d", "vc.v_d")
-    d.connect("q_abs", "vc.q")
+    _admittance_front(d, M, B, th_i, avoidance, controller, links)
+    command = _controller_tail(d, th_i, compensation, Kq, robot=False)
     d.export_input("q_enc", "q_abs.q_enc", description="encoder positions relative to th_i")
     d.export_input("f_meas", "adm.f_s", description="measured force F_S")
-    if compensation:
-        d.add("pcomp", PCompensation(th_i=th_i, Kq=Kq))
-        d.connect("vc.w_cmd", "pcomp.w_cmd")
-        d.connect("q_abs", "pcomp.q")
-        d.export_output("w_cmd", "pcomp.w_out", description="joint speed commands")
-    else:
-        d.export_output("w_cmd", "vc.w_cmd", description="joint speed commands")
+    d.export_output("w_cmd", command, description="joint speed commands")
     if export_clearance:
         d.export_output("D", "vc.D", description="link clearances")
     d.export_output("x_d", "adm.x_d", description="desired handle position")

@@ -17,9 +17,6 @@
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +28,7 @@ import shad_blocks as sb
 from shad_blocks.shad import params as P
 from shad_blocks.shad.robot import simulated_robot
 
+from ._io import write_json
 from .factories import admittance_loop
 
 
@@ -228,14 +226,6 @@ def run(out: Path, study: FrequencyStudy | None = None, chirp: bool = True) -> d
     fig.savefig(out / "corner_sweep.png", dpi=110)
     plt.close(fig)
 
-    _write_json(out / "frequency.json", records)
-    _write_json(out / "frequency_sweep.json", sweep)
+    write_json(out / "frequency.json", records)
+    write_json(out / "frequency_sweep.json", sweep)
     return {"records": records, "sweep": sweep}
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2, default=float)
-        f.write("\n")
-    os.replace(tmp, path)

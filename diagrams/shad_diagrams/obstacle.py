@@ -20,10 +20,7 @@ segment clearance) every clearance stays positive.
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +33,7 @@ from shad_blocks.shad.avoidance import Obstacle, link_clearances
 from shad_blocks.shad.robot import simulated_robot
 from shad_blocks.shad.trajectory import WaypointTrajectory
 
+from ._io import write_json
 from .factories import tracking_loop
 
 
@@ -253,16 +251,8 @@ def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dic
     }
     out.mkdir(parents=True, exist_ok=True)
     _figures(out, study, runs)
-    _write_json(out / "obstacle_avoidance.json", summary)
+    write_json(out / "obstacle_avoidance.json", summary)
     return summary
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2)
-        f.write("\n")
-    os.replace(tmp, path)
 
 
 def _figures(out: Path, study: ObstacleStudy, runs: dict[str, sb.Results]) -> None:
