@@ -11,14 +11,16 @@ import inspect
 import pytest
 
 import shad_blocks as sb
+import shad_blocks.shad as shad
 
-PUBLIC_BLOCKS = [
-    getattr(sb, name)
-    for name in sb.__all__
-    if inspect.isclass(getattr(sb, name))
-    and issubclass(getattr(sb, name), sb.Block)
-    and getattr(sb, name) is not sb.Block
-]
+
+def _blocks(module: object) -> list[type]:
+    objs = [getattr(module, n) for n in getattr(module, "__all__", [])]
+    return [o for o in objs if inspect.isclass(o) and issubclass(o, sb.Block) and o is not sb.Block]
+
+
+# the general library and the SHAD model
+PUBLIC_BLOCKS = list(dict.fromkeys(_blocks(sb) + _blocks(shad)))
 
 
 def _section(doc: str, title: str) -> str:
