@@ -434,7 +434,7 @@ class CompiledDiagram:
         li = self.advance(
             ctx, n, providers=providers, log=(log_sig, buffers, decimation), progress=progress, final_outputs=True
         )
-        assert li == n_log, (li, n_log)
+        assert li == n_log or not log_sig, (li, n_log)
         t = np.arange(n_log) * decimation * self.dt
         data = {self.signals[j].name: buf for j, buf in zip(log_sig, buffers)}
         meta: dict[str, Any] = {"dt": self.dt, "diagram": self.diagram.name}

@@ -417,3 +417,8 @@ def test_batched_input_array_implies_the_batch_axis() -> None:
     d2.export_input("b", "s.u2")
     with pytest.raises(sb.BatchSizeError, match=r"batched input arrays disagree on the batch size: \[2, 3\]"):
         d2.simulate(1.0, inputs={"a": np.zeros((11, 2)), "b": np.zeros((11, 3))})
+
+
+def test_empty_log_selection_runs_and_logs_nothing() -> None:
+    res = admittance_1d().simulate(1.0, log=[])
+    assert res.names == [] and len(res.t) == 1001
