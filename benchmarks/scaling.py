@@ -79,9 +79,9 @@ def main() -> None:
             d = make(n)
             n_real = len(d.flatten().leaves)
             d.compile()
-            ti = timed(lambda: d.simulate(t_end, log=[]))
-            tc_first = timed(lambda: d.simulate(t_end, log=[], mode="compiled"))
-            tc = timed(lambda: d.simulate(t_end, log=[], mode="compiled"))
+            ti = timed(lambda d=d: d.simulate(t_end, log=[]))
+            tc_first = timed(lambda d=d: d.simulate(t_end, log=[], mode="compiled"))
+            tc = timed(lambda d=d: d.simulate(t_end, log=[], mode="compiled"))
             rows.append((kind, n_real, steps / ti, steps / tc, tc_first - tc))
             print(f"{kind:>10} {n_real:>7} {steps / ti:>15,.0f} {ti / steps / n_real * 1e6:>14.2f} "
                   f"{steps / tc:>17,.0f} {tc_first - tc:>10.2f}")
@@ -91,13 +91,14 @@ def main() -> None:
     spec = importlib.util.spec_from_file_location("lb", Path(__file__).with_name("loop_benchmark.py"))
     lb = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(lb)
-    print(f"\n{'batch N':>8} {'interp member-steps/s':>22} {'compiled member-steps/s':>24} {'log bytes/signal/step':>22}")
+    print(f"\n{'batch N':>8} {'interp member-steps/s':>22} {'compiled member-steps/s':>24}"
+          f" {'log bytes/signal/step':>22}")
     brows = []
     for n in (1, 10, 100, 1000, 10000):
         d = lb.build(sb.Batch(np.linspace(1.0, 10.0, n)) if n > 1 else 5.0)
-        ti = timed(lambda: d.simulate(t_end, log=["x"]))
+        ti = timed(lambda d=d: d.simulate(t_end, log=["x"]))
         d.simulate(t_end, log=["x"], mode="compiled")
-        tc = timed(lambda: d.simulate(t_end, log=["x"], mode="compiled"))
+        tc = timed(lambda d=d: d.simulate(t_end, log=["x"], mode="compiled"))
         brows.append((n, steps * n / ti, steps * n / tc))
         print(f"{n:>8} {steps * n / ti:>22,.0f} {steps * n / tc:>24,.0f} {8 * n:>22}")
     if args.plot:
