@@ -122,48 +122,14 @@ def noisy_multirate() -> sb.Diagram:
 
 
 def vector_mimo() -> sb.Diagram:
-    """Vector ports, matrix/elementwise gains, Mux/Demux, a MIMO StateSpace (tustin, D != 0) in a
-    subsystem and a 9-state system (numpy's 8-way pairwise sums)."""
-    rng = np.random.default_rng(42)
-    A = -np.diag([1.0, 2.0, 3.0, 5.0]) + 0.3 * rng.standard_normal((4, 4))
-    B = rng.standard_normal((4, 3))
-    C = rng.standard_normal((2, 4))
-    D = 0.1 * rng.standard_normal((2, 3))
-    plant = sb.Diagram("plant")
-    plant.add("ss", sb.StateSpace(control.ss(A, B, C, D), method="tustin"))
-    plant.export_input("u", "ss")
-    plant.export_output("y", "ss")
-    A9 = -np.diag(np.linspace(1.0, 9.0, 9)) + 0.2 * rng.standard_normal((9, 9))
-    d = sb.Diagram("vector_mimo", dt=2e-3)
-    d.add("K", sb.Gain(np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.2], [0.1, 0.0, 1.0]])))
-    d.add("bias", sb.Step(amplitude=[0.5, -0.5, 0.2], t_step=0.1, initial=[0.0, 0.0, 0.1]))
-    d.add("fb", sb.Sum("++", shape=3))
-    d.add("sat", sb.Saturation(lower=[-1.0, -2.0, -3.0], upper=[1.0, 2.0, 3.0], shape=3))
-    d.add("plant", plant)
-    d.add("big", sb.StateSpace(control.ss(A9, rng.standard_normal((9, 3)), rng.standard_normal((1, 9)),
-                                          np.zeros((1, 3)))))
-    d.add("mux", sb.Mux([2, 1]))
-    d.add("err", sb.Sum("+-", shape=3))
-    d.add("kel", sb.Gain([2.0, -1.0, 0.5]))
-    d.add("int", sb.Integrator(shape=3, x0=[0.1, 0.2, 0.3]))
-    d.add("dmx", sb.Demux([1, 2]))
-    d.add("dz", sb.DeadZone(-0.05, 0.05, shape=2))
-    d.export_input("f", "K")
-    d.connect("K", "fb.u1")
-    d.connect("bias", "fb.u2")
-    d.connect("fb", "sat")
-    d.connect("sat", "plant.u")
-    d.connect("sat", "big")
-    d.connect("plant.y", "mux.u1")
-    d.connect("big", "mux.u2")
-    d.connect("mux", "err.u1")
-    d.connect("int", "err.u2")
-    d.connect("err", "kel")
-    d.connect("kel", "int")
-    d.connect("int", "dmx")
-    d.connect("dmx.y2", "dz")
-    d.export_output("y", "plant.y")
-    return d
+    """The FMU harness's vector/MIMO diagram (one definition serves the export and the compiled tests)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "fmus" / "fmu_harness.py"
+    spec = importlib.util.spec_from_file_location("_fmu_harness_for_compiled", path)
+    harness = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(harness)
+    return harness.vector_mimo()
 
 
 def f_human(t: np.ndarray) -> np.ndarray:
