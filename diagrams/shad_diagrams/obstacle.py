@@ -291,32 +291,52 @@ def _figures(out: Path, study: ObstacleStudy, runs: dict[str, sb.Results]) -> No
     fig.tight_layout()
     fig.savefig(out / "fig6_snapshots.png", dpi=110)
     plt.close(fig)
-    # Fig. 7: clearances
+    _time_panels(
+        out / "fig7_clearances.png",
+        runs,
+        "vc.D",
+        ["D1", "D2", "D3"],
+        "clearance [mm]",
+        "Fig. 7 (reproduced): link clearances D_i",
+        "{} avoidance",
+        zero_line=True,
+    )
+    _time_panels(
+        out / "fig8_task_error.png",
+        runs,
+        "vc.e",
+        ["e_x", "e_y"],
+        "task error [mm]",
+        "Fig. 8 (reproduced): task-space position error",
+        "{} avoidance (ideal plant, 1 kHz)",
+    )
+
+
+def _time_panels(
+    path: Path,
+    runs: dict[str, sb.Results],
+    signal: str,
+    labels: list[str],
+    ylabel: str,
+    suptitle: str,
+    subtitle: str,
+    zero_line: bool = False,
+) -> None:
+    """One panel per run: the first ``len(labels)`` elements of ``signal`` in mm against time."""
+    import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
     for ax, (name, res) in zip(axes, runs.items()):
-        for i in range(3):
-            ax.plot(res.t, res["vc.D"][:, i] * 1e3, label=f"D{i + 1}")
-        ax.axhline(0, color="k", lw=0.8)
-        ax.set_title(f"{name} avoidance")
+        for i, label in enumerate(labels):
+            ax.plot(res.t, res[signal][:, i] * 1e3, label=label)
+        if zero_line:
+            ax.axhline(0, color="k", lw=0.8)
+        ax.set_title(subtitle.format(name))
         ax.set_xlabel("t [s]")
         ax.grid(alpha=0.3)
         ax.legend()
-    axes[0].set_ylabel("clearance [mm]")
-    fig.suptitle("Fig. 7 (reproduced): link clearances D_i")
+    axes[0].set_ylabel(ylabel)
+    fig.suptitle(suptitle)
     fig.tight_layout()
-    fig.savefig(out / "fig7_clearances.png", dpi=110)
-    plt.close(fig)
-    # Fig. 8: task error
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4), sharey=True)
-    for ax, (name, res) in zip(axes, runs.items()):
-        ax.plot(res.t, res["vc.e"][:, 0] * 1e3, label="e_x")
-        ax.plot(res.t, res["vc.e"][:, 1] * 1e3, label="e_y")
-        ax.set_title(f"{name} avoidance (ideal plant, 1 kHz)")
-        ax.set_xlabel("t [s]")
-        ax.grid(alpha=0.3)
-        ax.legend()
-    axes[0].set_ylabel("task error [mm]")
-    fig.suptitle("Fig. 8 (reproduced): task-space position error")
-    fig.tight_layout()
-    fig.savefig(out / "fig8_task_error.png", dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
