@@ -27,12 +27,8 @@ CFLAGS = ("-O2", "-shared", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off")
 
 #: How the unsupported-block error names this package's fallback.
 UNSUPPORTED_HINT = (
-    "or export with route=\"python\" (the pythonfmu fallback, which runs the Python diagram inside the FMU)"
-)
-
-PYTHON_ROUTE_MESSAGE = (
-    "route=\"python\" (a pythonfmu FMU that runs the Python diagram) is not implemented yet in shad_fmi; "
-    "export with route=\"c\" after replacing or registering C emitters for the unsupported blocks"
+    "or export with route=\"python\" (--route python on the command line: the pythonfmu fallback, an FMI 2.0 "
+    "FMU that runs the Python diagram and needs Python and shad-blocks at the importer)"
 )
 
 
@@ -107,9 +103,13 @@ def export_fmu(diagram: sb.Diagram, path: str | os.PathLike[str], fmi_version: i
     params : mapping, optional
         ``{"block.param": value}`` overrides, as for ``simulate``; they become
         the FMU parameters' start values (and the embedded constants).
-    route : {"c", "python"}
+    route : {"c", "native", "python"}
         ``"c"`` generates and compiles C (every block needs a C emitter).
-        ``"python"`` (a pythonfmu wrapper) is not implemented.
+        ``"native"`` is the same. ``"python"``: a pythonfmu FMI 2.0 FMU that
+        runs the diagram in Python (any block, user ``Function`` blocks too;
+        the importer needs Python and shad-blocks; see
+        :mod:`shad_fmi.python_route`). Only ``params`` and
+        ``model_identifier`` apply to it.
     expose_signals : bool
         Also expose every internal signal ``"path.port"`` as a read-only local variable.
     fmi3_arrays : bool
@@ -124,12 +124,19 @@ def export_fmu(diagram: sb.Diagram, path: str | os.PathLike[str], fmi_version: i
     pathlib.Path
         ``path``.
     """
-    if route == "python":
-        raise NotImplementedError(PYTHON_ROUTE_MESSAGE)
-    if route != "c":
-        raise ValueError(f"route must be 'c' or 'python', got {route!r}")
+    if route not in ("c", "native", "python"):
+        raise ValueError(f"route must be 'c' (or 'native') or 'python', got {route!r}")
     if fmi_version not in (2, 3):
         raise ValueError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
+    if route == "python":
+        from .python_route import FMI3_REFUSAL, export_python_fmu
+
+        if fmi_version != 2:
+            raise ExportError(FMI3_REFUSAL)
+        if expose_signals:
+            raise ExportError("route=\"python\" does not support expose_signals=True (export the signals "
+                              "with diagram.export_output instead)")
+        return export_python_fmu(diagram, path, params, model_identifier=model_identifier)
     out = Path(path)
     gm = generate_model(diagram, params, expose_signals=expose_signals, model_identifier=model_identifier)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -145,15 +152,20 @@ def export_fmu(diagram: sb.Diagram, path: str | os.PathLike[str], fmi_version: i
             md = fmi3.model_description(gm, fmi3_arrays)
             (root / "sources" / "buildDescription.xml").write_text(fmi3.build_description(gm, c_files))
         (root / "modelDescription.xml").write_text(md)
-        fd, part = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as zf:
-                for f in sorted(root.rglob("*")):
-                    if f.is_file():
-                        zf.write(f, f.relative_to(root).as_posix())
-            os.replace(part, out)
-        except BaseException:
-            if os.path.exists(part):
-                os.unlink(part)
-            raise
+        write_fmu_zip(root, out)
     return out
+
+
+def write_fmu_zip(root: Path, out: Path) -> None:
+    """Zip the FMU folder ``root`` into ``out`` atomically (a temporary file renamed when complete)."""
+    fd, part = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as zf:
+            for f in sorted(root.rglob("*")):
+                if f.is_file():
+                    zf.write(f, f.relative_to(root).as_posix())
+        os.replace(part, out)
+    except BaseException:
+        if os.path.exists(part):
+            os.unlink(part)
+        raise

@@ -29,9 +29,9 @@ from typing import Any, NoReturn
 
 PROG = "shad-blocks export"
 
-ROUTE_PYTHON_MESSAGE = (
-    "--route python (a pythonfmu FMU that runs the Python diagram) is not implemented yet; "
-    "use --route native (generated C), which supports every example diagram"
+ROUTE_PYTHON_FMI3_MESSAGE = (
+    "--route python makes FMI 2.0 FMUs only (pythonfmu supports FMI 2.0 co-simulation, not FMI 3.0): "
+    "use --fmi 2 --route python, or --fmi 3 --route native"
 )
 
 
@@ -53,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which diagram: " + ", ".join(EXAMPLES))
     p.add_argument("--fmi", required=True, choices=["2", "3"], help="FMI version of the FMU (2.0 or 3.0)")
     p.add_argument("--route", default="native", choices=["native", "python"],
-                   help="native: generated C, compiled with gcc (default); python: pythonfmu (not implemented)")
+                   help="native: generated C, compiled with gcc (default); python: a pythonfmu FMI 2.0 FMU that runs "
+                        "the Python diagram (needs Python and shad-blocks at the importer)")
     p.add_argument("-o", "--output", required=True, metavar="X.fmu", help="the FMU file to write")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a block parameter, e.g. adm.M=200 or vc.Kp=5,5,5 (repeatable)")
@@ -147,8 +148,8 @@ def _export(args: argparse.Namespace) -> int:
     from .build import export_fmu
     from .examples import example
 
-    if args.route == "python":
-        raise UsageError(ROUTE_PYTHON_MESSAGE)
+    if args.route == "python" and args.fmi != "2":
+        raise UsageError(ROUTE_PYTHON_FMI3_MESSAGE)
     out = Path(args.output)
     if out.suffix != ".fmu":
         raise UsageError(f"-o {args.output}: the output file must end in .fmu")
@@ -162,11 +163,13 @@ def _export(args: argparse.Namespace) -> int:
     diagram = example(args.diagram, dt=args.dt)
     check_names(diagram, params)
     version = int(args.fmi)
-    path = export_fmu(diagram, out, version, params=params)
+    route = "python" if args.route == "python" else "c"
+    path = export_fmu(diagram, out, version, params=params, route=route)
     ins = ", ".join(diagram.inputs) or "none"
     outs = ", ".join(diagram.outputs) or "none"
+    needs = "; python route: the importer needs Python and shad-blocks" if route == "python" else ""
     print(f"wrote {path} (FMI {version}.0 co-simulation of {args.diagram!r}, dt = {args.dt:g} s; "
-          f"inputs: {ins}; outputs: {outs})")
+          f"inputs: {ins}; outputs: {outs}{needs})")
     return 0
 
 

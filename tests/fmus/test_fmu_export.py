@@ -24,7 +24,6 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 from fmu_harness import DIAGRAMS, Fmu, input_signals, run_fmu
-from shad_fmi.build import PYTHON_ROUTE_MESSAGE
 
 import shad_blocks as sb
 
@@ -319,9 +318,11 @@ def test_unsupported_block_is_refused(tmp_path: Path) -> None:
     msg = str(info.value)
     assert "block 'sq' (Function)" in msg and 'route="python"' in msg and "no C emitter" in msg
     assert not target.exists()
-    with pytest.raises(NotImplementedError, match="pythonfmu"):
+    assert "--route python" in msg
+    # the python route takes any block, but a lambda cannot be pickled into the FMU (tests/fmus/test_python_route.py)
+    with pytest.raises(shad_fmi.ExportError, match="block 'sq' \\(Function\\) cannot be pickled"):
         shad_fmi.export_fmu(d, target, 2, route="python")
-    assert "pythonfmu" in PYTHON_ROUTE_MESSAGE
+    assert not target.exists()
 
 
 def test_failed_build_leaves_no_file(tmp_path: Path) -> None:

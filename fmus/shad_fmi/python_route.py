@@ -1,0 +1,323 @@
+"""The python route: any diagram as a pythonfmu FMI 2.0 co-simulation FMU that runs it in Python.
+
+The fallback for diagrams the native route cannot export (user
+:class:`shad_blocks.Function` blocks, blocks without a C emitter). The FMU
+carries
+
+* the diagram, pickled with the standard :mod:`pickle` (with the parameter
+  overrides and the GUID) in ``resources/shad_diagram.pkl``;
+* the source of the user's own modules the pickle refers to (modules that no
+  installed distribution provides), in ``resources/modules/``;
+* the slave, :mod:`shad_fmi.python_slave`, and pythonfmu's Python files and
+  binary (``binaries/linux64/<id>.so``), which runs the slave in the
+  importer's Python process;
+* ``documentation/index.html`` (and ``README.md``): what the importer needs.
+
+**The importer needs Python and this project**: a Python process that loads
+the FMU's binary in-process (fmpy does; a C host needs libpython preloaded),
+with ``shad-blocks`` and every other distribution listed in the FMU's
+README installed. The modelDescription ``description`` says so too.
+
+Pickle stores a function by reference (``module.name``): a
+:class:`~shad_blocks.Function`'s callable must be a module-level ``def`` in
+an importable module. A lambda, a nested function or a function defined in
+a notebook or script (``__main__``) is refused, naming the block.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import html
+import importlib.metadata
+import io
+import os
+import pickle
+import platform
+import shutil
+import sys
+import tempfile
+import types
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import shad_blocks as sb
+from shad_blocks.cgen import GeneratedModel
+from shad_blocks.cgen.model import c_identifier
+from shad_blocks.core.block import Batch
+from shad_blocks.core.compile import CompiledDiagram
+
+from . import __version__, fmi2
+
+#: pythonfmu produces FMI 2.0 only (pythonfmu3, a separate package, would be needed for FMI 3)
+FMI3_REFUSAL = (
+    "the python route makes FMI 2.0 FMUs only: pythonfmu supports FMI 2.0 co-simulation, not FMI 3.0; "
+    "export with fmi_version=2 (--fmi 2), or use the native route for FMI 3.0"
+)
+
+_SUGGESTION = (
+    "a Function's callable must be a module-level function (a def at the top level of an importable .py "
+    "module), not a lambda, a nested function or one defined in a notebook or script: move it into a "
+    "module and import it from there"
+)
+
+
+class _RecordingPickler(pickle.Pickler):
+    """A pickler that notes the modules of the functions and classes it stores by reference.
+
+    Compiled diagrams (caches holding generated code) are left out: the slave compiles again.
+    """
+
+    def __init__(self, file: io.BytesIO) -> None:
+        super().__init__(file, protocol=4)
+        self.modules: set[str] = set()
+
+    def reducer_override(self, obj: Any) -> Any:
+        if isinstance(obj, (types.FunctionType, type)):
+            self.modules.add(getattr(obj, "__module__", None) or "__main__")
+        return NotImplemented
+
+    def persistent_id(self, obj: Any) -> str | None:
+        return "compiled diagram" if isinstance(obj, CompiledDiagram) else None
+
+
+def _pickle(obj: Any) -> tuple[bytes, set[str]]:
+    buf = io.BytesIO()
+    pickler = _RecordingPickler(buf)
+    pickler.dump(obj)
+    return buf.getvalue(), pickler.modules
+
+
+class _Unpickler(pickle.Unpickler):
+    def persistent_load(self, pid: Any) -> Any:
+        return None  # a compiled-diagram cache: compiled again on use
+
+
+def pickle_diagram(cd: CompiledDiagram) -> tuple[bytes, set[str]]:
+    """Pickle the diagram of ``cd``; return the bytes and the modules it refers to.
+
+    Each block is tried first so a failure names it: a lambda, a nested or a
+    ``__main__`` function raise :class:`~shad_fmi.ExportError` with the block path.
+    """
+    from .build import ExportError
+
+    for path, block in cd.leaves.items():
+        try:
+            _, modules = _pickle(block)
+        except Exception as exc:  # noqa: BLE001 - PicklingError, AttributeError, TypeError: all mean "cannot ship"
+            raise ExportError(
+                f"cannot export diagram {cd.diagram.name!r} through the python route: block {path!r} "
+                f"({type(block).__name__}) cannot be pickled ({type(exc).__name__}: {exc}); {_SUGGESTION}"
+            ) from exc
+        if "__main__" in modules:
+            raise ExportError(
+                f"cannot export diagram {cd.diagram.name!r} through the python route: block {path!r} "
+                f"({type(block).__name__}) refers to a function or class defined in __main__ (a script or "
+                f"notebook), which the FMU's Python cannot import; {_SUGGESTION}"
+            )
+    data, modules = _pickle(cd.diagram)
+    return data, modules
+
+
+def load_diagram(data: bytes) -> sb.Diagram:
+    """The diagram :func:`pickle_diagram` pickled."""
+    return _Unpickler(io.BytesIO(data)).load()
+
+
+def _split_modules(modules: set[str]) -> tuple[dict[str, str], dict[str, Path]]:
+    """Top-level modules: installed ones ``{name: distribution}`` and the user's own ``{name: source path}``."""
+    from .build import ExportError
+
+    dists = importlib.metadata.packages_distributions()
+    installed: dict[str, str] = {}
+    shipped: dict[str, Path] = {}
+    for top in sorted({m.partition(".")[0] for m in modules}):
+        if top in sys.stdlib_module_names or top == "builtins":
+            continue
+        if top in dists:
+            installed[top] = dists[top][0]
+            continue
+        mod = sys.modules.get(top)
+        origin = getattr(mod, "__file__", None)
+        if mod is None or origin is None or not origin.endswith(".py"):
+            raise ExportError(
+                f"the diagram refers to module {top!r}, which no installed distribution provides "
+                "and whose Python source cannot be found to ship in the FMU"
+            )
+        shipped[top] = Path(origin).parent if hasattr(mod, "__path__") else Path(origin)
+    return installed, shipped
+
+
+def _requirements(installed: Mapping[str, str]) -> list[str]:
+    names = {"shad-blocks", "numpy", *installed.values()}
+    out = []
+    for name in sorted(names, key=str.lower):
+        try:
+            out.append(f"{name}=={importlib.metadata.version(name)}")
+        except importlib.metadata.PackageNotFoundError:
+            out.append(name)
+    return out
+
+
+def _readme(gm: GeneratedModel, requirements: list[str], shipped: Mapping[str, Path]) -> str:
+    py = f"{sys.version_info.major}.{sys.version_info.minor}"
+    lines = [
+        f"# {gm.diagram_name}: a python-route FMU (FMI 2.0 co-simulation) made by shad_fmi {__version__}",
+        "",
+        "THIS FMU NEEDS PYTHON AND THE shad-blocks PROJECT AT THE IMPORTER'S SIDE.",
+        "",
+        "It runs the shad-blocks diagram in Python: its binary (pythonfmu's) loads",
+        "resources/" + "<slave module>.py inside the importing process's Python, which",
+        "unpickles resources/shad_diagram.pkl and steps it with shad_blocks.",
+        "",
+        "Requirements:",
+        "",
+        f"* an importer that runs inside a Python {py} process and loads the FMU in-process (fmpy does);",
+        "  a C host must preload libpython, or the binary fails with undefined Python symbols;",
+        "* these distributions installed in that Python (the versions the FMU was exported with):",
+        *[f"  * {r}" for r in requirements],
+    ]
+    if shipped:
+        lines += [
+            "* shipped as source in resources/modules/ (put first on sys.path): " + ", ".join(sorted(shipped)) + "."
+        ]
+    lines += [
+        "",
+        "Behaviour (as the native shad_fmi FMUs):",
+        "",
+        f"* fixed step dt = {gm.dt!r} s; doStep(t, h) runs h/dt ticks, h a non-negative multiple of dt",
+        "  (anything else: an error status, the state unchanged);",
+        "* inputs are held over a step; outputs after setting inputs or parameters are recomputed at the",
+        "  current tick; array ports are one variable per element, f[0], f[1], K[0,1] (C order);",
+        "* parameters: a change before the first doStep rebuilds the initial state; a tunable one changed",
+        "  later re-runs the blocks' setup and keeps the state; fixed ones are refused after the first step;",
+        "* get/set and serialise FMU state are supported (a snapshot of the diagram's run context).",
+        "",
+        "Pickle files execute code when loaded: open only FMUs from people you trust.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _model_description(gm: GeneratedModel) -> str:
+    root = ET.fromstring(fmi2.model_description(gm, []))
+    root.set("generationTool", f"shad_fmi {__version__} (python route, pythonfmu)")
+    cs = root.find("CoSimulation")
+    assert cs is not None
+    files = cs.find("SourceFiles")
+    if files is not None:  # there is no C source: the binary is pythonfmu's
+        cs.remove(files)
+    cs.set("needsExecutionTool", "true")  # a Python with shad-blocks
+    cs.set("canBeInstantiatedOnlyOncePerProcess", "false")
+    ET.indent(root, "  ")
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def export_python_fmu(
+    diagram: sb.Diagram,
+    path: str | os.PathLike[str],
+    params: Mapping[str, Any] | None = None,
+    *,
+    model_identifier: str | None = None,
+) -> Path:
+    """Export ``diagram`` as a pythonfmu FMI 2.0 co-simulation FMU at ``path`` (see the module docstring).
+
+    Parameters
+    ----------
+    diagram : shad_blocks.Diagram
+        Any diagram with a ``dt``; its blocks must be picklable.
+    path : path-like
+        The ``.fmu`` to write, atomically.
+    params : mapping, optional
+        ``{"block.param": value}`` overrides: the FMU parameters' start values.
+    model_identifier : str, optional
+        The binary's name (default: from the diagram name).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    from .build import ExportError, write_fmu_zip
+    from .python_slave import BUNDLE_FILE, BUNDLE_FORMAT, MODULES_DIR, interface
+
+    try:
+        import pythonfmu
+        from pythonfmu.osutil import get_lib_extension, get_platform
+    except ImportError as exc:
+        raise ExportError("the python route needs pythonfmu: pip install 'shad-blocks[pythonfmu]'") from exc
+    for key, value in (params or {}).items():
+        if isinstance(value, Batch):
+            raise ExportError(f"params: {key!r} is batched; an FMU runs one member (pass a plain value)")
+    cd = diagram.compile()
+    ctx = cd.create_context(params)  # checks the overrides, naming the block
+    if ctx.batched or ctx.n_batch != 1:
+        raise ExportError("an FMU runs one unbatched member: remove Batch(...) parameters")
+    ident = model_identifier or c_identifier(diagram.name)
+    if not ident.isidentifier():
+        raise ExportError(f"model_identifier {ident!r} is not an identifier")
+    data, modules = pickle_diagram(cd)
+    installed, shipped = _split_modules(modules)
+
+    slave_source = (Path(__file__).parent / "python_slave.py").read_text()
+    slave_module = "shad_blocks_slave_" + hashlib.sha256(slave_source.encode()).hexdigest()[:12]
+    variables = [v for v, _ in interface(cd, ctx.params)]
+    digest = hashlib.sha256(data + slave_source.encode())
+    for v in variables:
+        digest.update(repr((v.name, v.causality, v.variability, v.shape)).encode())
+    h = digest.hexdigest()
+    guid = "{" + f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}" + "}"
+    time_name = "time"
+    while time_name in {v.name for v in variables}:
+        time_name = "_" + time_name
+    requirements = _requirements(installed)
+    description = (
+        f"shad-blocks diagram {diagram.name!r} (dt = {cd.dt!r} s), python route: runs the diagram "
+        f"in Python; NEEDS PYTHON {sys.version_info.major}.{sys.version_info.minor} WITH "
+        f"{', '.join(requirements)} INSTALLED at the importer, which must load the FMU in-process "
+        "(see documentation/index.html)"
+    )
+    gm = GeneratedModel(diagram.name, ident, cd.dt, guid, variables, time_name, description=description)
+    bundle = {
+        "format": BUNDLE_FORMAT,
+        "diagram": load_diagram(data),
+        "params": dict(params or {}),
+        "guid": guid,
+        "identifier": ident,
+    }
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="shad_fmi-py-") as tmp:
+        root = Path(tmp) / "fmu"
+        res = root / "resources"
+        (res / "pythonfmu").mkdir(parents=True)
+        (res / "slavemodule.txt").write_text(slave_module)
+        (res / f"{slave_module}.py").write_text(slave_source)
+        with open(res / BUNDLE_FILE, "wb") as fh:  # the slave loads it with plain pickle
+            pickle.dump(bundle, fh, protocol=4)
+        for f in Path(pythonfmu.__file__).parent.glob("*.py"):
+            shutil.copyfile(f, res / "pythonfmu" / f.name)
+        for name, src in shipped.items():
+            if src.is_dir():
+                shutil.copytree(src, res / MODULES_DIR / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+            else:
+                (res / MODULES_DIR).mkdir(exist_ok=True)
+                shutil.copyfile(src, res / MODULES_DIR / src.name)
+        plat, ext = get_platform(), get_lib_extension()
+        lib = Path(pythonfmu.__file__).parent / "resources" / "binaries" / plat / f"libpythonfmu-export.{ext}"
+        if not lib.is_file():
+            raise ExportError(f"pythonfmu has no binary for this platform ({plat}, {platform.machine()}): {lib}")
+        (root / "binaries" / plat).mkdir(parents=True)
+        shutil.copyfile(lib, root / "binaries" / plat / f"{ident}.{ext}")
+        readme = _readme(gm, requirements, shipped)
+        doc = root / "documentation"
+        doc.mkdir()
+        (doc / "README.md").write_text(readme)
+        (doc / "index.html").write_text(
+            f'<!DOCTYPE html>\n<html><head><meta charset="utf-8"><title>'
+            f"{html.escape(gm.diagram_name)}</title></head>\n<body><pre>"
+            f"{html.escape(readme)}</pre></body></html>\n"
+        )
+        (root / "modelDescription.xml").write_text(_model_description(gm))
+        write_fmu_zip(root, out)
+    return out
