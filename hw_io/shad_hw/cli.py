@@ -2,7 +2,7 @@
 
 ::
 
-    shad-blocks live DIAGRAM --backend quanser|fake|emulator --duration S --out DIR [options]
+    shad-blocks live DIAGRAM --backend quanser|fake|emulator|canopen --duration S --out DIR [options]
 
 DIAGRAM is a name (``admittance``, ``admittance-noavoid``) or
 ``module:function`` naming a factory that returns the controller diagram
@@ -60,7 +60,7 @@ def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser
     """The argument parser of ``shad-blocks live`` (exposed for the main CLI and docs)."""
     p = argparse.ArgumentParser(prog=prog, description="Run a controller diagram live at 1 kHz on a backend.")
     p.add_argument("diagram", help="admittance, admittance-noavoid, or module:function returning a Diagram")
-    p.add_argument("--backend", choices=["quanser", "fake", "emulator"], required=True)
+    p.add_argument("--backend", choices=["quanser", "fake", "emulator", "canopen"], required=True)
     p.add_argument("--duration", type=float, required=True, help="seconds of operation before the normal stop")
     p.add_argument("--out", required=True, help="output folder (telemetry.shlog, events.jsonl, timing.json, run.json)")
     p.add_argument("--param", type=_param, action="append", default=[], metavar="BLOCK.PARAM=VALUE",
@@ -80,6 +80,22 @@ def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser
     g.add_argument("--fake-card", help="fake: keep the card registers in this file (inspectable after a crash)")
     g.add_argument("--fake-clock", choices=["real", "virtual"], default="real",
                    help="fake: real-time 1 kHz clock, or a virtual one (as fast as the code)")
+    g = p.add_argument_group("canopen (CiA 402 velocity drives; force from an ATI Net F/T)")
+    g.add_argument("--can-interface", default="socketcan", help="python-can interface (socketcan, virtual, ...)")
+    g.add_argument("--can-channel", default="can0", help="CAN channel (can0; any name for virtual)")
+    g.add_argument("--can-bitrate", type=int, default=1_000_000, help="bit/s")
+    g.add_argument("--node-ids", type=int, nargs=4, default=[1, 2, 3, 4], metavar=("P1", "R2", "R3", "R4"),
+                   help="CANopen node id of each joint's drive")
+    g.add_argument("--eds", help="the drives' EDS file (default: the package's minimal CiA 402 velocity drive)")
+    g.add_argument("--drive-watchdog", type=float, default=0.05,
+                   help="drives' RPDO deadline and master-heartbeat timeout, s")
+    g.add_argument("--simulate-drives", action="store_true",
+                   help="run simulated CiA 402 drives on the bus in this process (use with --can-interface virtual)")
+    g.add_argument("--netft", metavar="HOST",
+                   help="ATI Net F/T address for f_meas ('fake': a simulated box streaming --force); default: "
+                        "a constant --force")
+    g.add_argument("--netft-cpf", type=float, default=1_000_000.0, help="Net F/T counts per force unit (N)")
+    g.add_argument("--netft-cpt", type=float, default=1_000_000.0, help="Net F/T counts per torque unit (N m)")
     g = p.add_argument_group("real time (optional, failing soft without privileges)")
     g.add_argument("--fifo", action="store_true", help="SCHED_FIFO for the loop thread")
     g.add_argument("--priority", type=int, default=80)
@@ -93,6 +109,35 @@ def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser
     g.add_argument("--ee-speed-max", type=float, default=None, help="m/s (default 0.25)")
     g.add_argument("--ramp", type=float, default=None, help="stop ramp duration, s (default 0.2)")
     return p
+
+
+def _canopen_backend(args: argparse.Namespace) -> tuple[Any, list[Any]]:
+    """The CANopen backend and what must be closed after the run (simulated drives, fake Net F/T)."""
+    from .canopen_backend import CanopenBackend, load_canopen
+    from .netft import ConstantForce, FakeNetFT, NetFTSource
+
+    load_canopen()  # a missing extra is reported before anything starts
+    extras: list[Any] = []
+    if args.simulate_drives:
+        if args.can_interface != "virtual":
+            raise ValueError("--simulate-drives runs the drives in this process: use it with --can-interface virtual")
+        from .canopen_sim import SimulatedDrives
+
+        extras.append(SimulatedDrives(args.node_ids, channel=args.can_channel, interface="virtual", eds=args.eds))
+    force: Any
+    if args.netft == "fake":
+        fake = FakeNetFT(args.netft_cpf, args.netft_cpt, rate_hz=1000.0)
+        fake.force[:] = args.force
+        extras.append(fake)
+        force = NetFTSource("127.0.0.1", fake.port, args.netft_cpf, args.netft_cpt)
+    elif args.netft:
+        force = NetFTSource(args.netft, counts_per_force=args.netft_cpf, counts_per_torque=args.netft_cpt)
+    else:
+        force = ConstantForce(args.force)
+    be = CanopenBackend(force, node_ids=args.node_ids, interface=args.can_interface, channel=args.can_channel,
+                        bitrate=args.can_bitrate, eds=args.eds, rpdo_timeout=args.drive_watchdog,
+                        heartbeat_timeout=args.drive_watchdog, heartbeat_period=args.drive_watchdog / 5)
+    return be, extras
 
 
 def _backend(args: argparse.Namespace) -> Any:
@@ -142,16 +187,24 @@ def main_live(argv: Sequence[str] | None = None) -> int:
             safety_kw["ramp_s"] = args.ramp
         safety = SafetyConfig(**safety_kw)
         rt = RealtimeOptions(fifo=args.fifo, priority=args.priority, mlock=args.mlock, gc=args.gc, cpu=args.cpu)
-        backend = _backend(args)
+        extras: list[Any] = []
+        if args.backend == "canopen":
+            backend, extras = _canopen_backend(args)
+        else:
+            backend = _backend(args)
         if args.tare:
-            if args.backend == "emulator":
+            if args.backend in ("emulator", "canopen"):
                 raise ValueError("--tare applies to the quanser and fake backends")
             backend.open()  # tare with the drives disabled, before the loop; the bias stays in backend.ft
             bias = backend.tare()
             print(f"F/T tare: bias {[round(float(b), 4) for b in bias]} V")
             backend.close()
-        result = run_live(factory, backend, args.duration, Path(args.out), params=dict(args.param), safety=safety,
-                          realtime=rt, log=args.log, meta={"argv": argv})
+        try:
+            result = run_live(factory, backend, args.duration, Path(args.out), params=dict(args.param),
+                              safety=safety, realtime=rt, log=args.log, meta={"argv": argv})
+        finally:
+            for extra in extras:
+                extra.close()
     except (ValueError, RuntimeError, OSError, ImportError) as exc:
         print(f"shad-blocks live: error: {exc}", file=sys.stderr)
         return 2
