@@ -56,6 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("export", add_help=False, help="export an example diagram as an FMU (export -h for more)")
     # parsed by shad_hw.cli.main_live
     sub.add_parser("live", add_help=False, help="run a diagram live at 1 kHz on a backend (live -h for more)")
+    # parsed by shad_station.cli.main_display
+    sub.add_parser("display", add_help=False, help="serve the operator display of a simulated or replayed trial")
+    # parsed by shad_station.cli.main_study
+    sub.add_parser("study", add_help=False, help="the admittance study on the station: run, simulate, report")
     return p
 
 
@@ -70,6 +74,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         from shad_hw.cli import main_live
 
         return main_live(argv[1:])
+    if argv[:1] == ["display"]:
+        from shad_station.cli import main_display
+
+        return main_display(argv[1:])
+    if argv[:1] == ["study"]:
+        from shad_station.cli import main_study
+
+        return main_study(argv[1:])
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))

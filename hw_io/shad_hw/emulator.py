@@ -13,7 +13,16 @@ Protocol (little-endian datagrams to and from ``127.0.0.1``):
   advances the plant by one step) and answers with the sample of the next tick;
 * sample ``b"SSMP" tick:int64 flags:int64 q_enc:4 f_meas:3 f_sat:3 x_handle:3 limit:4`` (f64);
 * control ``b"SCTL" + JSON`` (``start``, ``force``, ``fault``, ``status``,
-  ``clear``, ``quit``), answered with ``b"SCTL" + JSON``.
+  ``clear``, ``quit``, ``operator_trial``, ``operator_stop``), answered with
+  ``b"SCTL" + JSON``.
+
+Operator mode (``--operator JSON``, off by default): a
+:class:`shad_blocks.shad.human.SimulatedOperator` (the subject parameters and
+the trial procedure in the JSON) closes the loop inside the emulator. On
+``operator_trial`` (``start_tick``, ``M``, ``B``) it starts a fresh trial at
+that emulator tick, feeling that admittance and seeing the true handle
+position; its force replaces the constant one until the procedure ends or
+``operator_stop``, then the handle is left alone (the constant force again).
 
 The emulator has the card's watchdog: no command for ``watchdog_s`` (0.1 s)
 latches it (flag bit 0): commands are then ignored, the drives get zero
@@ -95,6 +104,7 @@ class _Emulator:
         self.commands = 0
         self.started = False
         self.last_cmd = time.monotonic()
+        self.operator = _OperatorMode(json.loads(args.operator), args.dt) if args.operator else None
 
     def reset(self) -> None:
         """Back to the start pose and tick 0, faults and watchdog cleared (for a new client)."""
@@ -109,6 +119,8 @@ class _Emulator:
         self.delay_s = 0.0
         self.q_offset = np.zeros(4)
         self.force = np.asarray(self.args.force, float)
+        if self.operator is not None:
+            self.operator.stop()
 
     def sample_bytes(self) -> bytes:
         s = self.st.signal
@@ -123,7 +135,12 @@ class _Emulator:
     def advance(self, w: np.ndarray, enable: bool) -> None:
         self.enabled = bool(enable) and not self.expired
         self.w_applied = np.asarray(w, float) if self.enabled else np.zeros(4)
-        self.st.step([self.w_applied, self.force])
+        force = self.force
+        if self.operator is not None:
+            f_op = self.operator.force(self.tick, self.st.signal(self.idx["x_handle"]))
+            if f_op is not None:
+                force = f_op
+        self.st.step([self.w_applied, force])
         self.tick += 1
 
     def send(self, data: bytes) -> None:
@@ -157,6 +174,16 @@ class _Emulator:
                 reply = {"ok": False, "error": f"unknown fault {kind!r}"}
         elif cmd == "clear":
             self.expired = False
+        elif cmd in ("operator_trial", "operator_stop"):
+            if self.operator is None:
+                reply = {"ok": False, "error": "the emulator runs without --operator"}
+            elif cmd == "operator_stop":
+                self.operator.stop()
+            else:
+                try:
+                    self.operator.begin(int(msg["start_tick"]), float(msg["M"]), float(msg["B"]))
+                except (KeyError, TypeError, ValueError) as exc:
+                    reply = {"ok": False, "error": f"operator_trial: {exc}"}
         elif cmd == "reset":
             self.reset()
             if "force" in msg:
@@ -223,6 +250,46 @@ class _Emulator:
                     self.send(self.sample_bytes())
 
 
+class _OperatorMode:
+    """The simulated subject of operator mode: one SimulatedOperator trial at a time, restarted per trial."""
+
+    def __init__(self, spec: dict[str, Any], dt: float) -> None:
+        import shad_blocks as sb
+        from shad_blocks.shad.human import SimulatedOperator, TrialProcedure
+
+        proc = TrialProcedure(**spec.get("procedure", {}))
+        d = sb.Diagram("emulated_operator", dt=dt)
+        d.add("operator", SimulatedOperator(x_lower=float(spec["x_lower"]), procedure=proc, dt=dt,
+                                            **spec.get("subject", {})))
+        d.export_input("x_handle", "operator.x_handle")
+        d.export_output("f_human", "operator.f_human")
+        self.cd = d.compile()
+        self.n_trial = round(proc.duration / dt)
+        self.st: Any = None
+        self.start_tick = -1
+
+    def begin(self, start_tick: int, M: float, B: float) -> None:
+        from .stepper import TickStepper
+
+        st = TickStepper(self.cd, params={"operator.M_felt": M, "operator.B_felt": B})
+        st.warm_up()
+        self.st, self.start_tick = st, start_tick
+        self.j_f = st.signal_index("f_human")
+
+    def stop(self) -> None:
+        self.st = None
+
+    def force(self, tick: int, x_handle: np.ndarray) -> np.ndarray | None:
+        """The operator's force at emulator tick ``tick`` (None outside a trial: the handle is left alone)."""
+        if self.st is None or tick < self.start_tick:
+            return None
+        if tick >= self.start_tick + self.n_trial:
+            self.st = None
+            return None
+        self.st.step([np.asarray(x_handle, float)])
+        return self.st.signal(self.j_f).copy()
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -246,6 +313,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--max-runtime-s", type=float, default=600.0)
     p.add_argument("--parent-pid", type=int, default=0)
     p.add_argument("--fifo-priority", type=int, default=0, help="run under SCHED_FIFO at this priority (0: no)")
+    p.add_argument("--operator", default="", help="operator mode: JSON with x_lower, subject and procedure")
     args = p.parse_args(argv)
     if args.fifo_priority:
         try:  # fail soft, like the runner: without the privilege the emulator runs at normal priority
@@ -289,6 +357,12 @@ class EmulatorBackend(Backend):
         The spawned emulator exits after this long whatever happens.
     fifo_priority : int
         Run the spawned emulator under SCHED_FIFO at this priority (0: normal; fails soft).
+    operator : mapping, optional
+        Operator mode (a spawned emulator only): ``{"x_lower": m, "subject": {...},
+        "procedure": {...}}``, the keyword arguments of
+        :class:`~shad_blocks.shad.human.SimulatedOperator` and
+        :class:`~shad_blocks.shad.human.TrialProcedure`; start a trial with
+        :meth:`operator_trial`. Default None: the constant ``force`` only.
     """
 
     name = "emulator"
@@ -299,8 +373,9 @@ class EmulatorBackend(Backend):
     def __init__(self, force: Any = (0.0, 0.0, 0.0), th_i: Any = None, noise: bool = True, watchdog_s: float = 0.1,
                  read_timeout_s: float = 0.0006, max_age_ticks: int = 20, address: tuple[str, int] | None = None,
                  startup_timeout_s: float = 60.0, max_runtime_s: float = 600.0, dt: float = 1e-3,
-                 fifo_priority: int = 0) -> None:
+                 fifo_priority: int = 0, operator: dict[str, Any] | None = None) -> None:
         self.force = np.asarray(force, float).reshape(3)
+        self.operator = operator
         self.th_i = None if th_i is None else [float(v) for v in th_i]
         self.noise = noise
         self.watchdog_s = watchdog_s
@@ -335,6 +410,8 @@ class EmulatorBackend(Backend):
                 cmd.append("--no-noise")
             if self.fifo_priority:
                 cmd += ["--fifo-priority", str(self.fifo_priority)]
+            if self.operator is not None:
+                cmd += ["--operator", json.dumps(self.operator)]
             self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             port = self._wait_ready()
             self.address = ("127.0.0.1", port)
@@ -459,6 +536,25 @@ class EmulatorBackend(Backend):
     def set_force(self, f: Any) -> None:
         """Change the operator force (N)."""
         self._ctl({"cmd": "force", "f": list(map(float, np.asarray(f, float).reshape(3)))})
+
+    def operator_trial(self, start_tick: int, M: float, B: float) -> None:
+        """Operator mode: start a simulated trial at emulator tick ``start_tick`` feeling ``1/(M s + B)``.
+
+        Fire and forget (called from inside the 1 kHz loop: no reply is awaited;
+        the reply datagram is dropped by the next read).
+        """
+        self._send_ctl({"cmd": "operator_trial", "start_tick": int(start_tick), "M": float(M), "B": float(B)})
+
+    def operator_stop(self) -> None:
+        """Operator mode: the simulated subject lets go of the handle (fire and forget)."""
+        self._send_ctl({"cmd": "operator_stop"})
+
+    def _send_ctl(self, msg: dict[str, Any]) -> None:
+        if self.sock is not None and self.address is not None:
+            try:
+                self.sock.sendto(CTL + json.dumps(msg).encode(), self.address)
+            except OSError:
+                pass
 
     def fault(self, kind: str, **kw: Any) -> None:
         """Inject a fault: ``nan_force``, ``mute`` (samples=n), ``encoder_jump`` (dq=[4]), ``delay`` (s=...)."""

@@ -176,7 +176,7 @@ def test_drive_fault_trips_the_supervisor(bus: Any, tmp_path: Path) -> None:
 @pytest.mark.parametrize(("which", "code"), [("rpdo", EMCY_RPDO_TIMEOUT), ("heartbeat", EMCY_HEARTBEAT)])
 def test_silent_master_faults_the_drives(bus: Any, which: str, code: int) -> None:
     channel, drives = bus
-    timeout = 0.05
+    timeout = 0.2  # generous: a tick on a loaded CI machine can take tens of ms
     kw = {"rpdo_timeout": timeout, "heartbeat_timeout": 2.0} if which == "rpdo" else \
         {"rpdo_timeout": 2.0, "heartbeat_timeout": timeout}
     be = backend(channel, **kw)
@@ -193,9 +193,12 @@ def test_silent_master_faults_the_drives(bus: Any, which: str, code: int) -> Non
         f = d.faults[0]
         assert f.code == code and d.state == "FAULT" and d.velocity == 0
         assert f.detected_at - f.last_rx_at >= timeout  # never before the timeout
-    # the master sees it when it comes back
+    # the master sees it when it comes back (the EMCY reaches it on the bus's notifier thread: allow it time)
     with pytest.raises(BackendError, match=rf"EMCY from the drive of joint \d .*code 0x{code:04X}"):
-        be.read()
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline:
+            be.read()
+            time.sleep(0.01)
     be.close()
 
 

@@ -1,0 +1,147 @@
+"""The station's controller: the live admittance controller with M and B as input ports.
+
+A study session changes the admittance term between trials while the robot
+stays powered and supervised, so M and B must be able to change during one
+live run. A parameter of the diagram is a run constant (``setup`` turns it
+into discretised matrices once), so :class:`ScheduledAdmittance` takes M and
+B as *signals* instead and discretises ``1/(M s + B)`` every tick (zero-order
+hold, exact for a force held over the step, the same as
+:class:`shad_blocks.shad.Admittance`). Its state is the desired velocity
+itself, so a change of M or B never makes V_d jump; the session runner
+changes them only at rest, as a ramp. With M and B constant it equals the
+fixed-parameter block to rounding (tested to 1e-12).
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+import shad_blocks as sb
+from shad_blocks.core.block import Block, ParamView
+from shad_blocks.shad import params as P
+from shad_blocks.shad.controller import VelocityCommand
+
+__all__ = ["ScheduledAdmittance", "station_controller"]
+
+
+class ScheduledAdmittance(Block):
+    """Admittance ``V_d = (F_D - F_S) / (M s + B)`` (eq. 11) with M and B read from input ports every tick.
+
+    Per tick, with ``a = exp(-B dt / M)``: ``V_d[k+1] = a V_d[k] + (1 - a)/B (F_D - F_S)[k]``
+    (the zero-order-hold discretisation of ``1/(M s + B)``), and
+    ``X_d[k+1] = X_d[k] + dt V_d[k]`` as in :class:`shad_blocks.shad.Admittance`.
+    Both outputs are strictly proper (no feedthrough). While M or B is not
+    a finite number > 0, V_d is zero from the next tick (the robot is not
+    driven); :class:`shad_station.study.StudyConfig` refuses such terms.
+
+    Parameters
+    ----------
+    x_d0 : array_like, shape (3,)
+        Initial desired position in m (the handle's start position).
+
+    Ports
+    -----
+    ======  =======  ======  ===================================================
+    name    shape    unit    meaning
+    ======  =======  ======  ===================================================
+    f_d     (3,)     N       in: force set point F_D (0 in the paper)
+    f_s     (3,)     N       in: measured force F_S
+    m       ()       kg      in: virtual mass, > 0, same on every axis
+    b       ()       N s/m   in: virtual damping, > 0, same on every axis
+    v_d     (3,)     m/s     out: desired task velocity V_d
+    x_d     (3,)     m       out: desired task position X_d
+    ======  =======  ======  ===================================================
+    """
+
+    def __init__(self, x_d0: Any = P.X_START) -> None:
+        super().__init__()
+        self.declare_parameter("x_d0", x_d0, doc="initial desired position, m")
+        self.declare_input("f_d", 3, "N", "force set point F_D")
+        self.declare_input("f_s", 3, "N", "measured force F_S")
+        self.declare_input("m", (), "kg", "virtual mass")
+        self.declare_input("b", (), "N s/m", "virtual damping")
+        self.declare_output("v_d", 3, "m/s", "desired task velocity V_d", feedthrough=())
+        self.declare_output("x_d", 3, "m", "desired task position X_d", feedthrough=())
+        self.declare_state(6)  # V_d, then X_d
+
+    def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
+        x_d0 = np.broadcast_to(np.asarray(p.x_d0, dtype=float).reshape(len(p.x_d0), -1), (len(p.x_d0), 3))
+        return SimpleNamespace(dt=dt, x_d0=x_d0.copy())
+
+    def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
+        return np.concatenate((np.zeros_like(c.x_d0), c.x_d0), axis=1)
+
+    def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+        return (x[:, :3], x[:, 3:])
+
+    def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+        m, b = u[2], u[3]
+        ok = (m > 0) & (b > 0) & np.isfinite(m) & np.isfinite(b)
+        # No admittance without M, B > 0: V_d drops to zero, the one safe value (raising is no option,
+        # the live runner's warm-up ticks feed zeros on every input). StudyConfig refuses such terms.
+        m, b = np.where(ok, m, 1.0), np.where(ok, b, 1.0)
+        a = np.where(ok, np.exp(-b * c.dt / m), 0.0)[:, None]
+        gain = np.where(ok, (1.0 - a[:, 0]) / b, 0.0)[:, None]
+        out = np.empty(x.shape)
+        out[:, :3] = a * x[:, :3] + gain * (u[0] - u[1])
+        out[:, 3:] = x[:, 3:] + c.dt * x[:, :3]
+        return out
+
+
+def station_controller(th_i: Any = P.TH_I, avoidance: bool = True, compensation: bool = True, Kq: Any = P.KQ,
+                       links: Any = P.LINKS, dt: float = 1e-3, export_clearance: bool = True,
+                       name: str = "station_admittance") -> sb.Diagram:
+    """The live admittance controller of :func:`shad_diagrams.factories.admittance_controller`, M and B as inputs.
+
+    Same blocks and paths (``adm``, ``vc``, ``q_abs``, ``pcomp``), with
+    :class:`ScheduledAdmittance` in place of the fixed-parameter admittance.
+    The P compensation is on by default, as in the simulated study.
+
+    Parameters
+    ----------
+    th_i : array_like, shape (4,)
+        Joint positions where the encoders read zero.
+    avoidance : bool
+        Null-space obstacle avoidance on (eq. 6a) or off (eq. 4).
+    compensation : bool
+        P noise compensation on or off.
+    Kq : array_like, shape (4,)
+        Its gains (1/s).
+    links : array_like, shape (3,)
+        Link lengths.
+    dt : float
+        Base step.
+    export_clearance : bool
+        Also export the clearances ``D`` (for the safety supervisor).
+    name : str
+        Diagram name.
+
+    Returns
+    -------
+    Diagram
+        Inputs ``q_enc`` (4,), ``f_meas`` (3,), ``adm_M`` and ``adm_B`` (scalars);
+        outputs ``w_cmd``, ``x_d`` and (optionally) ``D``.
+    """
+    from shad_diagrams.factories import _controller_tail, start_position
+
+    th_i = np.asarray(th_i, dtype=float)
+    d = sb.Diagram(name, dt=dt)
+    d.add("f_d", sb.Constant(np.zeros(3), unit="N"))
+    d.add("adm", ScheduledAdmittance(x_d0=start_position(th_i, links)))
+    d.add("vc", VelocityCommand(avoidance=avoidance, a=links))
+    d.connect("f_d", "adm.f_d")
+    d.connect("adm.x_d", "vc.x_d")
+    d.connect("adm.v_d", "vc.v_d")
+    command = _controller_tail(d, th_i, compensation, Kq, robot=False)
+    d.export_input("q_enc", "q_abs.q_enc", description="encoder positions relative to th_i")
+    d.export_input("f_meas", "adm.f_s", description="measured force F_S")
+    d.export_input("adm_M", "adm.m", description="admittance mass M, kg")
+    d.export_input("adm_B", "adm.b", description="admittance damping B, N s/m")
+    d.export_output("w_cmd", command, description="joint speed commands")
+    if export_clearance:
+        d.export_output("D", "vc.D", description="link clearances")
+    d.export_output("x_d", "adm.x_d", description="desired handle position")
+    return d

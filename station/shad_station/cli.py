@@ -1,0 +1,107 @@
+"""Command-line entries of the experiment station.
+
+``shad-blocks display --simulated | --replay RUN_DIR`` serves the operator
+display (Fig. 9a) of a simulated operator's trials or of a recorded run, on
+127.0.0.1, until Ctrl-C (:func:`main_display`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+
+__all__ = ["build_display_parser", "main_display"]
+
+
+def build_display_parser() -> argparse.ArgumentParser:
+    """The parser of ``shad-blocks display``."""
+    p = argparse.ArgumentParser(
+        prog="shad-blocks display", description="Serve the operator display of a simulated trial or a recorded run."
+    )
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--simulated", action="store_true", help="a simulated operator's trials, at real time")
+    src.add_argument("--replay", metavar="RUN_DIR", help="a recorded run folder (telemetry.shlog)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; others warn)")
+    p.add_argument("--port", type=int, default=8765, help="TCP port (default 8765; 0 picks a free one)")
+    p.add_argument("--speed", type=float, default=1.0, help="replay speed factor (default 1 = real time)")
+    g = p.add_argument_group("--simulated")
+    g.add_argument("--trials", type=int, default=2, help="trials in a row (default 2)")
+    g.add_argument("--M", type=float, default=100.0, help="admittance mass, kg (default 100)")
+    g.add_argument("--B", type=float, default=100.0, help="admittance damping, N s/m (default 100)")
+    g.add_argument("--subject", type=int, default=1, help="first simulated subject (default 1)")
+    g.add_argument("--rest", type=float, default=3.0, help="rest between trials, s (default 3)")
+    g.add_argument(
+        "--target-diameter",
+        type=float,
+        default=60.0,
+        help="target diameter in mm (default 60: the paper's '6 mm' read as 60 mm)",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="stop serving after this many seconds (default: when the replay ends, after --linger)",
+    )
+    p.add_argument("--linger", type=float, default=5.0, help="seconds to keep serving after the replay ends")
+    return p
+
+
+def main_display(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``shad-blocks display`` (``argv``: the arguments after ``display``)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["display"]:
+        argv = argv[1:]
+    args = build_display_parser().parse_args(argv)
+    try:
+        from shad_blocks.shad.human import TrialProcedure
+
+        from .display import DisplayServer
+        from .feed import FrameHub, ReplayFeed, SimulatedTrialFeed
+
+        hub = FrameHub()
+        if args.simulated:
+            if not args.target_diameter > 0:
+                raise ValueError(f"--target-diameter must be positive, got {args.target_diameter!r}")
+            print(f"simulating {args.trials} trial(s), M = {args.M:g} kg, B = {args.B:g} N s/m ...", flush=True)
+            feed: ReplayFeed = SimulatedTrialFeed(
+                hub,
+                n_trials=args.trials,
+                M=args.M,
+                B=args.B,
+                subject=args.subject,
+                rest=args.rest,
+                speed=args.speed,
+                procedure=TrialProcedure(target_diameter=args.target_diameter / 1e3),
+            )
+        else:
+            feed = ReplayFeed(hub, args.replay, speed=args.speed)
+        server = DisplayServer(hub, host=args.host, port=args.port).start()
+    except (ValueError, OSError, RuntimeError) as exc:
+        print(f"shad-blocks display: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"operator display at {server.url} ({feed.duration:.1f} s of run time; Ctrl-C to stop)", flush=True)
+    t0 = time.monotonic()
+    try:
+        feed.start()
+        while True:
+            time.sleep(0.1)
+            if args.duration is not None and time.monotonic() - t0 >= args.duration:
+                break
+            if args.duration is None and feed.finished.is_set():
+                time.sleep(args.linger)
+                break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        feed.stop()
+        server.stop()
+    return 0
+
+
+def main_study(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``shad-blocks study`` (the study runner lives in :mod:`shad_station.study_cli`)."""
+    from .study_cli import main_study as study
+
+    return study(argv)
