@@ -125,7 +125,11 @@ def _run(args: argparse.Namespace) -> int:
         print(f"stopped: {reason}")
         if args.yes:
             return True
-        answer = input("bring the handle to the start pose, then Enter to repeat the trial (q: stop): ")
+        try:
+            answer = input("bring the handle to the start pose, then Enter to repeat the trial (q: stop): ")
+        except EOFError:  # no one at the keyboard (stdin closed): never repeat a trial unattended
+            print("no answer on standard input: the session stops here (use --yes to repeat unattended)")
+            return False
         return answer.strip().lower() != "q"
 
     extras: list[Any] = []  # helpers of a backend (simulated drives, a fake Net F/T), closed at the end

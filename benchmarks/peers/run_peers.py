@@ -1,0 +1,167 @@
+"""The peer suite: the loop benchmark in bdsim, pathsim, pycollimator, python-control and this project.
+
+Runs every ``peer_*.py`` script of this folder in its own process (with a
+timeout, so one broken or hanging peer cannot stop the table), checks each
+x[20000] against the reference 0.11971201612110112, prints one table (tool,
+mode, steps/s, |x - ref|, ratio to shad-blocks interpreted and compiled) and
+writes the results with a description of the machine to
+``benchmarks/results/peers-<date>.json`` and ``benchmarks/results/peers-latest.json``
+(each written to a temporary file first, then renamed).
+
+pycollimator 2.2.0 pins numpy ~= 1.26 and bdsim 1.4.0 needs numpy >= 2, so
+pycollimator has a virtual environment of its own; ``make bench-peers``
+creates both (``benchmarks/peers/.venv`` and ``benchmarks/peers/.venv-collimator``).
+
+Run: make bench-peers   (or: python benchmarks/peers/run_peers.py [--timeout S] [--note TEXT])
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from common import REFERENCE
+from render_table import markdown
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE.parent / "results"
+#: peer script -> virtual environment it runs in ("main": the one running this script)
+PEERS = {
+    "peer_shad_blocks.py": "main",
+    "peer_control.py": "main",
+    "peer_bdsim.py": "main",
+    "peer_pathsim.py": "main",
+    "peer_collimator.py": "collimator",
+}
+#: the tool and modes each script reports, for the row of a script that fails
+EXPECTED = {
+    "peer_shad_blocks.py": [("shad-blocks", "interpreted"), ("shad-blocks", "compiled")],
+    "peer_control.py": [("python-control", "interconnect + forced_response"),
+                        ("python-control", "nlsys + input_output_response")],
+    "peer_bdsim.py": [("bdsim", "discrete clock")],
+    "peer_pathsim.py": [("pathsim", "discrete events")],
+    "peer_collimator.py": [("pycollimator", "discrete, JAX jit")],
+}  # fmt: skip
+#: |x[20000] - reference| above this is reported as "differs"
+TOLERANCE = 1e-12
+
+
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def run_peer(script: str, python: Path, timeout: float) -> tuple[list[dict], str]:
+    """Run one peer script; its result rows and, if it failed, why."""
+    if not python.exists():
+        return [], f"interpreter {python} missing (run make bench-peers)"
+    try:
+        proc = subprocess.run([str(python), str(HERE / script)], cwd=HERE, capture_output=True, text=True,
+                              timeout=timeout)  # fmt: skip
+    except subprocess.TimeoutExpired:
+        return [], f"timed out after {timeout:g} s"
+    rows = []
+    for line in proc.stdout.splitlines():
+        line = line.strip()
+        if line.startswith("{") and '"steps_per_s"' in line:
+            rows.append(json.loads(line))
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or ["no message"])[-1]
+        return rows, f"exited with status {proc.returncode}: {last[:300]}"
+    return rows, ""
+
+
+def collect(timeout: float, pythons: dict[str, Path]) -> tuple[list[dict], dict[str, str]]:
+    rows, versions = [], {}
+    for script, venv in PEERS.items():
+        print(f"running {script} ...", flush=True)
+        got, failure = run_peer(script, pythons[venv], timeout)
+        for row in got:
+            versions.update(row.pop("versions", {}))
+        reported = {(r["tool"], r["mode"]) for r in got}
+        for tool, mode in EXPECTED[script]:
+            if (tool, mode) not in reported:
+                got.append({"tool": tool, "mode": mode, "steps_per_s": None, "x_final": None,
+                            "note": f"no result: {failure or 'the script reported no such row'}"})  # fmt: skip
+        rows += got
+    return rows, versions
+
+
+def finish(rows: list[dict]) -> None:
+    """Add abs_error and the ratios to this project's interpreted and compiled modes."""
+    base = {r["mode"]: r["steps_per_s"] for r in rows if r["tool"] == "shad-blocks"}
+    for r in rows:
+        x = r.get("x_final")
+        r["abs_error"] = None if x is None else abs(x - REFERENCE)
+        if r["abs_error"] is not None and r["abs_error"] > TOLERANCE and "differs" not in r["note"]:
+            r["note"] = (r["note"] + "; " if r["note"] else "") + "x[20000] differs from the reference"
+        for key, mode in (("ratio_to_interpreted", "interpreted"), ("ratio_to_compiled", "compiled")):
+            ref, speed = base.get(mode), r["steps_per_s"]
+            r[key] = speed / ref if speed and ref else None
+
+
+def write_atomic(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--timeout", type=float, default=900.0, help="seconds allowed to each peer script")
+    ap.add_argument(
+        "--collimator-python",
+        type=Path,
+        default=HERE / ".venv-collimator" / "bin" / "python",
+        help="interpreter of pycollimator's virtual environment",
+    )
+    ap.add_argument("--note", default="", help="what else to say about the machine (e.g. that it was loaded)")
+    ap.add_argument("--out", type=Path, default=RESULTS, help="folder of the JSON results")
+    args = ap.parse_args()
+    pythons = {"main": Path(sys.executable), "collimator": args.collimator_python}
+    rows, versions = collect(args.timeout, pythons)
+    finish(rows)
+    now = dt.datetime.now().astimezone()
+    result = {
+        "benchmark": "loop",
+        "date": now.isoformat(timespec="seconds"),
+        "machine": {
+            "cpu": cpu_model(),
+            "cores": os.cpu_count() or 0,
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+            "note": args.note,
+        },
+        "versions": dict(sorted(versions.items())),
+        "reference": REFERENCE,
+        "rows": rows,
+    }
+    print()
+    print(markdown(result))
+    args.out.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(result, indent=2) + "\n"
+    for name in (f"peers-{now.date().isoformat()}.json", "peers-latest.json"):
+        write_atomic(args.out / name, text)
+    print(f"\nwritten: {args.out.name}/peers-{now.date().isoformat()}.json and {args.out.name}/peers-latest.json")
+
+
+if __name__ == "__main__":
+    main()
