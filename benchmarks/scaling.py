@@ -3,15 +3,22 @@
 Chains (gain -> first-order lag -> gain -> ...) and binary trees of Sum
 blocks of 10, 100 and 1,000 blocks, interpreted and compiled; then the
 loop benchmark diagram at batch sizes 1 .. 10,000. Prints a table, writes a
-log-log plot (``--plot FILE``). Figures only: nothing is asserted.
+log-log plot (``--plot FILE``); then the peak resident memory of a long
+logged run, in memory against streamed to disk (``log_to``), each in a fresh
+process. Figures only: nothing is asserted.
 
-Run: python benchmarks/scaling.py [--plot scaling.png] [--quick]
+Run: python benchmarks/scaling.py [--plot scaling.png] [--quick] [--only blocks|batch|memory]
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import control
 import numpy as np
@@ -64,43 +71,91 @@ def timed(fn) -> float:
     return time.perf_counter() - t0
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--plot", help="write a log-log plot to this PNG file")
-    ap.add_argument("--quick", action="store_true", help="shorter runs")
-    args = ap.parse_args()
-    t_end = 1.0 if args.quick else 5.0
-    steps = int(round(t_end / 1e-3))
-    rows = []
-    print(f"{'diagram':>10} {'blocks':>7} {'interp steps/s':>15} {'us/block/step':>14} "
-          f"{'compiled steps/s':>17} {'compile s':>10}")
-    for kind, make in (("chain", chain), ("tree", tree)):
-        for n in (10, 100, 1000):
-            d = make(n)
-            n_real = len(d.flatten().leaves)
-            d.compile()
-            ti = timed(lambda d=d: d.simulate(t_end, log=[]))
-            tc_first = timed(lambda d=d: d.simulate(t_end, log=[], mode="compiled"))
-            tc = timed(lambda d=d: d.simulate(t_end, log=[], mode="compiled"))
-            rows.append((kind, n_real, steps / ti, steps / tc, tc_first - tc))
-            print(f"{kind:>10} {n_real:>7} {steps / ti:>15,.0f} {ti / steps / n_real * 1e6:>14.2f} "
-                  f"{steps / tc:>17,.0f} {tc_first - tc:>10.2f}")
+def _loop_benchmark():
     import importlib.util
-    from pathlib import Path
 
     spec = importlib.util.spec_from_file_location("lb", Path(__file__).with_name("loop_benchmark.py"))
     lb = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(lb)
-    print(f"\n{'batch N':>8} {'interp member-steps/s':>22} {'compiled member-steps/s':>24}"
-          f" {'log bytes/signal/step':>22}")
-    brows = []
-    for n in (1, 10, 100, 1000, 10000):
-        d = lb.build(sb.Batch(np.linspace(1.0, 10.0, n)) if n > 1 else 5.0)
-        ti = timed(lambda d=d: d.simulate(t_end, log=["x"]))
-        d.simulate(t_end, log=["x"], mode="compiled")
-        tc = timed(lambda d=d: d.simulate(t_end, log=["x"], mode="compiled"))
-        brows.append((n, steps * n / ti, steps * n / tc))
-        print(f"{n:>8} {steps * n / ti:>22,.0f} {steps * n / tc:>24,.0f} {8 * n:>22}")
+    return lb
+
+
+def memory_child(how: str, mode: str, n_batch: int, t_end: float, folder: str) -> None:
+    """One long logged run of the loop benchmark (in a fresh process); prints its peak RSS in MiB."""
+    lb = _loop_benchmark()
+    d = lb.build(sb.Batch(np.linspace(1.0, 10.0, n_batch)))
+    t0 = time.perf_counter()
+    kw = {"log_to": Path(folder) / "log"} if how == "streamed" else {}
+    res = d.simulate(t_end, log=["x", "v", "adm"], mode=mode, **kw)
+    wall = time.perf_counter() - t0
+    last = float(res["x"][-1, -1])  # read back (from the files when streamed)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"{peak:.0f} {wall:.2f} {last!r}")
+
+
+def memory_table(quick: bool) -> None:
+    n_batch, t_end = (100, 100.0) if quick else (100, 400.0)
+    ticks = int(round(t_end / 1e-3)) + 1
+    log_mib = 8 * n_batch * 3 * ticks / 2**20
+    print(f"\npeak RSS of a logged run: loop benchmark, batch {n_batch}, {t_end:g} s at 1 kHz, 3 signals logged "
+          f"(8 B x {n_batch} x 3 x {ticks} ticks = {log_mib:,.0f} MiB of log); each run in a fresh process")
+    print(f"{'mode':>12} {'log':>9} {'peak RSS MiB':>13} {'wall s':>7}  x[-1] of the last member")
+    for mode in ("interpreted", "compiled"):
+        for how in ("memory", "streamed"):
+            with tempfile.TemporaryDirectory(prefix="sb_rss-") as folder:
+                out = subprocess.run([sys.executable, __file__, "--rss-child", how, mode, str(n_batch), str(t_end),
+                                      folder], capture_output=True, text=True, check=True).stdout.split()
+            print(f"{mode:>12} {how:>9} {float(out[0]):>13,.0f} {float(out[1]):>7.2f}  {out[2]}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--plot", help="write a log-log plot to this PNG file")
+    ap.add_argument("--quick", action="store_true", help="shorter runs")
+    ap.add_argument("--only", choices=("blocks", "batch", "memory"), help="run one of the three tables")
+    ap.add_argument("--rss-child", nargs=5, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.rss_child:
+        how, mode, n_batch, t_end, folder = args.rss_child
+        memory_child(how, mode, int(n_batch), float(t_end), folder)
+        return
+    if args.only == "memory":
+        memory_table(args.quick)
+        return
+    t_end = 1.0 if args.quick else 5.0
+    steps = int(round(t_end / 1e-3))
+    rows = []
+    brows: list[tuple[int, float, float]] = []
+    if args.only in (None, "blocks"):
+        print(f"{'diagram':>10} {'blocks':>7} {'interp steps/s':>15} {'us/block/step':>14} "
+              f"{'compiled steps/s':>17} {'compile s':>10} {'gcc s':>6} {'gcc ms/block':>12}")
+        for kind, make in (("chain", chain), ("tree", tree)):
+            for n in (10, 100, 1000):
+                d = make(n)
+                n_real = len(d.flatten().leaves)
+                d.compile()
+                ti = timed(lambda d=d: d.simulate(t_end, log=[]))
+                t0 = time.perf_counter()
+                first = d.simulate(t_end, log=[], mode="compiled")
+                tc_first = time.perf_counter() - t0
+                tc = timed(lambda d=d: d.simulate(t_end, log=[], mode="compiled"))
+                gcc = first.meta["compile_time_s"]
+                rows.append((kind, n_real, steps / ti, steps / tc, tc_first - tc))
+                print(f"{kind:>10} {n_real:>7} {steps / ti:>15,.0f} {ti / steps / n_real * 1e6:>14.2f} "
+                      f"{steps / tc:>17,.0f} {tc_first - tc:>10.2f} {gcc:>6.2f} {gcc / n_real * 1e3:>12.2f}")
+    if args.only in (None, "batch"):
+        lb = _loop_benchmark()
+        print(f"\n{'batch N':>8} {'interp member-steps/s':>22} {'compiled member-steps/s':>24}"
+              f" {'log bytes/signal/step':>22}")
+        for n in (1, 10, 100, 1000, 10000):
+            d = lb.build(sb.Batch(np.linspace(1.0, 10.0, n)) if n > 1 else 5.0)
+            ti = timed(lambda d=d: d.simulate(t_end, log=["x"]))
+            d.simulate(t_end, log=["x"], mode="compiled")
+            tc = timed(lambda d=d: d.simulate(t_end, log=["x"], mode="compiled"))
+            brows.append((n, steps * n / ti, steps * n / tc))
+            print(f"{n:>8} {steps * n / ti:>22,.0f} {steps * n / tc:>24,.0f} {8 * n:>22}")
+    if args.only is None:
+        memory_table(args.quick)
     if args.plot:
         import matplotlib
 

@@ -99,23 +99,37 @@ def main() -> None:
         print(f"compile (first run of the structure): {warm.meta['compile_time_s']:.3f} s "
               f"({time.perf_counter() - t0:.2f} s with the setup of {n_runs} members)")
         runs = []
-        for _ in range(2):
-            t0 = time.perf_counter()
-            res_c = study.diagram().simulate(T, log=STUDY_LOGGED, mode="compiled")
-            runs.append((time.perf_counter() - t0, res_c))
-        wall, res_c = min(runs, key=lambda r: r[0])
+        for _ in range(3):  # a new diagram each time: block setup and code generation are part of the cost
+            c0, t0 = time.process_time(), time.perf_counter()
+            d = study.diagram()
+            t1 = time.perf_counter()
+            res_c = d.simulate(T, log=STUDY_LOGGED, mode="compiled")  # what simulate_study(mode="compiled") runs
+            t2 = time.perf_counter()
+            recs_c = records(study, res_c)
+            t3 = time.perf_counter()
+            if not runs or t2 - t0 < min(runs)[0]:
+                best_run = (t1 - t0, t3 - t2, time.process_time() - c0, res_c, recs_c)
+            runs.append((t2 - t0,))
+            del res_c, recs_c  # one study's log (215 MB) at a time
+        wall = min(runs)[0]
+        t_build, t_metrics, cpu, res_c, recs_c = best_run
+        meta = res_c.meta
         member_ticks = n_runs * (int(round(T * 1000)) + 1)
-        print(f"compiled, excluding compilation: {wall:.3f} s wall per study (cache {res_c.meta['compile_cache']}; "
-              f"new diagram: setup + code generation + C loop), C loop {res_c.meta['run_time_s']:.3f} s "
-              f"({member_ticks / res_c.meta['run_time_s']:,.0f} member-steps/s, "
-              f"{crun._threads(n_runs, member_ticks // n_runs)} thread(s))")
+        python_s = t_build + meta["total_time_s"] - meta["run_time_s"]
+        print(f"compiled, excluding compilation: {wall:.3f} s wall per study (best of {len(runs)}; cache "
+              f"{meta['compile_cache']}; {cpu:.2f} CPU-s with the metrics)")
+        print(f"  where the wall time goes: Python before and after the loop {python_s:.3f} s (diagram "
+              f"{t_build:.3f}, code generation {meta['codegen_time_s']:.3f}), C loop "
+              f"{meta['run_time_s']:.3f} s ({member_ticks / meta['run_time_s']:,.0f} member-steps/s, "
+              f"{crun._threads(n_runs, member_ticks // n_runs)} thread(s)); Table III metrics (records) "
+              f"{t_metrics:.3f} s -> {wall + t_metrics:.3f} s for the whole study")
         if not args.quick:
             t0 = time.perf_counter()
             res_i = study.diagram().simulate(T, log=STUDY_LOGGED)
             wall_i = time.perf_counter() - t0
             print(f"interpreted: {wall_i:.2f} s wall -> compiled is {wall_i / wall:.0f}x faster")
             print(f"max |compiled - interpreted| over the logged signals: {max_diff(res_i, res_c):.2e}")
-            ri, rc = records(study, res_i), records(study, res_c)
+            ri, rc = records(study, res_i), recs_c
             keys = ("mse_mean", "effort_mean", "min_clearance_mm")
             rel = max(abs(a[k] - b[k]) / max(abs(a[k]), 1e-300) for a, b in zip(ri, rc) for k in keys)
             print(f"Table III metrics ({', '.join(keys)}): largest relative difference {rel:.2e}")

@@ -9,7 +9,7 @@ experiment (see :mod:`shad_blocks.shad.human`); nothing is tuned per
 experiment.
 
 Metrics per run (:mod:`shad_diagrams.metrics`): MSE of the handle's x
-against the current target centre, and effort as the integral of |F| (and
+against the current target centre, and effort as the integral of ``|F|`` (and
 the plain sample sum, as the paper states it).
 """
 
@@ -112,13 +112,37 @@ class AdmittanceStudy:
 LOGGED = ["robot.x_handle", "operator.x_target", "operator.f_human", "vc.D", "robot.limit"]
 
 
-def simulate_study(study: AdmittanceStudy, progress: bool | None = None) -> sb.Results:
-    """Run all members at once; returns the batched results."""
-    return study.diagram().simulate(study.procedure.duration, log=LOGGED, progress=progress)
+def simulate_study(study: AdmittanceStudy, progress: bool | None = None, mode: str = "interpreted") -> sb.Results:
+    """Run all members at once; returns the batched results.
+
+    Parameters
+    ----------
+    study : AdmittanceStudy
+        The terms, the operator population and the procedure.
+    progress : bool, optional
+        Show a progress bar (default: on a terminal only).
+    mode : {"interpreted", "compiled", "auto"}
+        How ``simulate`` runs the diagram.
+
+    Notes
+    -----
+    ``mode="compiled"`` runs the study as one generated C loop (``benchmarks/shad_compiled.py``
+    times it); its signals equal the interpreted run's to rounding, amplified by the closed loop
+    (about 1e-10 over the 24 s).
+    """
+    return study.diagram().simulate(study.procedure.duration, log=LOGGED, progress=progress, mode=mode)
 
 
 def records(study: AdmittanceStudy, res: sb.Results) -> list[dict[str, Any]]:
-    """One record per admittance term with per-subject metrics and their mean and spread."""
+    """One record per admittance term with per-subject metrics and their mean and spread.
+
+    Parameters
+    ----------
+    study : AdmittanceStudy
+        The study that was simulated.
+    res : Results
+        Its batched results (:func:`simulate_study`).
+    """
     m = study.members()
     x = res["robot.x_handle"][..., 0]
     mse = trial_mse(x, res["operator.x_target"])
@@ -186,7 +210,13 @@ def term_records(
 
 
 def findings(recs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """The paper's four findings, checked on the records (True/False with the numbers)."""
+    """The paper's four findings, checked on the records (True/False with the numbers).
+
+    Parameters
+    ----------
+    recs : list of dict
+        The per-term records of :func:`records`.
+    """
     by = {(r["M"], r["B"]): r for r in recs}
     Ms = sorted({r["M"] for r in recs})
     Bs = sorted({r["B"] for r in recs})
@@ -231,7 +261,15 @@ def findings(recs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
 
 def run(out: Path, study: AdmittanceStudy | None = None) -> dict[str, Any]:
-    """Run the study; write ``admittance_study.json``, ``admittance_findings.json`` and Fig. 10."""
+    """Run the study; write ``admittance_study.json``, ``admittance_findings.json`` and Fig. 10.
+
+    Parameters
+    ----------
+    out : Path
+        Output folder.
+    study : AdmittanceStudy, optional
+        The study's settings (default: the paper's Table III with the embedded defaults).
+    """
     study = study or AdmittanceStudy()
     res = simulate_study(study)
     recs = records(study, res)

@@ -78,7 +78,13 @@ def register(*classes: type) -> Callable[[Emitter], Emitter]:
 
 
 def emitter_for(block: Block) -> Emitter | None:
-    """The C emitter of ``block``'s exact class, or None."""
+    """The C emitter of ``block``'s exact class, or None.
+
+    Parameters
+    ----------
+    block : Block
+        A leaf block.
+    """
     return C_EMITTERS.get(type(block))
 
 
@@ -89,7 +95,13 @@ def supported_types() -> list[str]:
 
 # -- C text helpers ------------------------------------------------------------------
 def cfloat(x: Any) -> str:
-    """A C double literal that round-trips ``x`` exactly (repr of a Python float)."""
+    """A C double literal that round-trips ``x`` exactly (repr of a Python float).
+
+    Parameters
+    ----------
+    x : float
+        The value (NaN and infinities become ``NAN`` / ``INFINITY``).
+    """
     v = float(x)
     if math.isnan(v):
         return "NAN"
@@ -100,7 +112,15 @@ def cfloat(x: Any) -> str:
 
 
 def cstr(text: str, fmt: bool = False) -> str:
-    """A C string literal; with ``fmt`` also escape ``%`` for printf formats."""
+    """A C string literal; with ``fmt`` also escape ``%`` for printf formats.
+
+    Parameters
+    ----------
+    text : str
+        The text (non-ASCII characters become octal escapes of their UTF-8 bytes).
+    fmt : bool
+        Escape ``%`` as ``%%``.
+    """
     out = []
     for ch in text:
         if ch in "\\\"":
@@ -144,6 +164,11 @@ def np_sum(terms: Sequence[str]) -> str:
 
     numpy starts the reduction from the identity 0.0 and adds the pairwise
     sum of the row (checked bit for bit against numpy for n = 1..300).
+
+    Parameters
+    ----------
+    terms : sequence of str
+        C expressions of the row's elements, in order.
     """
     return f"(0.0 + {_pairwise(list(terms))})"
 
@@ -165,7 +190,18 @@ def index_map(src_shape: tuple[int, ...], dst_shape: tuple[int, ...], align: str
 
 @dataclass(frozen=True)
 class Slot:
-    """A run of doubles (or uint64) in one of the model arrays."""
+    """A run of doubles (or uint64) in one of the model arrays.
+
+    Attributes
+    ----------
+    array : str
+        The C array: ``"m->S"`` (signals), ``"m->X"`` (states), ``"m->P"`` (parameters),
+        ``"m->K"`` (run constants) or ``"m->U"`` (uint64 run constants).
+    offset : int
+        Index of the first element.
+    shape : tuple of int
+        Shape of the value (``()`` for a scalar).
+    """
 
     array: str  # "m->S", "m->X", "m->P", "m->K", "m->U"
     offset: int
@@ -181,6 +217,7 @@ class Slot:
         return f"{self.array}[{self.offset + i}]"
 
     def elems(self) -> list[str]:
+        """Every element as a C expression, in C order."""
         return [self[i] for i in range(self.size)]
 
     def bcast(self, shape: tuple[int, ...], align: str = "leading") -> list[str]:
@@ -201,6 +238,15 @@ class Embedded:
 
     Works like a :class:`Slot`: ``[i]`` is a C literal, ``ptr()`` embeds the
     values as a ``static const`` array (once) and names it.
+
+    Parameters
+    ----------
+    builder : ModelBuilder
+        The model being built (holds the embedded arrays).
+    values : ndarray
+        The constant values.
+    kind : {"double", "u64"}
+        C element type.
     """
 
     def __init__(self, builder: ModelBuilder, values: np.ndarray, kind: str = "double") -> None:
@@ -221,6 +267,7 @@ class Embedded:
         return cfloat(v) if self.kind == "double" else f"UINT64_C({int(v)})"
 
     def elems(self) -> list[str]:
+        """Every element as a C literal, in C order."""
         return [self[i] for i in range(self.size)]
 
     def bcast(self, shape: tuple[int, ...], align: str = "leading") -> list[str]:
@@ -245,7 +292,21 @@ class Embedded:
 
 @dataclass(frozen=True)
 class RunConst:
-    """A run constant a compiled run fills per member: ``get(ctx.consts[index])`` into ``slot``."""
+    """A run constant a compiled run fills per member: ``get(ctx.consts[index])`` into ``slot``.
+
+    Attributes
+    ----------
+    index : int
+        Index of the block's run constants in ``ctx.consts``.
+    path : str
+        The block's path (for error messages).
+    get : callable
+        ``get(consts) -> array``: the value from the block's run constants (e.g. :func:`attr`).
+    slot : Slot
+        Where the value goes in the model arrays.
+    kind : {"double", "u64"}
+        C element type.
+    """
 
     index: int  # into ctx.consts
     path: str
@@ -255,7 +316,13 @@ class RunConst:
 
 
 def attr(name: str) -> Callable[[Any], np.ndarray]:
-    """A :meth:`CBlock.run_const` getter: the run constant ``c.<name>`` as a float array."""
+    """A :meth:`CBlock.run_const` getter: the run constant ``c.<name>`` as a float array.
+
+    Parameters
+    ----------
+    name : str
+        Attribute of the block's run constants.
+    """
 
     def get(c: Any) -> np.ndarray:
         return np.asarray(getattr(c, name), dtype=float)
@@ -294,7 +361,37 @@ class _ParamReads(dict):  # type: ignore[type-arg]
 
 
 class CBlock:
-    """What an emitter sees of one leaf block, and where it writes its C."""
+    """What an emitter sees of one leaf block, and where it writes its C.
+
+    Made by the model builder (:func:`build_model`), one per leaf block.
+
+    Parameters
+    ----------
+    builder : ModelBuilder
+        The model being built (collects the C sections and embedded arrays).
+    path : str
+        The block's path in the flattened diagram.
+    block : Block
+        The leaf block.
+    inputs, outputs : list of Slot
+        Where the block's input and output signals live, in port order.
+    state : Slot or None
+        Where its state lives (None: no state).
+    consts : Any
+        Its run constants (what ``Block.setup`` returned).
+    params : dict
+        Its resolved parameter values.
+    dt : float
+        The block's own step (``period * base dt``), s.
+    period : int
+        Its sample period in base steps.
+    source : bool
+        Whether it is a source block.
+    runtime : bool
+        True for a compiled run (values filled per member at run time), False for an FMU.
+    const_index : int
+        Index of its run constants in ``ctx.consts`` (compiled runs).
+    """
 
     def __init__(self, builder: ModelBuilder, path: str, block: Block, *, inputs: list[Slot],
                  outputs: list[Slot], state: Slot | None, consts: Any, params: dict[str, Any],
@@ -424,6 +521,7 @@ class CBlock:
         self.setup.append(f"if (!({cond})) " + self.fail(fmt, *args))
 
     def error(self, msg: str) -> CodegenError:
+        """A :class:`CodegenError` naming this block and its type, to raise."""
         return CodegenError(f"block {self.path!r} ({type(self.block).__name__}): {msg}")
 
     def state_init_from(self, x0: Slot) -> None:

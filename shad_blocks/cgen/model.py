@@ -57,6 +57,29 @@ class Variable:
     """One model variable: an exported port, an internal signal or a parameter (maybe an array).
 
     ``causality`` and ``variability`` use the FMI vocabulary, which fits any wrapper.
+
+    Attributes
+    ----------
+    name : str
+        Variable name (an exported port, ``"path.port"`` or ``"block.param"``).
+    causality : {"input", "output", "local", "parameter"}
+        Its role.
+    variability : {"discrete", "tunable", "fixed"}
+        When it may change.
+    kind : int
+        ``K_INPUT``, ``K_OUTPUT`` (outputs and locals), ``K_TUNABLE`` or ``K_FIXED``.
+    offset : int
+        Index into ``m->S`` (ports, signals) or ``m->P`` (parameters).
+    shape : tuple of int
+        Shape (``()`` for a scalar).
+    start : ndarray, optional
+        Start value.
+    unit : str
+        Unit (``""``: none).
+    description : str
+        What it is.
+    depends_on : tuple of str
+        Outputs: the inputs they depend on through direct feedthrough.
     """
 
     name: str
@@ -78,7 +101,17 @@ class Variable:
 
 @dataclass
 class ScalarVariable:
-    """One element of a :class:`Variable` (what FMI 2 sees)."""
+    """One element of a :class:`Variable` (what FMI 2 sees).
+
+    Attributes
+    ----------
+    name : str
+        Scalar name (``f[0]``, ``K[0,1]``; see :func:`element_names`).
+    var : Variable
+        The variable it belongs to.
+    element : int
+        Flat (C-order) index into the variable.
+    """
 
     name: str
     var: Variable
@@ -90,14 +123,28 @@ class ScalarVariable:
 
 
 def element_names(name: str, shape: tuple[int, ...]) -> list[str]:
-    """Scalar names of an array variable: ``f[0], f[1]``; ``K[0,1]`` for 2-D (C order)."""
+    """Scalar names of an array variable: ``f[0], f[1]``; ``K[0,1]`` for 2-D (C order).
+
+    Parameters
+    ----------
+    name : str
+        Variable name.
+    shape : tuple of int
+        Its shape (``()``: the name itself).
+    """
     if shape == ():
         return [name]
     return [f"{name}[{','.join(str(i) for i in idx)}]" for idx in np.ndindex(*shape)]
 
 
 def scalarize(variables: list[Variable]) -> list[ScalarVariable]:
-    """Every variable split into scalars named as :func:`element_names`."""
+    """Every variable split into scalars named as :func:`element_names`.
+
+    Parameters
+    ----------
+    variables : list of Variable
+        The model's variables.
+    """
     out = []
     for v in variables:
         for e, n in enumerate(element_names(v.name, v.shape)):
@@ -107,7 +154,29 @@ def scalarize(variables: list[Variable]) -> list[ScalarVariable]:
 
 @dataclass
 class GeneratedModel:
-    """The C model of a diagram and the interface a wrapper exposes."""
+    """The C model of a diagram and the interface a wrapper exposes.
+
+    Attributes
+    ----------
+    diagram_name : str
+        Name of the diagram.
+    identifier : str
+        C identifier of the model (the FMI modelIdentifier of an FMU).
+    dt : float
+        Base step, s.
+    guid : str
+        Identity of the generated source (FMI guid / instantiation token).
+    variables : list of Variable
+        The interface: exported ports, exposed signals, parameters.
+    time_name : str
+        Name of the time variable.
+    files : dict of str to str
+        ``{file name: text}`` (``model.h``, ``model.c``).
+    n_states, n_signals : int
+        Sizes of the state and signal arrays.
+    description : str
+        One-line description of the model.
+    """
 
     diagram_name: str
     identifier: str  # C identifier (the FMI modelIdentifier of an FMU)
@@ -130,6 +199,7 @@ class GeneratedModel:
     state_offsets: list[int] = field(default_factory=list)
 
     def by_name(self, name: str) -> Variable:
+        """The variable called ``name`` (KeyError if there is none)."""
         for v in self.variables:
             if v.name == name:
                 return v
@@ -254,6 +324,21 @@ def generate_model(diagram: Diagram, params: Mapping[str, Any] | None = None, *,
     read-only variable (causality ``local``), for debugging and tests.
     ``purpose`` and ``unsupported_hint`` word the :class:`UnsupportedBlockError`
     for the caller ("export ... as a C FMU", a fallback route).
+
+    Parameters
+    ----------
+    diagram : Diagram
+        The diagram.
+    params : mapping, optional
+        Parameter overrides ``{"block.param": value}`` (not batched).
+    expose_signals : bool
+        Also expose every internal signal ``"path.port"`` as a read-only variable.
+    model_identifier : str, optional
+        C identifier of the model (default: from the diagram's name).
+    purpose : str
+        What the caller does, for the error message ("export ... as a C FMU").
+    unsupported_hint : str
+        What to do instead, appended to the error message.
     """
     cd = diagram.compile()
     check_supported(cd, purpose, unsupported_hint)
@@ -308,6 +393,19 @@ def build_model(cd: CompiledDiagram, ctx: Any, *, expose_signals: bool = False,
     at run time), so every parameter set of the same structure gives the
     same source. What an emitter builds into the code must then be equal for
     all members; :class:`CodegenError` names the block and the value otherwise.
+
+    Parameters
+    ----------
+    cd : CompiledDiagram
+        The compiled diagram.
+    ctx : Context
+        A context of ``cd`` (``cd.create_context(params)``).
+    expose_signals : bool
+        Also expose every internal signal as a read-only variable.
+    model_identifier : str, optional
+        C identifier of the model (default: from the diagram's name).
+    runtime : bool
+        Build for a compiled run (values filled at run time) instead of an FMU.
     """
     nsched = len(cd.entries)
 
@@ -521,6 +619,51 @@ static SB_UNUSED int64_t sb_search_right(const double *a, int64_t n, double v) {
 """
 
 
+#: A section (setup, init, outputs, updates) of more than SPLIT_CHARS characters of C is split into
+#: non-inlined functions of about PART_CHARS characters, called in order (they share the signals
+#: through ``m->S``). gcc's time on one function grows faster than its size (SLP vectorisation, alias
+#: walks); bounded parts keep the compile time linear in the block count. Smaller sections (the SHAD
+#: loops) stay one function. Both change the source, so the cache key.
+SPLIT_CHARS = 16_000
+PART_CHARS = 4_000
+
+
+def _parts(blocks: list[str], limit: int | None = None) -> list[list[str]]:
+    """Consecutive groups of the blocks' C, each at most ``limit`` characters (or one block)."""
+    limit = PART_CHARS if limit is None else limit
+    groups: list[list[str]] = [[]]
+    size = 0
+    for text in blocks:
+        if groups[-1] and size + len(text) > limit:
+            groups.append([])
+            size = 0
+        groups[-1].append(text)
+        size += len(text)
+    return groups
+
+
+def _function(signature: str, comment: str, head: str, blocks: list[str], fails: bool, local: str = "") -> str:
+    """One generated function: ``head`` once, then the blocks' C (with ``local`` declarations in scope).
+
+    A section longer than :data:`SPLIT_CHARS` becomes non-inlined parts called in order (a failing
+    part, ``fails``, returns 1 at once).
+    """
+    ret = "    return 0;\n" if fails else ""
+    groups = _parts(blocks) if sum(map(len, blocks)) > SPLIT_CHARS else [blocks]
+    if len(groups) == 1:
+        return f"{comment}\nstatic {signature} {{\n{head}{local}{''.join(blocks)}{ret}}}\n"
+    rtype, name = signature.split(" ", 1)
+    name = name.split("(", 1)[0]
+    out, calls = [], []
+    for i, group in enumerate(groups, start=1):
+        part = f"{name}_part{i}"
+        out.append(f"/* {name}, part {i} of {len(groups)} */\n__attribute__((noinline)) static {rtype} "
+                   f"{part}(sb_model *m) {{\n{local}{''.join(group)}{ret}}}\n")
+        calls.append(f"    if ({part}(m)) return 1;\n" if fails else f"    {part}(m);\n")
+    out.append(f"{comment}\nstatic {signature} {{\n{head}{''.join(calls)}{ret}}}\n")
+    return "\n".join(out)
+
+
 def _model_c(cd: CompiledDiagram, ns: int, nx: int, np_: int, builder: ModelBuilder,
              sections: dict[str, list[str]], embed_p0: bool = True) -> str:
     # a compiled run fills the parameters per member: no value in its source
@@ -528,6 +671,15 @@ def _model_c(cd: CompiledDiagram, ns: int, nx: int, np_: int, builder: ModelBuil
     data = "\n".join(builder.data)
     helpers = "".join(f"\n/* helper: {name} */\n{code.strip()}\n" for name, code in builder.helpers.items())
     order = " -> ".join(e.path for e in cd.entries)
+    tick = "    const int64_t k = m->tick;\n    (void)k;\n"
+    setup = _function("int sb_setup(sb_model *m)", "/* run constants from the parameters; 0 or 1 (error in m->msg) */",
+                      "    (void)m;\n", sections["setup"], True)
+    init = _function("void sb_reset_states(sb_model *m)", "/* initial state from the parameters */",
+                     "    memset(m->X, 0, sizeof m->X);\n", sections["init"], False)
+    outputs = _function("int sb_outputs(sb_model *m)", "/* outputs at the current tick; 0 or 1 (error in m->msg) */",
+                        "", sections["output"], True, tick)
+    updates = _function("void sb_updates(sb_model *m)", "/* every state from the old state and the current signals */",
+                        "", sections["update"], False, tick)
     return f"""/* Generated by shad_blocks.cgen from the shad-blocks diagram "{cd.diagram.name}". Do not edit.
  *
  * Semantics of shad_blocks.core.codegen: time = tick * dt; each tick computes the
@@ -547,30 +699,10 @@ def _model_c(cd: CompiledDiagram, ns: int, nx: int, np_: int, builder: ModelBuil
 
 static const double SB_P0[{max(np_, 1)}] = {{ {p0} }};
 
-/* run constants from the parameters; 0 or 1 (error in m->msg) */
-static int sb_setup(sb_model *m) {{
-    (void)m;
-{''.join(sections['setup'])}    return 0;
-}}
-
-/* initial state from the parameters */
-static void sb_reset_states(sb_model *m) {{
-    memset(m->X, 0, sizeof m->X);
-{''.join(sections['init'])}}}
-
-/* outputs at the current tick; 0 or 1 (error in m->msg) */
-static int sb_outputs(sb_model *m) {{
-    const int64_t k = m->tick;
-    (void)k;
-{''.join(sections['output'])}    return 0;
-}}
-
-/* every state from the old state and the current signals */
-static void sb_updates(sb_model *m) {{
-    const int64_t k = m->tick;
-    (void)k;
-{''.join(sections['update'])}}}
-
+{setup}
+{init}
+{outputs}
+{updates}
 void sb_init(sb_model *m) {{
     memset(m, 0, sizeof *m);
     memcpy(m->P, SB_P0, sizeof m->P);

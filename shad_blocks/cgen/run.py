@@ -13,19 +13,22 @@ Layout
   per member from the resolved parameters (a :class:`~shad_blocks.core.block.Batch`
   gives one row per member), the run constants only Python computes
   (discretised matrices, tables, the simulated operator's subject) per member
-  from ``ctx.consts`` (:attr:`GeneratedModel.run_consts`), and the C
+  from ``ctx.consts`` (``GeneratedModel.run_consts``), and the C
   ``setup`` section derives the remaining constants from ``m->P`` with the
   blocks' own arithmetic. No parameter value is in the source, so a sweep,
   or any change of parameters, costs one compilation.
 * **The loop.** ``sb_run_ticks`` runs, per tick: copy the exported inputs
   of the tick, the outputs (sources at their held tick, blocks in schedule
   order, multi-rate blocks when ``k % period == 0``), the log row when
-  ``k % decimation == 0`` straight into the numpy buffers ``(T, N, *shape)``,
-  then every state update. The batch loop is inside the time loop in
-  blocks of ticks: for each block of ticks, each member runs the block
-  (members are independent, so this is the tick-major order of the
-  interpreted path; a member's struct stays in the L1 cache for a block and
-  the block's log rows in L2). A batch is split between threads (ctypes
+  ``k % decimation == 0`` straight into the numpy buffers, then every
+  state update. The buffers are member-major ``(N, T, *shape)`` (seen by
+  :class:`~shad_blocks.core.results.Results` as ``(T, N, ...)`` views): each
+  member writes one sequential stream. Members are independent, so each
+  member runs a whole chunk of ticks at once and its struct stays in the
+  cache (logging with the tick-major layout and short blocks of ticks cost
+  0.9 of 2.4 CPU-seconds of the Table III study). With exported inputs the
+  chunk goes in blocks of ticks whose input rows of all members stay in
+  the cache. A batch is split between threads (ctypes
   releases the GIL; :data:`THREADS`); a single run is one call, one loop.
 * **Inputs.** Exported inputs are evaluated by the same providers as the
   interpreted path, chunk by chunk, and read by the loop from the table.
@@ -42,6 +45,7 @@ Layout
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
 import os
@@ -141,11 +145,11 @@ SB_API int64_t sb_run_configure(sb_model *ms, int64_t n) {
 }
 
 /* Ticks k0..k1-1 of members i0..i1-1 of n: inputs, outputs, log row (k % dec == 0), updates (k < kup).
- * Blocks of `blk` ticks, member by member within a block (members are independent; a block's log
- * rows and input rows stay in the cache while every member writes them).
+ * Blocks of `blk` ticks, member by member within a block (members are independent; a block's input
+ * rows stay in the cache while every member reads them).
  * in_desc: (offset in S, size, rows B) per input, table (k1-k0, B, size) at in_ptr;
- * log_desc: (offset in S, size) per logged signal, buffer (rows, n, size) at log_ptr; the row of
- * tick k is li0 + k / dec - ceil(k0 / dec).
+ * log_desc: (offset in S, size, rows) per logged signal, buffer (n, rows, size) at log_ptr, member-major
+ * so that each member writes one sequential stream; the row of tick k is li0 + k / dec - ceil(k0 / dec).
  * Returns the next log row, or -1 with fail = {member, tick} of the earliest failure. */
 SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, int64_t i1, int64_t n, int64_t k0, int64_t k1, int64_t kup,
                             int64_t dec, int64_t li0, int64_t n_in, const int64_t *in_desc,
@@ -176,8 +180,8 @@ SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, int64_t i1, int64_t n, int
                 if (n_log && k % dec == 0) {
                     const int64_t li = row0 + k / dec;
                     for (int64_t l = 0; l < n_log; l++) {
-                        const int64_t off = log_desc[2 * l], size = log_desc[2 * l + 1];
-                        double *dst = log_ptr[l] + (li * n + i) * size;
+                        const int64_t off = log_desc[3 * l], size = log_desc[3 * l + 1];
+                        double *dst = log_ptr[l] + (i * log_desc[3 * l + 2] + li) * size;
                         for (int64_t e = 0; e < size; e++) dst[e] = m->S[off + e];
                     }
                 }
@@ -382,7 +386,7 @@ def _value_key(v: Any) -> Any:
     return ("object", id(v))  # the memo entry keeps the object alive, so its id stays its own
 
 
-def _params_key(resolved: Mapping[str, Mapping[str, Any]], n_batch: int) -> tuple:
+def _params_key(resolved: Mapping[str, Mapping[str, Any]], n_batch: int) -> tuple[Any, ...]:
     return (n_batch, tuple((path, name, _value_key(resolved[path][name]))
                            for path in sorted(resolved) for name in sorted(resolved[path])))
 
@@ -506,16 +510,17 @@ class CompiledRun:
               inputs: Sequence[tuple[int, int, np.ndarray]], logs: Sequence[tuple[int, int, np.ndarray]]) -> int:
         """Run ticks k0..k1-1 and return the next log row.
 
-        ``inputs``: (S offset, size, table (k1-k0, B, size)); ``logs``: (S offset, size, buffer (rows, N, size)).
+        ``inputs``: (S offset, size, table (k1-k0, B, size)); ``logs``: (S offset, size, buffer (N, rows, size)).
         """
         n = self.n_batch
         in_desc = np.array([(off, size, tab.shape[1]) for off, size, tab in inputs] or [(0, 0, 1)], dtype=np.int64)
         in_ptr = np.array([tab.ctypes.data for _, _, tab in inputs] or [0], dtype=np.uintp)
-        log_desc = np.array([(off, size) for off, size, _ in logs] or [(0, 0)], dtype=np.int64)
+        log_desc = np.array([(off, size, b.shape[1]) for off, size, b in logs] or [(0, 0, 0)], dtype=np.int64)
         log_ptr = np.array([b.ctypes.data for _, _, b in logs] or [0], dtype=np.uintp)
-        # blocks of ticks whose log and input rows of all members take about _BLOCK_BYTES
-        row = 8 * (sum(size for _, size, _ in logs) / dec + sum(size for _, size, _ in inputs))
-        blk = max(16, int(_BLOCK_BYTES / max(1.0, row * n))) if n > 1 else k1 - k0
+        # blocks of ticks whose input rows of all members take about _BLOCK_BYTES; without inputs a member
+        # runs the whole chunk at once: its struct stays in the cache and it writes its log rows in sequence
+        row = 8 * sum(size for _, size, _ in inputs)
+        blk = max(16, int(_BLOCK_BYTES / (row * n))) if n > 1 and row else k1 - k0
         fn = self.lib.fn["sb_run_ticks"]
         args = (k0, k1, kup, dec, li, len(inputs), in_desc.ctypes.data, in_ptr.ctypes.data,
                 len(logs), log_desc.ctypes.data, log_ptr.ctypes.data, blk)
@@ -568,13 +573,16 @@ def simulate_compiled(
     progress: bool | None = None,
     max_log_bytes: int | None = None,
     cc: str | None = None,
+    log_to: str | os.PathLike[str] | None = None,
 ) -> Results:
     """Run ``n`` ticks from tick 0 as one C loop and return the :class:`Results`.
 
     What ``CompiledDiagram.simulate(mode="compiled")`` runs: the same
     parameter, input and log checks as the interpreted path, then the
     compiled loop. Raises :class:`CodegenError` (before running anything)
-    when the diagram cannot be compiled.
+    when the diagram cannot be compiled. With ``log_to`` the log rows of each
+    chunk of ticks go to the chunk buffers and from there to the files of a
+    :class:`~shad_blocks.core.results.LogWriter`.
     """
     from ..core.compile import DEFAULT_MAX_LOG_BYTES, _progress
 
@@ -594,11 +602,10 @@ def simulate_compiled(
         )
     log_sig = cd._log_selection(log)
     n_log = n // decimation + 1
-    cd._check_log_size(n_log, N, log_sig, DEFAULT_MAX_LOG_BYTES if max_log_bytes is None else max_log_bytes)
+    if log_to is None:
+        cd._check_log_size(n_log, N, log_sig, DEFAULT_MAX_LOG_BYTES if max_log_bytes is None else max_log_bytes)
     lib, info = library(prep.source, cc)
     run = CompiledRun.create(lib, gm, ctx)
-    buffers = [np.empty((n_log, N, *cd.signals[j].shape)) for j in log_sig]
-    logs = [(gm.signal_offsets[j], _size(cd.signals[j].shape), buf) for j, buf in zip(log_sig, buffers)]
     ext = list(cd.ext_sig.items())
     in_elems = sum(_size(cd.signals[j].shape) for _, j in ext)
     k_stop = n + 1  # the outputs at the final tick too, without an update
@@ -608,33 +615,54 @@ def simulate_compiled(
     bar = _progress(progress, k_stop)
     if bar is not None:
         chunk = min(chunk, max(1, k_stop // 100))
-    t_run = time.perf_counter()
-    li, k = 0, 0
-    while k < k_stop:
-        k1 = min(k + chunk, k_stop)
-        tables = [(gm.signal_offsets[j], *_input_table(cd, name, j, providers[name], k, k1, N)) for name, j in ext]
-        li = run.ticks(k, k1, n, decimation, li, tables, logs)
+    writer = None
+    if log_to is not None:  # chunk buffers, reused: the rows of ticks k..k1-1 start at row 0
+        writer = cd.log_writer(log_to, log_sig, n_log, N, decimation)
+        chunk = min(chunk, writer.chunk_rows() * decimation)
+        rows = -(-chunk // decimation) + 1
+    else:
+        rows = n_log
+    with writer if writer is not None else contextlib.nullcontext():
+        # member-major (N, rows, ...) buffers; the Results and the writer see them as (rows, N, ...)
+        member_major = [np.empty((N, rows, *cd.signals[j].shape)) for j in log_sig]
+        buffers = [np.moveaxis(buf, 0, 1) for buf in member_major]
+        logs = [(gm.signal_offsets[j], _size(cd.signals[j].shape), buf) for j, buf in zip(log_sig, member_major)]
+        t_run = time.perf_counter()
+        li, k = 0, 0
+        while k < k_stop:
+            k1 = min(k + chunk, k_stop)
+            tables = [(gm.signal_offsets[j], *_input_table(cd, name, j, providers[name], k, k1, N))
+                      for name, j in ext]
+            if writer is None:
+                li = run.ticks(k, k1, n, decimation, li, tables, logs)
+            else:
+                written = run.ticks(k, k1, n, decimation, 0, tables, logs)
+                writer.write(buffers, written)
+                li += written
+            if bar is not None:
+                bar.update(k1 - k)
+            k = k1
         if bar is not None:
-            bar.update(k1 - k)
-        k = k1
-    if bar is not None:
-        bar.close()
-    run_time = time.perf_counter() - t_run
-    assert li == n_log, (li, n_log)
+            bar.close()
+        run_time = time.perf_counter() - t_run
+        assert li == n_log, (li, n_log)
+        meta = {
+            "dt": cd.dt,
+            "diagram": cd.diagram.name,
+            "mode": "compiled",
+            "compile_cache": info.cache,
+            "compile_cache_where": info.where,
+            "compile_time_s": info.compile_time_s,
+            "codegen_time_s": 0.0 if memo_hit else prep.codegen_time_s,
+            "run_time_s": run_time,
+            "library": str(info.path),
+        }
+        if writer is not None:
+            meta["total_time_s"] = time.perf_counter() - t_all
+            return writer.commit(ctx.batched, cd.aliases, cd.single_output, meta)
     t = np.arange(n_log) * decimation * cd.dt
     data = {cd.signals[j].name: buf for j, buf in zip(log_sig, buffers)}
-    meta = {
-        "dt": cd.dt,
-        "diagram": cd.diagram.name,
-        "mode": "compiled",
-        "compile_cache": info.cache,
-        "compile_cache_where": info.where,
-        "compile_time_s": info.compile_time_s,
-        "codegen_time_s": 0.0 if memo_hit else prep.codegen_time_s,
-        "run_time_s": run_time,
-        "total_time_s": time.perf_counter() - t_all,
-        "library": str(info.path),
-    }
+    meta["total_time_s"] = time.perf_counter() - t_all
     return Results(t, data, ctx.batched, cd.aliases, cd.single_output, meta)
 
 

@@ -47,6 +47,8 @@ subtask with every weight zero.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -346,7 +348,7 @@ def _admittance(b: CBlock) -> None:
         d_ = None
     else:  # the discretised coefficients Python computed: of another method than "zoh", embedded (M and B
         # fixed at export) in an FMU; runtime data of a compiled run (also for "zoh": scipy's expm exactly)
-        def coef(name: str):  # (B, 3) per member
+        def coef(name: str) -> Callable[[Any], np.ndarray]:  # (B, 3) per member
             return lambda c: np.broadcast_to(np.asarray(getattr(c, name), dtype=float).reshape(
                 len(getattr(c, name)), -1), (len(getattr(c, name)), 3))
 

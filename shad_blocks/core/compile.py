@@ -9,6 +9,7 @@ shape of the C code the FMU export and the compiled mode generate.
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
@@ -30,7 +31,7 @@ from .errors import (
     WiringError,
     suggest,
 )
-from .results import Results, iter_names
+from .results import LogWriter, Results, iter_names
 
 #: Default ceiling on the memory a run's log may take; raise it with ``max_log_bytes``.
 DEFAULT_MAX_LOG_BYTES = 4 * 2**30
@@ -63,7 +64,13 @@ class Signal:
 
 
 class CompiledDiagram:
-    """A validated, sorted diagram ready to run (see :meth:`simulate`)."""
+    """A validated, sorted diagram ready to run (see :meth:`CompiledDiagram.simulate`).
+
+    Parameters
+    ----------
+    diagram : Diagram
+        The diagram to compile (``Diagram.compile()`` makes and caches one).
+    """
 
     def __init__(self, diagram: Diagram) -> None:
         if diagram.dt is None:
@@ -89,9 +96,9 @@ class CompiledDiagram:
                 self.sig_index[(path, pname)] = len(self.signals)
                 self.signals.append(Signal(f"{path}.{pname}", port.shape, port.unit))
         self.ext_sig: dict[str, int] = {}
-        for name, port in flat.ext_input_ports.items():
+        for name, in_port in flat.ext_input_ports.items():
             self.ext_sig[name] = len(self.signals)
-            self.signals.append(Signal(name, port.shape, port.unit))
+            self.signals.append(Signal(name, in_port.shape, in_port.unit))
 
         driver = self._drivers()
         self.periods = {path: self._period(path, b) for path, b in flat.leaves.items()}
@@ -133,11 +140,11 @@ class CompiledDiagram:
                 table_sigs.update(e.out_idx)
         self.single_output = {p: f"{p}.{next(iter(b.outputs))}" for p, b in flat.leaves.items() if len(b.outputs) == 1}
         self.aliases = dict(flat.aliases)
-        for name, (leaf, port) in flat.ext_outputs.items():
-            self.aliases.setdefault(name, f"{leaf}.{port}")
-        self._runners: dict[tuple, tuple[Callable[..., int], list[int]]] = {}
+        for name, (leaf, port_name) in flat.ext_outputs.items():
+            self.aliases.setdefault(name, f"{leaf}.{port_name}")
+        self._runners: dict[tuple[Any, ...], tuple[Callable[..., int], list[int]]] = {}
         #: compiled mode: generated models and run constants per parameter set (shad_blocks.cgen.run)
-        self._compiled_models: OrderedDict = OrderedDict()
+        self._compiled_models: OrderedDict[Any, Any] = OrderedDict()
 
     # -- structure -------------------------------------------------------------
     def is_stale(self) -> bool:
@@ -248,7 +255,9 @@ class CompiledDiagram:
         resolved, N, batched = self._resolve(params, n_batch)
         return self._context(resolved, N, batched)
 
-    def _resolve(self, params: Mapping[str, Any] | None, n_batch: int | None) -> tuple[dict, int, bool]:
+    def _resolve(
+        self, params: Mapping[str, Any] | None, n_batch: int | None
+    ) -> tuple[dict[str, dict[str, Any]], int, bool]:
         """Resolved parameters ``{path: {name: value}}``, batch size and whether the run is batched."""
         resolved = {path: {n: p.value for n, p in b.params.items()} for path, b in self.leaves.items()}
         for key, value in (params or {}).items():
@@ -358,6 +367,7 @@ class CompiledDiagram:
         max_log_bytes: int = DEFAULT_MAX_LOG_BYTES,
         mode: str = "interpreted",
         fallback: bool = False,
+        log_to: str | os.PathLike[str] | None = None,
     ) -> Results:
         """Run from t = 0 to ``t_end`` and return the logged signals.
 
@@ -381,7 +391,10 @@ class CompiledDiagram:
         progress : bool, optional
             Show a progress bar; default: only for long runs on a terminal.
         max_log_bytes : int
-            Refuse runs whose log would exceed this many bytes.
+            Refuse runs whose in-memory log would exceed this many bytes. A
+            log takes 8 bytes x N (batch) x the product of the signal's shape
+            per logged signal per logged tick (``n // decimation + 1`` ticks),
+            plus 8 bytes per logged tick for ``t``.
         mode : {"interpreted", "compiled", "auto"}
             ``"interpreted"`` (default): the generated Python loop.
             ``"compiled"``: the whole run as one generated C loop (the C code
@@ -393,6 +406,18 @@ class CompiledDiagram:
             With ``mode="compiled"``: run interpreted, with a warning, when
             the diagram cannot be compiled (instead of raising
             :class:`~shad_blocks.cgen.CodegenError`).
+        log_to : path-like, optional
+            Stream the log to disk instead of memory: a new (or empty)
+            folder that receives one ``.npy`` file per logged signal, of shape
+            ``(T, N, *shape)``, plus ``t.npy`` and ``index.json``. Rows are
+            written chunk by chunk (resident memory about
+            :data:`~shad_blocks.core.results.LOG_CHUNK_BYTES`, whatever the
+            run's length; ``max_log_bytes`` does not apply, the free disk
+            space is checked instead). The folder is built under a hidden
+            name and renamed on success only: an error or an interrupt leaves
+            nothing at ``log_to``. The returned results are read-only memory
+            maps of the files; :func:`~shad_blocks.core.results.load_log`
+            (``Results.load``) opens them again in another process.
 
         With ``mode="compiled"`` the result's ``meta`` also holds
         ``compile_cache`` (``"hit"`` / ``"miss"``), ``compile_time_s``,
@@ -416,7 +441,8 @@ class CompiledDiagram:
             else:
                 try:
                     return crun.simulate_compiled(
-                        self, params, n_batch, n, inputs or {}, log, decimation, progress, max_log_bytes
+                        self, params, n_batch, n, inputs or {}, log, decimation, progress, max_log_bytes,
+                        log_to=log_to,
                     )
                 except CodegenError as exc:  # no C emitter, a batch differing in a built-in value, no compiler
                     if mode == "compiled" and not fallback:
@@ -429,6 +455,15 @@ class CompiledDiagram:
         providers = self._input_providers(inputs or {}, n, ctx.n_batch)
         log_sig = self._log_selection(log)
         n_log = n // decimation + 1
+        meta: dict[str, Any] = {"dt": self.dt, "diagram": self.diagram.name}
+        if fallback_reason is not None:
+            meta["mode"] = "interpreted"
+            meta["fallback_reason"] = fallback_reason
+        if log_to is not None:
+            writer = self.log_writer(log_to, log_sig, n_log, ctx.n_batch, decimation)
+            with writer:
+                self._advance_streamed(ctx, n, providers, log_sig, decimation, writer, progress)
+                return writer.commit(ctx.batched, self.aliases, self.single_output, meta)
         self._check_log_size(n_log, ctx.n_batch, log_sig, max_log_bytes)
         buffers = [np.empty((n_log, ctx.n_batch, *self.signals[j].shape)) for j in log_sig]
         li = self.advance(
@@ -437,18 +472,46 @@ class CompiledDiagram:
         assert li == n_log or not log_sig, (li, n_log)
         t = np.arange(n_log) * decimation * self.dt
         data = {self.signals[j].name: buf for j, buf in zip(log_sig, buffers)}
-        meta: dict[str, Any] = {"dt": self.dt, "diagram": self.diagram.name}
-        if fallback_reason is not None:
-            meta["mode"] = "interpreted"
-            meta["fallback_reason"] = fallback_reason
         return Results(t, data, ctx.batched, self.aliases, self.single_output, meta)
+
+    def log_writer(self, path: str | os.PathLike[str], log_sig: Sequence[int], n_log: int, n_batch: int,
+                   decimation: int) -> LogWriter:
+        """The :class:`~shad_blocks.core.results.LogWriter` of a run streaming ``log_sig`` to ``path``."""
+        signals = [(self.signals[j].name, self.signals[j].shape) for j in log_sig]
+        return LogWriter(path, signals, n_log, n_batch, (decimation, self.dt))
+
+    def _advance_streamed(self, ctx: Context, n: int, providers: Mapping[str, Callable[[np.ndarray], np.ndarray]],
+                          log_sig: list[int], dec: int, writer: LogWriter, progress: bool | None) -> None:
+        """Run ticks 0..n in pieces whose log rows fit the writer's chunk, writing each piece's rows."""
+        rows = writer.chunk_rows()
+        buffers = [np.empty((rows + 1, ctx.n_batch, *self.signals[j].shape)) for j in log_sig]
+        piece = rows * dec  # a multiple of dec: every piece starts on a logged tick
+        bar = _progress(progress, n + 1)
+        done = 0
+        while True:
+            step = min(piece, n - done)
+            last = done + step == n
+            li = self.advance(ctx, step, providers=providers, log=(log_sig, buffers, dec), progress=False,
+                              final_outputs=last)
+            k_end = done + step + (1 if last else 0)
+            logged = -(-k_end // dec) - (-(-done // dec))  # ticks k in [done, k_end) with k % dec == 0
+            assert li == logged or not log_sig, (li, logged)
+            writer.write(buffers, logged)
+            if bar is not None:
+                bar.update(k_end - done)
+            done += step
+            if last:
+                break
+        if bar is not None:
+            bar.close()
 
     def _check_log_size(self, n_log: int, n_batch: int, log_sig: Sequence[int], max_log_bytes: int) -> None:
         nbytes = n_log * n_batch * sum(8 * int(np.prod(self.signals[j].shape)) for j in log_sig)
         if nbytes > max_log_bytes:
             raise DiagramError(
                 f"the log would take {nbytes / 2**30:.2f} GiB (limit {max_log_bytes / 2**30:.2f} GiB): "
-                "log fewer signals (log=[...]), decimate (decimation=...), or raise max_log_bytes"
+                "log fewer signals (log=[...]), decimate (decimation=...), stream it to disk "
+                "(log_to=FOLDER: one .npy per signal, memory bounded by the chunk size), or raise max_log_bytes"
             )
 
     def advance(
@@ -521,12 +584,14 @@ class CompiledDiagram:
         return li
 
     # -- pieces of a run -----------------------------------------------------------
-    def _fill_tables(self, ctx: Context, k0: int, k1: int, providers: Mapping[str, Callable]) -> dict[int, np.ndarray]:
+    def _fill_tables(
+        self, ctx: Context, k0: int, k1: int, providers: Mapping[str, Callable[[np.ndarray], np.ndarray]]
+    ) -> dict[int, np.ndarray]:
         """Values over ticks k0..k1-1 of sources, exported inputs and hoisted blocks."""
         ticks = np.arange(k0, k1)
         out: dict[int, np.ndarray] = {}
         nsched = len(self.entries)
-        cache: dict[str, tuple] = {}
+        cache: dict[str, tuple[np.ndarray, ...]] = {}
         for src, j in self.tables:
             sig = self.signals[j]
             if src.startswith("input:"):
@@ -684,8 +749,10 @@ class CompiledDiagram:
             raise BatchSizeError(f"inputs: batched input arrays disagree on the batch size: {sorted(sizes)}")
         return sizes.pop() if sizes else None
 
-    def _input_providers(self, inputs: Mapping[str, Any], n: int, N: int) -> dict[str, Callable]:
-        providers: dict[str, Callable] = {}
+    def _input_providers(
+        self, inputs: Mapping[str, Any], n: int, N: int
+    ) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
+        providers: dict[str, Callable[[np.ndarray], np.ndarray]] = {}
         for name, spec in inputs.items():
             if name not in self.ext_sig:
                 raise WiringError(

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import os
+import re
+import shutil
 import tempfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -20,6 +23,21 @@ class Results:
     ``res["block.port"]`` has shape ``(T, *port shape)`` for an unbatched
     run and ``(N, T, *port shape)`` for a batched one: the batch axis first.
     Blocks inside subsystems are named by path, ``"sub/block.port"``.
+
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+        Times of the logged ticks, s.
+    data : dict of str to ndarray
+        ``{"path.port": array of shape (T, N, *port shape)}`` (the run's layout; indexing puts N first).
+    batched : bool
+        Whether the run was batched.
+    aliases : dict of str to str, optional
+        Other names of signals (exported outputs), ``{alias: "path.port"}``.
+    single_output : dict of str to str, optional
+        ``{block path: "path.port"}`` for blocks with one output, so ``res["block"]`` works.
+    meta : dict, optional
+        Facts about the run (mode, compile cache, timings).
     """
 
     def __init__(
@@ -110,7 +128,7 @@ class Results:
 
     def to_npz(self, path: str | os.PathLike[str]) -> Path:
         """Write ``t`` and every signal (batch axis first when batched) to an NPZ file."""
-        arrays = {"t": self.t}
+        arrays: dict[str, Any] = {"t": self.t}
         for name in self._data:
             arrays[name] = self[name]
         return _atomic_write(Path(path), lambda f: np.savez(f, **arrays), binary=True)
@@ -132,6 +150,11 @@ class Results:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best", fontsize="small")
         return ax
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Results:
+        """The results of a log streamed to disk (``simulate(..., log_to=path)``), memory-mapped."""
+        return load_log(path)
 
     def __repr__(self) -> str:
         return f"Results(T={len(self.t)}, N={self.n_batch}, signals={self.names})"
@@ -155,3 +178,177 @@ def iter_names(names: Iterable[str]) -> list[str]:
     if isinstance(names, str):
         return [names]
     return list(names)
+
+
+# -- streaming a log to disk -------------------------------------------------------------------
+#: The rows of a streamed log held in memory at once take at most about this many bytes.
+LOG_CHUNK_BYTES = 16 * 2**20
+
+#: The file in a streamed log folder that lists its signals (what :meth:`Results.load` reads).
+LOG_INDEX = "index.json"
+
+
+def _file_name(name: str, taken: set[str]) -> str:
+    stem = re.sub(r"[^\w.-]", "_", name, flags=re.ASCII).strip(".") or "signal"
+    out, i = f"{stem}.npy", 1
+    while out in taken or out in (LOG_INDEX, "t.npy"):
+        out, i = f"{stem}_{i}.npy", i + 1
+    taken.add(out)
+    return out
+
+
+class LogWriter:
+    """Stream a run's log into a folder of ``.npy`` files, written atomically.
+
+    One ``.npy`` per logged signal, of shape ``(T, N, *shape)`` (tick-major,
+    the order the run writes it), plus ``t.npy`` and ``index.json`` (signal
+    name -> file, batch flag, names, meta). The files are built in a hidden
+    folder next to ``path`` and renamed to ``path`` only by :meth:`commit`; an
+    error or interrupt before that (:meth:`abort`, or leaving the ``with``
+    block by an exception) deletes them, so ``path`` holds a complete log or
+    nothing. Rows are written with plain file writes from the caller's chunk
+    buffers: the resident memory is the chunk, not the log.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], signals: Sequence[tuple[str, tuple[int, ...]]],
+                 n_rows: int, n_batch: int, t_step: tuple[int, float]) -> None:
+        self.path = Path(path)
+        self.n_rows = n_rows
+        self.n_batch = n_batch
+        self._dec, self._dt = t_step
+        self._check_path(sum(8 * n_rows * n_batch * _prod(shape) for _, shape in signals) + 8 * n_rows)
+        try:
+            self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent))
+        except OSError as exc:
+            why = f"cannot create a folder in {str(self.path.parent)!r}: {exc.strerror}"
+            raise _path_error(self.path, why) from exc
+        self.signals = list(signals)
+        self.files: dict[str, str] = {}
+        self._handles: list[tuple[Any, int, int]] = []  # (file, data offset, bytes per row): t, then each signal
+        self.rows = 0
+        try:
+            taken: set[str] = set()
+            targets: list[tuple[str, tuple[int, ...]]] = [("t.npy", (n_rows,))]
+            for name, shape in self.signals:
+                self.files[name] = _file_name(name, taken)
+                targets.append((self.files[name], (n_rows, n_batch, *shape)))
+            for fname, full in targets:
+                mm = np.lib.format.open_memmap(self.tmp / fname, mode="w+", dtype=np.float64, shape=full)
+                offset = mm.offset
+                del mm  # only the header and the size: the rows are written with plain writes
+                fh = open(self.tmp / fname, "r+b")  # noqa: SIM115 - closed by commit/abort
+                self._handles.append((fh, offset, 8 * _prod(full[1:])))
+        except BaseException:
+            self.abort()
+            raise
+
+    def _check_path(self, nbytes: int) -> None:
+        p = self.path
+        if p.exists() and not p.is_dir():
+            raise _path_error(p, "it is a file; log_to names a folder (one .npy file per logged signal)")
+        if p.is_dir() and any(p.iterdir()):
+            raise _path_error(p, "the folder exists and is not empty; remove it or name a new folder")
+        parent = p.parent
+        for anc in (parent, *parent.parents):
+            if anc.exists():
+                if not anc.is_dir():
+                    raise _path_error(p, f"{str(anc)!r} is a file, not a folder")
+                break
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise _path_error(p, f"cannot create the folder {str(parent)!r}: {exc.strerror}") from exc
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise _path_error(p, f"the folder {str(parent)!r} is not writable")
+        free = shutil.disk_usage(parent).free
+        if nbytes > free:
+            raise _path_error(p, f"the log takes {nbytes / 2**30:.2f} GiB but only {free / 2**30:.2f} GiB are free "
+                                 "there: decimate (decimation=...), log fewer signals or choose another disk")
+
+    def chunk_rows(self) -> int:
+        """Rows per chunk buffer so that the buffers of every signal take about :data:`LOG_CHUNK_BYTES`."""
+        row = sum(8 * self.n_batch * _prod(shape) for _, shape in self.signals) or 1
+        return int(max(1, min(self.n_rows, LOG_CHUNK_BYTES // row)))
+
+    def write(self, buffers: Sequence[np.ndarray], rows: int) -> None:
+        """Append rows ``0..rows-1`` of every signal's buffer ``(rows_cap, N, *shape)`` (in signal order)."""
+        if rows <= 0:
+            return
+        if self.rows + rows > self.n_rows:
+            raise RuntimeError(f"log_to {str(self.path)!r}: {self.rows + rows} rows written for {self.n_rows}")
+        t = np.arange(self.rows, self.rows + rows) * self._dec * self._dt  # as the in-memory run's t
+        for (fh, offset, row_bytes), arr in zip(self._handles, [t, *buffers]):
+            block = np.ascontiguousarray(arr[:rows], dtype=np.float64)
+            try:
+                fh.seek(offset + self.rows * row_bytes)
+                fh.write(block.data.cast("B"))
+            except OSError as exc:
+                raise OSError(exc.errno, f"log_to {str(self.path)!r}: writing {fh.name!r} failed: "
+                                         f"{exc.strerror}") from exc
+        self.rows += rows
+
+    def commit(self, batched: bool, aliases: dict[str, str], single_output: dict[str, str],
+               meta: dict[str, Any]) -> Results:
+        """Finish: check every row was written, rename the folder to ``path``, return memory-mapped Results."""
+        try:
+            if self.rows != self.n_rows:
+                raise RuntimeError(f"log_to {str(self.path)!r}: {self.rows} rows written of {self.n_rows}")
+            for fh, _, _ in self._handles:
+                fh.flush()
+                os.fsync(fh.fileno())
+                fh.close()
+            meta = {**meta, "log_to": str(self.path)}
+            index = {"format": "shad-blocks streamed log 1", "layout": "(T, N, *shape) per signal",
+                     "t": "t.npy", "signals": self.files, "batched": batched, "aliases": aliases,
+                     "single_output": single_output, "meta": _jsonable(meta)}
+            (self.tmp / LOG_INDEX).write_text(json.dumps(index, indent=1))
+            if self.path.is_dir():
+                self.path.rmdir()  # empty (checked at the start); rename cannot replace a folder on every OS
+            os.replace(self.tmp, self.path)
+        except BaseException:
+            self.abort()
+            raise
+        return Results.load(self.path)
+
+    def abort(self) -> None:
+        """Close and delete the partial files (``path`` is never touched)."""
+        for fh, _, _ in self._handles:
+            fh.close()
+        self._handles = []
+        shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc_type is not None:
+            self.abort()
+
+
+def load_log(path: str | os.PathLike[str]) -> Results:
+    """The :class:`Results` of a log streamed to the folder ``path`` (``simulate(..., log_to=path)``).
+
+    The arrays are read-only memory maps: nothing is read until used.
+    """
+    p = Path(path)
+    try:
+        index = json.loads((p / LOG_INDEX).read_text())
+    except (OSError, ValueError) as exc:
+        raise _path_error(p, f"not a streamed log folder (no readable {LOG_INDEX}: {exc})", "load_log") from exc
+    t = np.load(p / index["t"], mmap_mode="r")
+    data = {name: np.load(p / fname, mmap_mode="r") for name, fname in index["signals"].items()}
+    return Results(t, data, index["batched"], index["aliases"], index["single_output"], index["meta"])
+
+
+def _path_error(path: Path, why: str, what: str = "log_to") -> Exception:
+    from .errors import ParameterError
+
+    return ParameterError(f"{what}: cannot use {str(path)!r}: {why}")
+
+
+def _prod(shape: tuple[int, ...]) -> int:
+    return int(np.prod(shape)) if shape else 1
+
+
+def _jsonable(meta: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in meta.items() if isinstance(v, (str, int, float, bool, type(None)))}

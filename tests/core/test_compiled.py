@@ -536,3 +536,37 @@ def test_no_compiler(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.warns(sb.CompiledFallbackWarning, match="not found"):
         res = d.simulate(0.1, log=["x"], mode="auto")
     assert res.meta["mode"] == "interpreted"
+
+
+# -- large diagrams: the generated sections split into functions ------------------------------------
+def test_sections_split_into_parts_give_the_same_run(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """Above SPLIT_CHARS a section becomes parts of PART_CHARS (compile time linear in the block count).
+
+    Forced on small diagrams: the run, a run-time error raised inside a part and the FMU built from the
+    same model must not change.
+    """
+    from shad_blocks.cgen import model as cmodel
+
+    monkeypatch.setattr(cmodel, "SPLIT_CHARS", 0)
+    monkeypatch.setattr(cmodel, "PART_CHARS", 300)
+    d = noisy_multirate()
+    prep, _ = crun.prepared(d.compile(), None, None)
+    assert "sb_outputs_part3" in prep.source and "sb_updates_part2" in prep.source
+    assert "sb_setup_part2" in prep.source and "sb_reset_states_part2" in prep.source
+    n = 1200
+    _, got, _ = both(d, n * 1e-3, inputs={"u": np.sin(np.arange(n + 1) * 0.013)}, decimation=3)
+    assert got.meta["compile_cache"] == "miss"  # a new source: a new cache key
+    with pytest.raises(sb.SimulationError, match=r"J is singular.*at tick 57 "):
+        _vc_on_inputs().simulate(0.1, inputs=_vc_inputs(100, 57), mode="compiled")
+    # the FMU export uses the same generator: it builds warning-free and reproduces simulate()
+    import shad_fmi
+    from fmpy import simulate_fmu
+
+    lb = loop_benchmark()
+    assert "sb_outputs_part2" in cgen.generate_model(lb).files["model.c"]
+    fmu = shad_fmi.export_fmu(lb, tmp_path / "lb.fmu", 2, expose_signals=True,
+                              extra_cflags=("-Wall", "-Wextra", "-Werror"))
+    out = simulate_fmu(str(fmu), stop_time=2.0, step_size=1e-3, output_interval=1e-3, output=["x.y"])
+    ref = lb.simulate(2.0, log=["x"])
+    np.testing.assert_allclose(out["x.y"], ref["x"][: len(out)], rtol=0, atol=1e-12)
+    assert abs(float(out["x.y"][-1])) > 1e-3  # the run moved
