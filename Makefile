@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= out
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint typecheck docs bench bench-peers clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,13 +18,43 @@ demo: $(VENV)/.installed
 
 test: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
-	$(PY) -m pytest --cov=shad_blocks --cov=shad_diagrams --cov=shad_fmi --cov=shad_hw --cov-report=term:skip-covered
+	$(VENV)/bin/mypy
+	$(PY) -m pytest --cov=shad_blocks --cov=shad_diagrams --cov=shad_fmi --cov=shad_hw --cov=shad_station --cov-report=term:skip-covered
+	$(MAKE) docs
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
 
+# strict on the framework, the block library and the public API (files and flags: [tool.mypy] in pyproject.toml)
+typecheck: $(VENV)/.installed
+	$(VENV)/bin/mypy
+
+# the documentation site into docs/_build/html; warnings are errors
+docs: $(VENV)/.installed
+	$(VENV)/bin/sphinx-build -W --keep-going -q -b html docs docs/_build/html
+
 bench: $(VENV)/.installed
 	$(PY) benchmarks/loop_benchmark.py
+
+# The peer suite (benchmarks/peers/): benchmark-only dependencies in their own environments
+# (pycollimator pins numpy 1.26, bdsim needs numpy 2, so it gets a second one).
+PEERS := benchmarks/peers
+PEERS_NOTE ?=
+
+$(PEERS)/.venv/.installed: $(PEERS)/requirements.txt pyproject.toml
+	$(PYTHON) -m venv $(PEERS)/.venv
+	$(PEERS)/.venv/bin/python -m pip install -q --upgrade pip
+	$(PEERS)/.venv/bin/python -m pip install -q -r $(PEERS)/requirements.txt -e .
+	touch $@
+
+$(PEERS)/.venv-collimator/.installed: $(PEERS)/requirements-collimator.txt
+	$(PYTHON) -m venv $(PEERS)/.venv-collimator
+	$(PEERS)/.venv-collimator/bin/python -m pip install -q --upgrade pip
+	$(PEERS)/.venv-collimator/bin/python -m pip install -q -r $(PEERS)/requirements-collimator.txt
+	touch $@
+
+bench-peers: $(PEERS)/.venv/.installed $(PEERS)/.venv-collimator/.installed
+	$(PEERS)/.venv/bin/python $(PEERS)/run_peers.py --note "$(PEERS_NOTE)"
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache

@@ -47,7 +47,17 @@ FEEDTHROUGH_LINKS = (("plant.x", "ctrl.x_meas"),)
 
 
 def controller(dt: float = 1e-3, M: float = M, B: float = B, Kp: float = KP) -> sb.Diagram:
-    """The admittance controller: force and measured position in, velocity command out."""
+    """The admittance controller: force and measured position in, velocity command out.
+
+    Parameters
+    ----------
+    dt : float
+        Base step, s.
+    M, B : float
+        Admittance mass (kg) and damping (N s/m).
+    Kp : float
+        Position feedback gain, 1/s.
+    """
     d = sb.Diagram("adm_controller", dt=dt)
     d.add("adm", sb.TransferFunction(control.tf([1.0], [M, B]), method="zoh"))
     d.add("x_ref", sb.Integrator(method="forward_euler"))
@@ -67,7 +77,15 @@ def controller(dt: float = 1e-3, M: float = M, B: float = B, Kp: float = KP) -> 
 
 
 def plant(dt: float = 1e-3, tau: float = TAU) -> sb.Diagram:
-    """The first-order speed drive with its position integrator."""
+    """The first-order speed drive with its position integrator.
+
+    Parameters
+    ----------
+    dt : float
+        Base step, s.
+    tau : float
+        Time constant of the speed loop, s.
+    """
     d = sb.Diagram("drive_plant", dt=dt)
     d.add("drive", sb.TransferFunction(control.tf([1.0], [tau, 1.0]), method="zoh"))
     d.add("pos", sb.Integrator(method="forward_euler"))
@@ -89,10 +107,22 @@ def loop(
 ) -> sb.Diagram:
     """The closed loop around ``ctrl`` and ``plant_block`` (subsystems or ``sb.FMU`` blocks).
 
-    ``delay`` lists connections (``(src, dst)`` as in :data:`FMU_LINKS`) that
-    get a ``UnitDelay`` (x0 = 0, the FMU inputs' start value).
-    ``disturbance=True`` adds an exported input ``d`` to the velocity command
-    (``plant.v_cmd = ctrl.v_cmd + d``), e.g. for an impulse response.
+    Parameters
+    ----------
+    ctrl : Block
+        The controller (:func:`controller`, or its FMU).
+    plant_block : Block
+        The plant (:func:`plant`, or its FMU).
+    dt : float
+        Base step, s.
+    delay : iterable of (str, str)
+        Connections (``(src, dst)`` as in ``FMU_LINKS``) that get a ``UnitDelay``
+        (x0 = 0, the FMU inputs' start value).
+    disturbance : bool
+        Add an exported input ``d`` to the velocity command
+        (``plant.v_cmd = ctrl.v_cmd + d``), e.g. for an impulse response.
+    k_env : float
+        Stiffness of the environment spring (``-k_env x`` is added to the controller's force), N/m.
     """
     delayed = set(delay)
     unknown = delayed - set(FMU_LINKS)
@@ -131,7 +161,17 @@ def loop(
 
 
 def export_pair(out_dir: str | Path, fmi_version: int = 2, dt: float = 1e-3) -> tuple[Path, Path]:
-    """Export :func:`controller` and :func:`plant` as FMUs into ``out_dir``; returns their paths."""
+    """Export :func:`controller` and :func:`plant` as FMUs into ``out_dir``; returns their paths.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Folder for the two ``.fmu`` files.
+    fmi_version : {2, 3}
+        FMI version of the export.
+    dt : float
+        Base step of both diagrams, s.
+    """
     from shad_fmi import export_fmu
 
     out = Path(out_dir)

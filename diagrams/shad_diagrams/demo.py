@@ -18,7 +18,15 @@ import shad_blocks as sb
 
 
 def admittance_axis(M: float = 100.0, B: float = 100.0, dt: float = 1e-3) -> sb.Diagram:
-    """Force step -> A(s) = 1/(M s + B) -> position, one axis (Table III, experiment 1)."""
+    """Force step -> A(s) = 1/(M s + B) -> position, one axis (Table III, experiment 1).
+
+    Parameters
+    ----------
+    M, B : float
+        Admittance mass (kg) and damping (N s/m).
+    dt : float
+        Base step, s.
+    """
     d = sb.Diagram("admittance_axis", dt=dt)
     d.add("force", sb.Step(amplitude=10.0, t_step=1.0, unit="N"))
     d.add("adm", sb.TransferFunction(control.tf([1.0], [M, B]), unit_in="N", unit_out="m/s"))
@@ -29,7 +37,13 @@ def admittance_axis(M: float = 100.0, B: float = 100.0, dt: float = 1e-3) -> sb.
 
 
 def run(out: Path) -> dict:
-    """Simulate the demo diagram; write ``demo.csv``, ``demo.png`` and ``demo.json`` into ``out``."""
+    """Simulate the demo diagram; write ``demo.csv``, ``demo.png`` and ``demo.json`` into ``out``.
+
+    Parameters
+    ----------
+    out : Path
+        Output folder.
+    """
     import matplotlib
 
     matplotlib.use("Agg")

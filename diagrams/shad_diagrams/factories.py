@@ -7,14 +7,14 @@ subsystem. The robot needs the input ``w_cmd`` and the outputs ``q_enc`` and
 (for admittance control) ``f_meas``; ``f_human`` and ``x_handle`` are used
 when present (simulation only).
 
-=====================  ==========================================================
-factory                diagram
-=====================  ==========================================================
-:func:`tracking_loop`  Fig. 3: position tracking, eq. 4 or eq. 6a (avoidance),
-                       optional P compensation of speed-command noise
-:func:`admittance_loop` Fig. 4: admittance control with avoidance (eq. 6a, 11),
-                       optional P compensation and a simulated operator
-=====================  ==========================================================
+=======================  ==========================================================
+factory                  diagram
+=======================  ==========================================================
+:func:`tracking_loop`    Fig. 3: position tracking, eq. 4 or eq. 6a (avoidance),
+                         optional P compensation of speed-command noise
+:func:`admittance_loop`  Fig. 4: admittance control with avoidance (eq. 6a, 11),
+                         optional P compensation and a simulated operator
+=======================  ==========================================================
 """
 
 from __future__ import annotations
@@ -263,7 +263,15 @@ def admittance_controller(
 
 
 def start_position(th_i: Any, links: Any = P.LINKS) -> np.ndarray:
-    """End-effector position of the joint vector ``th_i`` (what X_d starts from)."""
+    """End-effector position of the joint vector ``th_i`` (what X_d starts from).
+
+    Parameters
+    ----------
+    th_i : array_like, shape (4,)
+        Joint vector [s1 m, th2, th3, th4 rad].
+    links : array_like, shape (3,)
+        Link lengths, m.
+    """
     from shad_blocks.shad.kinematics import forward_kinematics
 
     return forward_kinematics(np.asarray(th_i, dtype=float), links)

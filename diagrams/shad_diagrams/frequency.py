@@ -65,7 +65,19 @@ class FrequencyStudy:
 
 
 def loop_diagram(M: Any, B: Any, th_i: Any, dt: float, *, measured: bool) -> sb.Diagram:
-    """Admittance loop with an exported force input; ``measured`` adds quantisation and noise."""
+    """Admittance loop with an exported force input; ``measured`` adds quantisation and noise.
+
+    Parameters
+    ----------
+    M, B : float or array_like
+        Admittance mass (kg) and damping (N s/m), per axis or batched.
+    th_i : array_like, shape (4,)
+        Start joint vector.
+    dt : float
+        Base step, s.
+    measured : bool
+        Add the encoder quantisation and the sensor and command noise.
+    """
     robot = simulated_robot(
         th_i=th_i,
         plant="drive",
@@ -77,7 +89,15 @@ def loop_diagram(M: Any, B: Any, th_i: Any, dt: float, *, measured: bool) -> sb.
 
 
 def velocity_model(M: float, B: float, study: FrequencyStudy) -> control.StateSpace:
-    """Linearised force (x) -> handle velocity (x) model of the whole loop."""
+    """Linearised force (x) -> handle velocity (x) model of the whole loop.
+
+    Parameters
+    ----------
+    M, B : float
+        Admittance mass (kg) and damping (N s/m).
+    study : FrequencyStudy
+        The study's settings.
+    """
     lin = sb.linearize(loop_diagram(M, B, study.th_i, study.dt, measured=False), ["f_human[0]"], ["robot.x_handle[0]"])
     z = control.tf([1.0, -1.0], [study.dt, 0.0], study.dt)  # backward difference: position -> velocity
     return control.ss(z) * lin  # (minreal needs slycot, not a dependency; the extra states are harmless)
@@ -99,7 +119,17 @@ def _magnitude(sys: control.LTI, w: np.ndarray) -> np.ndarray:
 
 
 def analyse_term(M: float, B: float, study: FrequencyStudy, w: np.ndarray) -> dict[str, Any]:
-    """corner_measured and closed_loop_bandwidth of one admittance term, from the linearised loop."""
+    """corner_measured and closed_loop_bandwidth of one admittance term, from the linearised loop.
+
+    Parameters
+    ----------
+    M, B : float
+        Admittance mass (kg) and damping (N s/m).
+    study : FrequencyStudy
+        The study's settings.
+    w : ndarray
+        Frequencies of the response, rad/s.
+    """
     hv = velocity_model(M, B, study)
     mag = _magnitude(hv, w)
     t_mag = mag * np.abs(M * 1j * w + B)  # realised / ideal admittance
@@ -117,7 +147,13 @@ def analyse_term(M: float, B: float, study: FrequencyStudy, w: np.ndarray) -> di
 
 
 def chirp_estimate(study: FrequencyStudy) -> tuple[np.ndarray, np.ndarray]:
-    """Simulate a force chirp through the full nonlinear loop, all terms batched; return (f Hz, |H| (N, F))."""
+    """Simulate a force chirp through the full nonlinear loop, all terms batched; return (f Hz, ``|H|`` (N, F)).
+
+    Parameters
+    ----------
+    study : FrequencyStudy
+        The terms and the chirp excitation.
+    """
     Ms = sb.Batch([float(m) for m, _ in study.table])
     Bs = sb.Batch([float(b) for _, b in study.table])
     d = loop_diagram(Ms, Bs, study.th_i, study.dt, measured=True)
@@ -138,7 +174,15 @@ def chirp_estimate(study: FrequencyStudy) -> tuple[np.ndarray, np.ndarray]:
 
 
 def fit_first_order(w: np.ndarray, mag: np.ndarray) -> tuple[float, float]:
-    """Least-squares fit of ``K / sqrt(1 + (w / w_c)^2)`` to a magnitude estimate (log errors)."""
+    """Least-squares fit of ``K / sqrt(1 + (w / w_c)^2)`` to a magnitude estimate (log errors).
+
+    Parameters
+    ----------
+    w : ndarray
+        Frequencies, rad/s.
+    mag : ndarray
+        Magnitude estimate at ``w``.
+    """
     from scipy.optimize import least_squares
 
     def resid(p: np.ndarray) -> np.ndarray:
@@ -151,7 +195,17 @@ def fit_first_order(w: np.ndarray, mag: np.ndarray) -> tuple[float, float]:
 
 
 def run(out: Path, study: FrequencyStudy | None = None, chirp: bool = True) -> dict[str, Any]:
-    """Write ``frequency.json``, ``frequency_sweep.json`` and the plots into ``out``."""
+    """Write ``frequency.json``, ``frequency_sweep.json`` and the plots into ``out``.
+
+    Parameters
+    ----------
+    out : Path
+        Output folder.
+    study : FrequencyStudy, optional
+        The study's settings (default: the embedded defaults).
+    chirp : bool
+        Also estimate the response from a simulated chirp (:func:`chirp_estimate`).
+    """
     import matplotlib
 
     matplotlib.use("Agg")

@@ -155,7 +155,25 @@ def run_tracking(
     command_noise: bool | dict = False,
     reference: bool = True,
 ) -> sb.Results:
-    """One tracking run of the study (ideal kinematic plant unless ``plant="drive"``)."""
+    """One tracking run of the study (ideal kinematic plant unless ``plant="drive"``).
+
+    Parameters
+    ----------
+    study : ObstacleStudy
+        The study's settings.
+    avoidance : bool
+        Null-space obstacle avoidance on or off.
+    plant : {"ideal", "drive"}
+        Ideal kinematic plant, or the drive model with encoders.
+    dt : float, optional
+        Base step, s (default ``study.dt``).
+    compensation : bool
+        P compensation of the speed-command noise.
+    command_noise : bool or dict
+        Analog command noise of the drive plant (a dict sets its parameters).
+    reference : bool
+        Follow the study's trajectory; ``False`` holds the start position for ``study.noise_hold`` s.
+    """
     th_i = study.th_i
     if plant == "ideal":
         robot = simulated_robot(th_i=th_i, plant="ideal", encoder=False)
@@ -193,7 +211,17 @@ def _summaries(res: sb.Results) -> dict[str, Any]:
 
 
 def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dict[str, Any]:
-    """Run the whole study; write ``obstacle_avoidance.json`` and Fig. 6-8 PNGs into ``out``."""
+    """Run the whole study; write ``obstacle_avoidance.json`` and Fig. 6-8 PNGs into ``out``.
+
+    Parameters
+    ----------
+    out : Path
+        Output folder.
+    study : ObstacleStudy, optional
+        The study's settings (default: the embedded defaults).
+    fine : bool
+        Also run at the fine step (``study.fine_dt``) to show the task error shrinking with the step.
+    """
     study = study or ObstacleStudy()
     study.validate()
     runs = {name: run_tracking(study, avoidance=(name == "with")) for name in ("without", "with")}

@@ -122,7 +122,7 @@ def sweep(
     chunk_size : int, optional
         At most this many members per batched run. Default: all members in
         one run, split only to keep each run's log under
-        :data:`DEFAULT_CHUNK_BYTES` and, with ``processes``/``scheduler``, into
+        ``DEFAULT_CHUNK_BYTES`` and, with ``processes``/``scheduler``, into
         one chunk per worker. Chunks are balanced (their sizes differ by at
         most one).
     processes : int, optional
@@ -136,7 +136,7 @@ def sweep(
         ``pip install "shad-blocks[distributed]"``.
     progress : bool, optional
         A tqdm bar over chunks: ``None`` shows one from
-        :data:`AUTO_PROGRESS_CHUNKS` chunks on (on a terminal); ``True``
+        ``AUTO_PROGRESS_CHUNKS`` chunks on (on a terminal); ``True``
         forces it, ``False`` hides every bar. A single in-process run passes
         ``progress`` to :meth:`Diagram.simulate` instead.
 

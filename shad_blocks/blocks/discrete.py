@@ -80,15 +80,15 @@ class Integrator(Block):
             self.update = self._update_scalar  # type: ignore[method-assign]
 
     @staticmethod
-    def _output_scalar(t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+    def _output_scalar(t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         return (x[:, 0],)
 
     @staticmethod
-    def _output_scalar_ft(t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+    def _output_scalar_ft(t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         return (x[:, 0] + c.cTg1 * u[0],)
 
     @staticmethod
-    def _update_scalar(t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+    def _update_scalar(t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
         return x + c.Tg * u[0][:, None]
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
@@ -100,7 +100,7 @@ class Integrator(Block):
         x0 = np.broadcast_to(c.x0.reshape(c.x0.shape[0], -1), (c.x0.shape[0], self.num_states))
         return np.array(x0)
 
-    def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+    def output(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         if self.shape == ():
             if self.c:
                 return (x[:, 0] + c.cTg[:, 0] * u[0],)
@@ -110,7 +110,7 @@ class Integrator(Block):
             y = y + (c.cTg * u[0].reshape(u[0].shape[0], -1)).reshape(-1, *self.shape)
         return (y,)
 
-    def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+    def update(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
         return x + c.Tg * u[0].reshape(u[0].shape[0], -1)
 
 
@@ -154,10 +154,10 @@ class UnitDelay(Block):
         x0 = c.x0
         return np.array(np.broadcast_to(x0.reshape(x0.shape[0], -1), (x0.shape[0], self.num_states)))
 
-    def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+    def output(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         return (x[:, 0] if self.shape == () else x.reshape(x.shape[0], *self.shape),)
 
-    def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+    def update(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
         v = u[0]
         return np.broadcast_to(v.reshape(v.shape[0], -1), (max(v.shape[0], x.shape[0]), x.shape[1])).copy()
 
@@ -187,7 +187,7 @@ class ZeroOrderHold(Block):
         self.declare_output("y", shape, unit)
         self.sample_period = float(sample_period)
 
-    def output(self, t: float, x: None, u: tuple, c: Any) -> tuple:
+    def output(self, t: float, x: None, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         return (u[0],)
 
 
@@ -248,9 +248,9 @@ class RateLimiter(Block):
         v = u.reshape(u.shape[0], -1)
         return x + np.minimum(np.maximum(v - x, c.down), c.up)
 
-    def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+    def output(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         y = self._next(x, u[0], c)
         return (y[:, 0] if self.shape == () else y.reshape(y.shape[0], *self.shape),)
 
-    def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+    def update(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
         return self._next(x, u[0], c)

@@ -663,14 +663,14 @@ class FMU(Block):
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         return np.zeros((1, 1))
 
-    def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+    def output(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         if self.feedthrough:
             return c.output_now(t, x, u)
         if x is not c.x_last:
             c.resync(x)
         return c.y
 
-    def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+    def update(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
         return c.step(t, x, u)
 
     # -- snapshots ---------------------------------------------------------------------
@@ -711,7 +711,7 @@ class FMU(Block):
 class _RunState:
     run: _Run
     count: int
-    y: tuple
+    y: tuple[np.ndarray, ...]
     states: list[Any]
 
 
@@ -994,7 +994,7 @@ class _Run:
         set_name, step_name, get_name = self.call_names
         run = self
 
-        def step(t: float, x: np.ndarray, u: tuple) -> np.ndarray:
+        def step(t: float, x: np.ndarray, u: tuple[np.ndarray, ...]) -> np.ndarray:
             if x is not run.x_last:
                 run.resync(x)
             tc.value = t
@@ -1033,7 +1033,7 @@ class _Run:
         return list(self._res["comps"])
 
     # -- per step --------------------------------------------------------------------
-    def _split(self) -> tuple:
+    def _split(self) -> tuple[np.ndarray, ...]:
         return self._split_fn(self.vout.copy())
 
     def resync(self, x: np.ndarray) -> None:
@@ -1061,7 +1061,7 @@ class _Run:
             + self._messages()
         )
 
-    def _set_all(self, u: tuple, t: float) -> None:
+    def _set_all(self, u: tuple[np.ndarray, ...], t: float) -> None:
         self._load_fn(u, self.vin)
         SET = self.SET
         m = 0
@@ -1090,7 +1090,7 @@ class _Run:
         except Exception as exc:
             self._fail(*_fmpy_call_error(exc), t, m, what)
 
-    def step(self, t: float, x: np.ndarray, u: tuple) -> np.ndarray:
+    def step(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...]) -> np.ndarray:
         """update(): set the inputs of t, doStep(t, h), read the outputs of t + h."""
         if x is not self.x_last:
             self.resync(x)
@@ -1129,7 +1129,7 @@ class _Run:
         self.x_last = xn
         return xn
 
-    def output_now(self, t: float, x: np.ndarray, u: tuple) -> tuple:
+    def output_now(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
         """output() with feedthrough: set the inputs of t, read the outputs of t."""
         if x is not self.x_last:
             self.resync(x)

@@ -70,7 +70,7 @@ class Function(Block):
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
         return {name: getattr(p, name) for name in self.params}
 
-    def output(self, t: float, x: None, u: tuple, c: dict[str, np.ndarray]) -> tuple:
+    def output(self, t: float, x: None, u: tuple[np.ndarray, ...], c: dict[str, np.ndarray]) -> tuple[np.ndarray, ...]:
         out = self.fn(t, *u, **c)
         if self._single:
             return (np.asarray(out, dtype=float),)

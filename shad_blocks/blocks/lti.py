@@ -145,15 +145,15 @@ class StateSpace(Block):
             self.update = self._update_siso  # type: ignore[method-assign]
 
     @staticmethod
-    def _output_siso(t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+    def _output_siso(t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         return (c.cc * x[:, 0],)
 
     @staticmethod
-    def _output_siso_d(t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+    def _output_siso_d(t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         return (c.cc * x[:, 0] + c.d * u[0],)
 
     @staticmethod
-    def _update_siso(t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+    def _update_siso(t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
         return c.a * x + c.b * u[0][:, None]
 
     def setup(self, par: ParamView, n_batch: int, dt: float) -> Any:
@@ -190,14 +190,14 @@ class StateSpace(Block):
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         return c.x0  # its size was checked in setup, where the error names the block
 
-    def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+    def output(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         uu = u[0].reshape(u[0].shape[0], -1)
         y = matvec(c.C, x)
         if c.has_d:
             y = y + matvec(c.D, uu)
         return (y[:, 0] if self.p == 1 else y,)
 
-    def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+    def update(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
         uu = u[0].reshape(u[0].shape[0], -1)
         return matvec(c.A, x) + matvec(c.B, uu)
 

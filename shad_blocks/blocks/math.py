@@ -79,7 +79,7 @@ class Gain(Block):
             return p.k
         return per_member(p.k, 1 + len(self.inputs["u"].shape))
 
-    def output(self, t: float, x: None, u: tuple, c: np.ndarray) -> tuple:
+    def output(self, t: float, x: None, u: tuple[np.ndarray, ...], c: np.ndarray) -> tuple[np.ndarray, ...]:
         if self.matrix:
             return (matvec(c, u[0]),)
         return (c * u[0],)
@@ -127,14 +127,14 @@ class Sum(Block):
             self.output = self._sub  # type: ignore[method-assign]
 
     @staticmethod
-    def _add(t: float, x: None, u: tuple, c: Any) -> tuple:
+    def _add(t: float, x: None, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         return (u[0] + u[1],)
 
     @staticmethod
-    def _sub(t: float, x: None, u: tuple, c: Any) -> tuple:
+    def _sub(t: float, x: None, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         return (u[0] - u[1],)
 
-    def output(self, t: float, x: None, u: tuple, c: Any) -> tuple:
+    def output(self, t: float, x: None, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         y = u[0] if self.signs[0] > 0 else -u[0]
         for s, v in zip(self.signs[1:], u[1:]):
             y = y + v if s > 0 else y - v
@@ -168,7 +168,7 @@ class Product(Block):
             self.declare_input(f"u{i + 1}", shape)
         self.declare_output("y", shape)
 
-    def output(self, t: float, x: None, u: tuple, c: Any) -> tuple:
+    def output(self, t: float, x: None, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         y = u[0] if self.ops[0] == "*" else 1.0 / u[0]
         for op, v in zip(self.ops[1:], u[1:]):
             y = y * v if op == "*" else y / v
@@ -212,7 +212,7 @@ class Saturation(Block):
             raise ParameterError("parameter 'lower' must be <= 'upper'")
         return SimpleNamespace(lo=lo, hi=hi)
 
-    def output(self, t: float, x: None, u: tuple, c: Any) -> tuple:
+    def output(self, t: float, x: None, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         return (np.minimum(np.maximum(u[0], c.lo), c.hi),)
 
 
@@ -254,7 +254,7 @@ class DeadZone(Block):
             raise ParameterError("parameter 'start' must be <= 'end'")
         return SimpleNamespace(lo=lo, hi=hi)
 
-    def output(self, t: float, x: None, u: tuple, c: Any) -> tuple:
+    def output(self, t: float, x: None, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         v = u[0]
         return (np.where(v > c.hi, v - c.hi, np.where(v < c.lo, v - c.lo, 0.0)),)
 
@@ -289,5 +289,5 @@ class Quantizer(Block):
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
         return per_member(p.interval, 1 + len(self.inputs["u"].shape))
 
-    def output(self, t: float, x: None, u: tuple, q: np.ndarray) -> tuple:
+    def output(self, t: float, x: None, u: tuple[np.ndarray, ...], q: np.ndarray) -> tuple[np.ndarray, ...]:
         return (q * np.floor(u[0] / q + 0.5),)

@@ -44,7 +44,7 @@ class Mux(Block):
             self.declare_input(f"u{i + 1}", () if s == 1 else (s,))
         self.declare_output("y", (sum(self.sizes),))
 
-    def output(self, t: float, x: None, u: tuple, c: Any) -> tuple:
+    def output(self, t: float, x: None, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         parts = [v.reshape(v.shape[0], -1) for v in u]
         n = max(p.shape[0] for p in parts)
         return (np.concatenate([np.broadcast_to(p, (n, p.shape[1])) for p in parts], axis=1),)
@@ -78,6 +78,6 @@ class Demux(Block):
             self._slices.append(start if s == 1 else slice(start, start + s))
             start += s
 
-    def output(self, t: float, x: None, u: tuple, c: Any) -> tuple:
+    def output(self, t: float, x: None, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         v = u[0]
         return tuple(v[:, sl] for sl in self._slices)

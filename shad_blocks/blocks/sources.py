@@ -41,7 +41,7 @@ class Constant(Block):
         self.declare_parameter("value", value, doc="constant value")
         self.declare_output("y", value_shape(value), unit)
 
-    def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple:
+    def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple[np.ndarray, ...]:
         v = c.value
         return (np.broadcast_to(v[None], (len(ticks), *v.shape)),)
 
@@ -82,7 +82,7 @@ class Step(Block):
             )
         self.declare_output("y", shapes.pop() if shapes else (), unit)
 
-    def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple:
+    def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple[np.ndarray, ...]:
         shape = self._outputs["y"].shape
         nd = 1 + len(shape)
         k_step = _tick_of(per_member(c.t_step, nd), dt)  # (B, *shape) up to broadcasting
@@ -116,7 +116,7 @@ class Ramp(Block):
         self.declare_parameter("initial", initial)
         self.declare_output("y", (), unit)
 
-    def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple:
+    def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple[np.ndarray, ...]:
         t = (ticks * dt)[:, None]
         return (c.initial[None] + c.slope[None] * np.maximum(t - c.t_start[None], 0.0),)
 
@@ -151,7 +151,7 @@ class Sine(Block):
         self.declare_parameter("bias", bias)
         self.declare_output("y", (), unit)
 
-    def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple:
+    def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple[np.ndarray, ...]:
         t = (ticks * dt)[:, None]
         return (c.bias[None] + c.amplitude[None] * np.sin(2 * math.pi * c.frequency[None] * t + c.phase[None]),)
 
@@ -188,7 +188,7 @@ class Chirp(Block):
         self.declare_parameter("amplitude", amplitude)
         self.declare_output("y", (), unit)
 
-    def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple:
+    def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple[np.ndarray, ...]:
         t = (ticks * dt)[:, None]
         phase = 2 * math.pi * (c.f0[None] * t + (c.f1 - c.f0)[None] * t**2 / (2 * c.t1[None]))
         return (c.amplitude[None] * np.sin(phase),)
@@ -201,7 +201,7 @@ class FromArray(Block):
     ----------
     times : array_like, shape (T,)
         Strictly increasing sample times in seconds.
-    values : array_like, shape (T, *shape)
+    values : array_like, shape ``(T, *shape)``
         Samples; may be a ``Batch`` of such arrays.
     interpolation : {"zoh", "linear"}
         Hold the last sample, or interpolate linearly.
@@ -238,7 +238,7 @@ class FromArray(Block):
         self.extrapolation = extrapolation
         self.declare_output("y", vshape[1:], unit)
 
-    def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple:
+    def source_output(self, ticks: np.ndarray, dt: float, c: ParamView) -> tuple[np.ndarray, ...]:
         tt = c.times[0]
         vals = c.values  # (B, T, *shape)
         t = ticks * dt

@@ -55,7 +55,19 @@ def shape_str(shape: Shape) -> str:
 
 @dataclass(frozen=True)
 class InputPort:
-    """Declaration of an input port: name, shape and unit."""
+    """Declaration of an input port: name, shape and unit.
+
+    Attributes
+    ----------
+    name : str
+        Port name (letters, digits and ``_``).
+    shape : tuple of int
+        Shape of the signal without the batch axis (``()`` for a scalar).
+    unit : str
+        Unit, checked against the driving output at ``connect`` (``""`` = unchecked).
+    description : str
+        What the port carries.
+    """
 
     name: str
     shape: Shape
@@ -65,7 +77,21 @@ class InputPort:
 
 @dataclass(frozen=True)
 class OutputPort:
-    """Declaration of an output port and the inputs it feeds through from."""
+    """Declaration of an output port and the inputs it feeds through from.
+
+    Attributes
+    ----------
+    name : str
+        Port name (letters, digits and ``_``).
+    shape : tuple of int
+        Shape of the signal without the batch axis (``()`` for a scalar).
+    unit : str
+        Unit (``""`` = unchecked).
+    description : str
+        What the port carries.
+    feedthrough : tuple of str
+        The inputs whose value at the same tick the output depends on (``(ALL_INPUTS,)``: every input).
+    """
 
     name: str
     shape: Shape
@@ -85,6 +111,8 @@ class Batch:
     values : array_like or sequence
         The per-member values; ``len(values)`` is the batch size N.
     """
+
+    values: np.ndarray
 
     def __init__(self, values: Any) -> None:
         if isinstance(values, Batch):
@@ -111,7 +139,25 @@ class Batch:
 
 @dataclass
 class Param:
-    """A declared block parameter and its validation rule."""
+    """A declared block parameter and its validation rule.
+
+    Attributes
+    ----------
+    name : str
+        Parameter name, as in ``simulate(params={"block.name": ...})``.
+    value : Any
+        The value given to the constructor (may be a :class:`Batch`).
+    check : callable, optional
+        ``check(array) -> message or None``: the validation rule of a numeric value.
+    numeric : bool
+        Whether the value is numeric (validated, batched along the batch axis).
+    doc : str
+        One-line description.
+    tunable : bool
+        Whether it may change between runs without recompiling (a runtime value of the C code).
+    extra : dict
+        Block-specific details for code generators.
+    """
 
     name: str
     value: Any
@@ -128,6 +174,17 @@ class ParamView:
     Numeric parameters come back as float arrays with a leading batch axis of
     length B (N when the parameter is batched, else 1). Non-numeric ones come
     back as a list of length B.
+
+    Parameters
+    ----------
+    values : dict
+        ``{parameter name: resolved value}``.
+    batched : set of str
+        Names of the parameters given as a :class:`Batch`.
+    path : str
+        The block's path in the flattened diagram.
+    base_dt : float
+        The diagram's base step, s.
     """
 
     def __init__(self, values: dict[str, Any], batched: set[str], path: str = "", base_dt: float = 1.0) -> None:
@@ -214,7 +271,7 @@ class Block:
         if feedthrough == ALL_INPUTS:
             ft: tuple[str, ...] = (ALL_INPUTS,)
         else:
-            ft = tuple(feedthrough)  # type: ignore[arg-type]
+            ft = tuple(feedthrough)
         self._outputs[name] = OutputPort(name, as_shape(shape), unit, description, ft)
 
     def declare_parameter(
@@ -301,15 +358,18 @@ class Block:
         """Initial state, shape ``(B, num_states)`` (default zeros)."""
         return np.zeros((1, self._num_states))
 
-    def output(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple:
-        """Outputs at time t, as a tuple in port declaration order."""
+    def output(self, t: float, x: Any, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
+        """Outputs at time t, as a tuple in port declaration order.
+
+        ``x`` is the state, shape ``(B, num_states)``, or None for a block without state.
+        """
         raise NotImplementedError(f"{type(self).__name__} does not implement output()")
 
     def update(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
         """Next state x[k+1] from x[k] and u[k]."""
         raise NotImplementedError(f"{type(self).__name__} does not implement update()")
 
-    def source_output(self, ticks: np.ndarray, dt: float, c: Any) -> tuple:
+    def source_output(self, ticks: np.ndarray, dt: float, c: Any) -> tuple[np.ndarray, ...]:
         """Outputs of a source block over ``ticks``: each ``(len(ticks), B, *shape)``.
 
         ``ticks`` counts base steps; ``dt`` is the base step.

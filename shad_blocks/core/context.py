@@ -22,12 +22,15 @@ class Context:
 
     #: base steps taken so far; time is ``tick * dt`` (never accumulated)
     tick: int
+    #: the diagram's base step, s
     dt: float
+    #: batch size B (1 for an unbatched run)
     n_batch: int
+    #: whether any parameter or input is batched
     batched: bool
     #: state arrays of shape (n_batch, num_states), one per scheduled block
     states: list[np.ndarray]
-    #: current value of every signal, shape (B, *port shape)
+    #: current value of every signal, shape ``(B, *port shape)``
     signals: list[np.ndarray]
     #: per-block run constants from Block.setup
     consts: list[Any]

@@ -267,7 +267,7 @@ class Diagram(Block):
         """Simulate from t = 0 to ``t_end``; see :meth:`CompiledDiagram.simulate`."""
         return self.compile().simulate(t_end, **kwargs)
 
-    def structure_key(self) -> tuple:
+    def structure_key(self) -> tuple[Any, ...]:
         """A hashable summary of the structure (blocks, ports, wires), for caches."""
         flat = self.flatten()
         return (

@@ -21,6 +21,7 @@ def study_records() -> list[dict]:
     return records(study, res)
 
 
+@pytest.mark.slow  # the study_records fixture simulates the whole 80-run study (about 15 s)
 def test_the_four_findings_of_the_paper(study_records) -> None:
     found = findings(study_records)
     by = {r["experiment"]: r for r in study_records}
@@ -42,6 +43,7 @@ def test_the_four_findings_of_the_paper(study_records) -> None:
     assert all(v["holds"] for v in found.values())
 
 
+@pytest.mark.slow  # shares the 80-run study_records fixture
 def test_records_follow_the_schema_and_recompute(study_records) -> None:
     assert [r["experiment"] for r in study_records] == list(range(1, 9))
     for r in study_records:
@@ -54,6 +56,7 @@ def test_records_follow_the_schema_and_recompute(study_records) -> None:
         assert r["limit_hits"] == 0
 
 
+@pytest.mark.slow  # runs the study end to end (about 7 s)
 def test_study_run_writes_json_and_figure(tmp_path) -> None:
     study = AdmittanceStudy(table=((100.0, 100.0), (200.0, 200.0)), n_subjects=2)
     run(tmp_path, study)

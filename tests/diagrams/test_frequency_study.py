@@ -27,6 +27,7 @@ def test_corner_stops_following_wc_beyond_the_loop_bandwidth() -> None:
     assert high["corner_measured"] < 0.75 * 300.0  # raising w_c no longer makes the loop faster
 
 
+@pytest.mark.slow  # simulates a 60 s chirp for every term (about 6 s)
 def test_chirp_estimate_agrees_with_the_linearised_model() -> None:
     study = FrequencyStudy(table=((100.0, 100.0), (100.0, 200.0)), chirp_time=30.0, chirp_f0=0.02)
     f, h = chirp_estimate(study)
