@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import shutil
 import sys
-import types
 from pathlib import Path
 
 DOCS = Path(__file__).resolve().parent
@@ -40,12 +38,6 @@ for nb in sorted((ROOT / "notebooks").glob("*.ipynb")):
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(nb, target)
 
-# autosummary imports every submodule while listing a package, and importing a ``__main__`` runs the
-# command line; a placeholder module stands in for each (autodoc-skip-member keeps them off the pages)
-for _pkg in ("shad_blocks", "shad_diagrams", "shad_fmi", "shad_hw", "shad_station"):
-    if importlib.util.find_spec(f"{_pkg}.__main__") is not None:
-        sys.modules.setdefault(f"{_pkg}.__main__", types.ModuleType(f"{_pkg}.__main__"))
-
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
 exclude_patterns = ["_build", "_ext", "Thumbs.db", ".DS_Store", "generated/*.md"]
 
@@ -57,9 +49,6 @@ nitpick_ignore_regex = [
     (r"py:.*", r"(np|numpy|control|fmpy|pandas|matplotlib|scipy|dask|distributed|canopen|can|pythonfmu)(\..*)?"),
     (r"py:.*", r"(abc|functools|pathlib|os|collections|typing|concurrent|threading|socket|ctypes|enum|types)(\..*)?"),
     (r"py:.*", r"(http|pickle)(\..*)?"),
-    # attributes named in shad_hw docstrings that autodoc cannot see (set in __init__); to be fixed there
-    ("py:attr", "torque"),
-    ("py:attr", "saturated"),
     # C names of the generated code
     (r"c:.*", r".*"),
     # private base classes (show-inheritance) and helpers are not documented on purpose

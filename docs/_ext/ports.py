@@ -55,7 +55,7 @@ def setup(app: Any) -> dict[str, Any]:
 
 
 def _skip_main_modules(app: Any, what: str, name: str, obj: Any, skip: bool, options: Any) -> bool | None:
-    """Keep ``python -m`` entry points (``__main__``) out of the API pages: importing one runs it."""
+    """Keep ``python -m`` entry points (``__main__``) out of the API pages: they are command lines, not API."""
     return True if name.split(".")[-1] == "__main__" else None
 
 

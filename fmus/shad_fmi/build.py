@@ -34,7 +34,36 @@ UNSUPPORTED_HINT = (
 
 def generate_model(diagram: sb.Diagram, params: Mapping[str, Any] | None = None, *, expose_signals: bool = False,
                    model_identifier: str | None = None) -> GeneratedModel:
-    """:func:`shad_blocks.cgen.generate_model`, with the FMU export's wording of its errors."""
+    """Generate the C model of ``diagram`` for an FMU (:func:`shad_blocks.cgen.generate_model`).
+
+    The same as :func:`shad_blocks.cgen.generate_model`, with the FMU export's
+    wording of its errors (an unsupported block's error names the
+    ``route="python"`` fallback).
+
+    Parameters
+    ----------
+    diagram : shad_blocks.Diagram
+        The diagram to generate C for.
+    params : mapping, optional
+        Parameter overrides ``{"block.param": value}``; they become the
+        embedded constants and the FMU parameters' start values.
+    expose_signals : bool
+        Also expose every internal signal ``"path.port"`` as a read-only
+        local variable.
+    model_identifier : str, optional
+        C identifier of the model (the FMI modelIdentifier; default: from the
+        diagram's name).
+
+    Returns
+    -------
+    shad_blocks.cgen.GeneratedModel
+        The C sources and the interface the FMI wrapper exposes.
+
+    Raises
+    ------
+    ExportError
+        A block that cannot be exported as C, or a bad parameter for it.
+    """
     return cgen.generate_model(diagram, params, expose_signals=expose_signals, model_identifier=model_identifier,
                                purpose="export as a C FMU the", unsupported_hint=UNSUPPORTED_HINT)
 
@@ -58,7 +87,33 @@ _HEADERS = {
 
 
 def write_sources(gm: GeneratedModel, fmi_version: int, dest: Path, arrays: bool = True) -> list[str]:
-    """Write the C sources (model, wrapper, FMI headers) into ``dest``; return the .c files."""
+    """Write the C sources (model, wrapper, FMI headers) into ``dest``; return the .c files.
+
+    Parameters
+    ----------
+    gm : shad_blocks.cgen.GeneratedModel
+        The generated C model (its ``files`` are written as they are).
+    fmi_version : {2, 3}
+        FMI version of the wrapper ``fmi<version>_wrapper.c`` and of the
+        headers copied from fmpy.
+    dest : pathlib.Path
+        The folder to write into (created if missing; existing files of the
+        same names are overwritten).
+    arrays : bool
+        FMI 3 only: vector ports and parameters as arrays (default) or as
+        scalars ``f[0]``, ``f[1]``, ...; ignored for FMI 2.
+
+    Returns
+    -------
+    list of str
+        Names, relative to ``dest``, of the ``.c`` files to compile
+        (``model.c`` and the wrapper).
+
+    Raises
+    ------
+    ExportError
+        The FMI headers are not found in the fmpy installation.
+    """
     dest.mkdir(parents=True, exist_ok=True)
     for name, text in gm.files.items():
         (dest / name).write_text(text)
@@ -73,7 +128,30 @@ def write_sources(gm: GeneratedModel, fmi_version: int, dest: Path, arrays: bool
 
 def compile_binary(src: Path, c_files: Sequence[str], out: Path, cc: str | None = None,
                    extra_cflags: Sequence[str] = ()) -> None:
-    """``gcc -O2 -shared -fPIC -fvisibility=hidden`` the sources into ``out`` (links libm only)."""
+    """``gcc -O2 -shared -fPIC -fvisibility=hidden`` the sources into ``out`` (links libm only).
+
+    The flags are :data:`CFLAGS` (no FMA contraction, no fast-math, so the C
+    arithmetic gives numpy's results).
+
+    Parameters
+    ----------
+    src : pathlib.Path
+        The sources folder; also the include path (``-I``).
+    c_files : sequence of str
+        The ``.c`` files to compile, relative to ``src``.
+    out : pathlib.Path
+        The shared library to write (its folder is created if missing).
+    cc : str, optional
+        The C compiler command (default: ``$CC``, else ``gcc``).
+    extra_cflags : sequence of str
+        More compiler flags, placed after :data:`CFLAGS`.
+
+    Raises
+    ------
+    ExportError
+        The compiler is not found, or the compile fails (the message ends
+        with the compiler's last error output).
+    """
     compiler = cc or os.environ.get("CC") or "gcc"
     if shutil.which(compiler) is None:
         raise ExportError(f"C compiler {compiler!r} not found: install gcc or pass cc=...")
@@ -157,7 +235,18 @@ def export_fmu(diagram: sb.Diagram, path: str | os.PathLike[str], fmi_version: i
 
 
 def write_fmu_zip(root: Path, out: Path) -> None:
-    """Zip the FMU folder ``root`` into ``out`` atomically (a temporary file renamed when complete)."""
+    """Zip the FMU folder ``root`` into ``out`` atomically (a temporary file renamed when complete).
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        The FMU folder (``modelDescription.xml``, ``binaries/``,
+        ``sources/``); every file under it is stored under its path
+        relative to ``root``.
+    out : pathlib.Path
+        The ``.fmu`` file to write; its folder must exist. On an error the
+        temporary file is removed and ``out`` is left as it was.
+    """
     fd, part = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
     try:
         with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as zf:

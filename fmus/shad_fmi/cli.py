@@ -63,7 +63,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def parse_value(text: str) -> Any:
-    """A ``--param`` value: a number, a list of numbers (``1,2`` or JSON), a boolean or a word."""
+    """A ``--param`` value: a number, a list of numbers (``1,2`` or JSON), a boolean or a word.
+
+    Parameters
+    ----------
+    text : str
+        The text after ``=`` (surrounding blanks are ignored).
+
+    Returns
+    -------
+    float, list or str
+        ``true``/``false`` (any case) as 1.0/0.0; a number as a float; a
+        ``[...]`` JSON list as parsed (possibly nested); a comma-separated
+        list as a list of floats; anything else as the word itself (an option
+        such as ``paper``, which the block checks).
+
+    Raises
+    ------
+    UsageError
+        The value is empty, an invalid ``[...]`` list, or a comma-separated
+        list with an entry that is not a number.
+    """
     s = text.strip()
     low = s.lower()
     if low in ("true", "false"):
@@ -89,7 +109,26 @@ def parse_value(text: str) -> Any:
 
 
 def parse_params(items: Sequence[str]) -> dict[str, Any]:
-    """``["adm.M=200", ...]`` -> ``{"adm.M": 200.0}`` (a name given twice is an error)."""
+    """``["adm.M=200", ...]`` -> ``{"adm.M": 200.0}`` (a name given twice is an error).
+
+    Parameters
+    ----------
+    items : sequence of str
+        The ``--param`` arguments, each ``NAME=VALUE`` with ``NAME`` of the
+        form ``"<block path>.<parameter>"``; ``VALUE`` is read by
+        :func:`parse_value`.
+
+    Returns
+    -------
+    dict of str to object
+        ``{name: value}``, in the order given.
+
+    Raises
+    ------
+    UsageError
+        An item without ``=`` or a name, a name without a ``.``, a name
+        given twice, or a bad value.
+    """
     out: dict[str, Any] = {}
     for item in items:
         name, sep, value = item.partition("=")
@@ -105,7 +144,23 @@ def parse_params(items: Sequence[str]) -> dict[str, Any]:
 
 
 def check_names(diagram: Any, params: dict[str, Any]) -> None:
-    """Refuse a ``--param`` name that is not a parameter of the diagram, listing what there is."""
+    """Refuse a ``--param`` name that is not a parameter of the diagram, listing what there is.
+
+    Parameters
+    ----------
+    diagram : shad_blocks.Diagram
+        The diagram to be exported (it is compiled to find its blocks).
+    params : dict of str to object
+        The parameter overrides, ``{"<block path>.<parameter>": value}``
+        (only the names are checked).
+
+    Raises
+    ------
+    UsageError
+        A name whose block path is not a block of the diagram, or whose
+        parameter is not one of that block's; the message suggests the
+        closest name and lists the valid ones.
+    """
     import difflib
 
     leaves = diagram.compile().leaves
@@ -130,7 +185,19 @@ def _first_line(exc: BaseException) -> str:
 
 
 def main_export(argv: Sequence[str] | None = None) -> int:
-    """Run ``shad-blocks export`` with ``argv`` (without the ``export`` word); return the exit code."""
+    """Run ``shad-blocks export`` with ``argv`` (without the ``export`` word); return the exit code.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The command-line arguments after ``export`` (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 when the FMU is written (or for ``--help``), 2 on an error (a
+        one-line message ``shad-blocks export: error: ...`` on stderr).
+    """
     try:
         args = build_parser().parse_args(argv)
         return _export(args)

@@ -52,7 +52,18 @@ def _export_outputs(d: sb.Diagram, outputs: dict[str, str]) -> sb.Diagram:
 
 
 def admittance(dt: float = 1e-3) -> sb.Diagram:
-    """Admittance control with the simulated robot; the operator's force is the input ``f_human``."""
+    """Admittance control with the simulated robot; the operator's force is the input ``f_human``.
+
+    Parameters
+    ----------
+    dt : float
+        Base step of the diagram, s.
+
+    Returns
+    -------
+    shad_blocks.Diagram
+        The ``admittance`` diagram, its outputs exported (see the module's table).
+    """
     from shad_diagrams.factories import admittance_loop
 
     d = admittance_loop(simulated_robot(th_i=P.TH_I), M=P.M, B=P.B, th_i=P.TH_I, dt=dt, name="admittance")
@@ -61,7 +72,18 @@ def admittance(dt: float = 1e-3) -> sb.Diagram:
 
 
 def tracking(dt: float = 1e-3) -> sb.Diagram:
-    """The obstacle-avoidance tracking loop of Sec. 4.1 (closed; no inputs)."""
+    """The obstacle-avoidance tracking loop of Sec. 4.1 (closed; no inputs).
+
+    Parameters
+    ----------
+    dt : float
+        Base step of the diagram, s.
+
+    Returns
+    -------
+    shad_blocks.Diagram
+        The ``tracking`` diagram, its outputs exported (see the module's table).
+    """
     from shad_diagrams.factories import tracking_loop
     from shad_diagrams.obstacle import ObstacleStudy
 
@@ -75,7 +97,18 @@ def tracking(dt: float = 1e-3) -> sb.Diagram:
 
 
 def controller_admittance(dt: float = 1e-3) -> sb.Diagram:
-    """The controller of ``admittance`` alone: q_enc, f_meas in; w_cmd out (same block paths)."""
+    """The controller of ``admittance`` alone: q_enc, f_meas in; w_cmd out (same block paths).
+
+    Parameters
+    ----------
+    dt : float
+        Base step of the diagram, s.
+
+    Returns
+    -------
+    shad_blocks.Diagram
+        The ``controller_admittance`` diagram.
+    """
     from shad_diagrams.factories import admittance_controller
 
     return admittance_controller(th_i=P.TH_I, M=P.M, B=P.B, export_clearance=False, dt=dt,
@@ -83,7 +116,19 @@ def controller_admittance(dt: float = 1e-3) -> sb.Diagram:
 
 
 def plant(dt: float = 1e-3) -> sb.Diagram:
-    """The simulated robot of ``admittance`` alone (its blocks under ``robot/``)."""
+    """The simulated robot of ``admittance`` alone (its blocks under ``robot/``).
+
+    Parameters
+    ----------
+    dt : float
+        Base step of the diagram, s.
+
+    Returns
+    -------
+    shad_blocks.Diagram
+        The ``plant`` diagram: inputs ``w_cmd``, ``f_human``; outputs
+        ``q_enc``, ``f_meas``, ``x_handle``, ``limit``.
+    """
     d = sb.Diagram("plant", dt=dt)
     d.add("robot", simulated_robot(th_i=P.TH_I))
     d.export_input("w_cmd", "robot.w_cmd", description="joint speed commands")
@@ -103,7 +148,26 @@ EXAMPLES: dict[str, Callable[..., sb.Diagram]] = {
 
 
 def example(name: str, dt: float = 1e-3) -> sb.Diagram:
-    """The example diagram ``name`` (one of :data:`EXAMPLES`)."""
+    """The example diagram ``name`` (one of :data:`EXAMPLES`).
+
+    Parameters
+    ----------
+    name : str
+        Which example: a key of :data:`EXAMPLES` (``admittance``,
+        ``tracking``, ``controller-admittance``, ``plant``).
+    dt : float
+        Base step of the diagram, s.
+
+    Returns
+    -------
+    shad_blocks.Diagram
+        A new diagram built by the example's factory.
+
+    Raises
+    ------
+    shad_blocks.DiagramError
+        ``name`` is not an example.
+    """
     try:
         factory = EXAMPLES[name]
     except KeyError:

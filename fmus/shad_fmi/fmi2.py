@@ -20,11 +20,42 @@ PLATFORM = "linux64"
 
 
 def scalar_variables(gm: GeneratedModel) -> list[ScalarVariable]:
-    """The FMI 2 variables in value-reference order (vr = index + 1; 0 is time)."""
+    """The FMI 2 variables in value-reference order (vr = index + 1; 0 is time).
+
+    Parameters
+    ----------
+    gm : shad_blocks.cgen.GeneratedModel
+        The generated C model; each of its variables is split into scalars.
+
+    Returns
+    -------
+    list of shad_blocks.cgen.ScalarVariable
+        One entry per FMI 2 scalar variable (``f[0]``, ``f[1]``, ... for a
+        vector), the variable at index ``i`` having value reference ``i + 1``.
+    """
     return scalarize(gm.variables)
 
 
 def model_description(gm: GeneratedModel, source_files: list[str]) -> str:
+    """The ``modelDescription.xml`` of the FMI 2.0 co-simulation FMU of ``gm``.
+
+    Parameters
+    ----------
+    gm : shad_blocks.cgen.GeneratedModel
+        The generated C model: its name, guid, identifier, base step (the
+        default experiment's step size, s) and variables.
+    source_files : list of str
+        The C files listed under ``<SourceFiles>`` (relative to the FMU's
+        ``sources/``).
+
+    Returns
+    -------
+    str
+        The XML document (UTF-8 declaration included). Value reference 0 is
+        ``time``; every other variable is a ``Real`` scalar in the order of
+        :func:`scalar_variables`, and the outputs' dependencies are their
+        direct-feedthrough inputs.
+    """
     svs = scalar_variables(gm)
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "2.0",
@@ -99,6 +130,19 @@ def model_description(gm: GeneratedModel, source_files: list[str]) -> str:
 
 
 def wrapper_c(gm: GeneratedModel) -> str:
+    """The C source of the FMI 2.0 co-simulation API wrapping the model of ``gm``.
+
+    Parameters
+    ----------
+    gm : shad_blocks.cgen.GeneratedModel
+        The generated C model; its scalar variables (see
+        :func:`scalar_variables`) give the wrapper's value-reference table.
+
+    Returns
+    -------
+    str
+        The text of ``fmi2_wrapper.c``.
+    """
     svs = scalar_variables(gm)
     refs = [f"    {{{K_TIME}, 0}}, /* 0 {gm.time_name} */"]
     names = [cstr(gm.time_name)]

@@ -22,7 +22,18 @@ PLATFORM = "x86_64-linux"
 
 @dataclass
 class Fmi3Var:
-    """One FMI 3 variable: a whole :class:`Variable` or one element of it."""
+    """One FMI 3 variable: a whole :class:`Variable` or one element of it.
+
+    Attributes
+    ----------
+    name : str
+        FMI name of the variable (``f`` for a whole array, ``f[0]`` for an element).
+    var : shad_blocks.cgen.Variable
+        The model variable it exposes.
+    element : int or None
+        Flat (C-order) index of the element of ``var`` it is, or None for the
+        whole variable (an array, or a scalar variable).
+    """
 
     name: str
     var: Variable
@@ -42,7 +53,22 @@ class Fmi3Var:
 
 
 def fmi3_variables(gm: GeneratedModel, arrays: bool = True) -> list[Fmi3Var]:
-    """The FMI 3 variables in value-reference order (vr = index + 1; 0 is time)."""
+    """The FMI 3 variables in value-reference order (vr = index + 1; 0 is time).
+
+    Parameters
+    ----------
+    gm : shad_blocks.cgen.GeneratedModel
+        The generated C model.
+    arrays : bool
+        True: one variable per model variable (vector ports and parameters
+        as arrays); False: every model variable split into scalars
+        ``f[0]``, ``f[1]``, ... as in FMI 2.
+
+    Returns
+    -------
+    list of Fmi3Var
+        The variables, the one at index ``i`` having value reference ``i + 1``.
+    """
     if arrays:
         return [Fmi3Var(v.name, v, None) for v in gm.variables]
     return [Fmi3Var(s.name, s.var, s.element) for s in scalarize(gm.variables)]
@@ -59,6 +85,25 @@ def _start(fv: Fmi3Var) -> str | None:
 
 
 def model_description(gm: GeneratedModel, arrays: bool = True) -> str:
+    """The ``modelDescription.xml`` of the FMI 3.0 co-simulation FMU of ``gm``.
+
+    Parameters
+    ----------
+    gm : shad_blocks.cgen.GeneratedModel
+        The generated C model: its name, instantiation token, identifier,
+        base step (the fixed internal step size and default step size, s)
+        and variables.
+    arrays : bool
+        Vector ports and parameters as ``Float64`` arrays with
+        ``<Dimension>`` elements (True) or as scalars ``f[0]``, ``f[1]``, ...
+        (False); see :func:`fmi3_variables`.
+
+    Returns
+    -------
+    str
+        The XML document (UTF-8 declaration included). Value reference 0 is
+        ``time``; the outputs' dependencies are their direct-feedthrough inputs.
+    """
     fvs = fmi3_variables(gm, arrays)
     root = ET.Element("fmiModelDescription", {
         "fmiVersion": "3.0",
@@ -123,6 +168,21 @@ def model_description(gm: GeneratedModel, arrays: bool = True) -> str:
 
 
 def build_description(gm: GeneratedModel, source_files: list[str]) -> str:
+    """The ``sources/buildDescription.xml`` of the FMI 3.0 FMU of ``gm``.
+
+    Parameters
+    ----------
+    gm : shad_blocks.cgen.GeneratedModel
+        The generated C model (its identifier names the build configuration).
+    source_files : list of str
+        The C99 files of the source file set (relative to ``sources/``); the
+        build links ``libm``.
+
+    Returns
+    -------
+    str
+        The XML document (UTF-8 declaration included).
+    """
     root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
     bc = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": gm.identifier})
     sfs = ET.SubElement(bc, "SourceFileSet", {"language": "C99"})
@@ -134,6 +194,22 @@ def build_description(gm: GeneratedModel, source_files: list[str]) -> str:
 
 
 def wrapper_c(gm: GeneratedModel, arrays: bool = True) -> str:
+    """The C source of the FMI 3.0 co-simulation API wrapping the model of ``gm``.
+
+    Parameters
+    ----------
+    gm : shad_blocks.cgen.GeneratedModel
+        The generated C model; its FMI 3 variables give the wrapper's
+        value-reference table and the outputs' dependency table.
+    arrays : bool
+        Vector variables as arrays (True) or as scalars (False); must match
+        the ``arrays`` of :func:`model_description`.
+
+    Returns
+    -------
+    str
+        The text of ``fmi3_wrapper.c``.
+    """
     fvs = fmi3_variables(gm, arrays)
     refs = [f"    {{{K_TIME}, 0, 1}}, /* 0 {gm.time_name} */"]
     names = [cstr(gm.time_name)]

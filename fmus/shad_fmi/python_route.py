@@ -99,6 +99,26 @@ def pickle_diagram(cd: CompiledDiagram) -> tuple[bytes, set[str]]:
 
     Each block is tried first so a failure names it: a lambda, a nested or a
     ``__main__`` function raise :class:`~shad_fmi.ExportError` with the block path.
+
+    Parameters
+    ----------
+    cd : shad_blocks.core.compile.CompiledDiagram
+        The compiled diagram; its ``diagram`` is pickled, each of its
+        ``leaves`` (the blocks, by path) checked first.
+
+    Returns
+    -------
+    data : bytes
+        The pickle of ``cd.diagram``, read back by :func:`load_diagram`.
+    modules : set of str
+        The modules whose functions and classes the pickle refers to by
+        name (they must be importable where the FMU runs).
+
+    Raises
+    ------
+    ExportError
+        A block cannot be pickled, or refers to something defined in
+        ``__main__``.
     """
     from .build import ExportError
 
@@ -121,7 +141,18 @@ def pickle_diagram(cd: CompiledDiagram) -> tuple[bytes, set[str]]:
 
 
 def load_diagram(data: bytes) -> sb.Diagram:
-    """The diagram :func:`pickle_diagram` pickled."""
+    """The diagram :func:`pickle_diagram` pickled.
+
+    Parameters
+    ----------
+    data : bytes
+        The pickle written by :func:`pickle_diagram`.
+
+    Returns
+    -------
+    shad_blocks.Diagram
+        The unpickled diagram.
+    """
     return _Unpickler(io.BytesIO(data)).load()
 
 

@@ -45,7 +45,21 @@ _STATE_MAGIC = "shad_blocks python-route FMU state"
 
 @dataclass(frozen=True)
 class Binding:
-    """What an FMU variable reads or writes in the run: an input, a signal or a parameter."""
+    """What an FMU variable reads or writes in the run: an input, a signal or a parameter.
+
+    Attributes
+    ----------
+    kind : int
+        ``K_INPUT`` (an exported input), ``K_OUTPUT`` (an exported output),
+        ``K_TUNABLE`` or ``K_FIXED`` (a tunable or fixed parameter), the
+        constants of :mod:`shad_blocks.cgen.model`.
+    key : str
+        The exported input's or output's name, or ``"block path.param"`` for
+        a parameter.
+    signal : int
+        Outputs only: the index of the output's signal in
+        ``CompiledDiagram.signals`` (-1 for the other kinds).
+    """
 
     kind: int  # K_INPUT, K_OUTPUT, K_TUNABLE or K_FIXED
     key: str  # exported input name, output name or "block path.param"
@@ -57,6 +71,19 @@ def exposed_parameters(cd: CompiledDiagram, resolved: dict[str, dict[str, Any]])
 
     Numeric, unbatched, finite and at most :data:`MAX_PARAMETER_ELEMENTS` elements;
     options (words) and large tables stay as pickled.
+
+    Parameters
+    ----------
+    cd : shad_blocks.core.compile.CompiledDiagram
+        The compiled diagram (its blocks by path, and their parameter specs).
+    resolved : dict of str to dict
+        The parameter values of the run, ``{block path: {param name: value}}``
+        (as ``cd.create_context(overrides).params``).
+
+    Returns
+    -------
+    list of tuple
+        ``(block path, parameter name, value)``, in block then parameter order.
     """
     out = []
     for path, block in cd.leaves.items():
@@ -74,7 +101,30 @@ def exposed_parameters(cd: CompiledDiagram, resolved: dict[str, dict[str, Any]])
 
 
 def interface(cd: CompiledDiagram, resolved: dict[str, dict[str, Any]]) -> list[tuple[Variable, Binding]]:
-    """The FMU's variables (without time) and what each is bound to, in value-reference order."""
+    """The FMU's variables (without time) and what each is bound to, in value-reference order.
+
+    The exported inputs (start 0), then the exported outputs (with the
+    inputs they depend on through direct feedthrough), then the parameters
+    of :func:`exposed_parameters` (start: their resolved value).
+
+    Parameters
+    ----------
+    cd : shad_blocks.core.compile.CompiledDiagram
+        The compiled diagram.
+    resolved : dict of str to dict
+        The parameter values of the run, ``{block path: {param name: value}}``.
+
+    Returns
+    -------
+    list of tuple of (shad_blocks.cgen.Variable, Binding)
+        Each FMU variable (its ``offset`` unused: 0) and what it reads or writes.
+
+    Raises
+    ------
+    ValueError
+        Two variables have the same name (an exported port named like a
+        ``"block path.param"``).
+    """
     ft = feedthrough_inputs(cd)
     out: list[tuple[Variable, Binding]] = []
     for name in cd.ext_sig:
@@ -229,6 +279,24 @@ class ShadDiagramSlave(Fmi2Slave):
     def setup_experiment(
         self, start_time: float, stop_time: float | None = None, tolerance: float | None = None
     ) -> None:
+        """``fmi2SetupExperiment``: start the run at ``start_time``.
+
+        Parameters
+        ----------
+        start_time : float
+            Start time, s: a non-negative multiple of the diagram's ``dt``
+            (the run starts at tick ``start_time / dt``).
+        stop_time : float, optional
+            Stop time, s (ignored: the run has no end).
+        tolerance : float, optional
+            Tolerance (ignored: the diagram is stepped at its fixed ``dt``).
+
+        Raises
+        ------
+        ValueError
+            ``start_time`` is negative or not a multiple of ``dt`` (also
+            logged as an FMI error).
+        """
         k = round(start_time / self.dt)
         if not math.isclose(k * self.dt, start_time, rel_tol=1e-9, abs_tol=1e-12) or k < 0:
             self._error(
@@ -239,6 +307,14 @@ class ShadDiagramSlave(Fmi2Slave):
         self._ctx = None
 
     def exit_initialization_mode(self) -> None:
+        """``fmi2ExitInitializationMode``: build the run with the parameters set so far.
+
+        Raises
+        ------
+        Exception
+            Whatever a block raises for a parameter value it refuses (also
+            logged as an FMI error naming it).
+        """
         try:
             self._context()  # a parameter value a block refuses fails here, naming the block
         except Exception as exc:
@@ -246,6 +322,25 @@ class ShadDiagramSlave(Fmi2Slave):
             raise
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        """``fmi2DoStep``: run ``step_size / dt`` ticks with the inputs held.
+
+        Parameters
+        ----------
+        current_time : float
+            Time of the start of the step, s: must be the FMU's current
+            time (its tick times ``dt``, to within ``dt / 1000``).
+        step_size : float
+            Length of the step, s: a non-negative integer multiple of the
+            diagram's ``dt`` (0 recomputes the outputs only).
+
+        Returns
+        -------
+        bool
+            True when the step is done (the outputs are those of the new
+            tick); False, with an FMI error logged, for a bad time or step
+            size, a block that fails (the FMU then refuses every later
+            step), or after an earlier failure.
+        """
         if self._failed is not None:
             return self._error(f"doStep refused after an earlier failure: {self._failed}")
         n = round(step_size / self.dt)
@@ -270,6 +365,22 @@ class ShadDiagramSlave(Fmi2Slave):
         return True
 
     def get_real(self, vrs: list[int]) -> list[float]:
+        """``fmi2GetReal``: the values of the variables ``vrs``.
+
+        Outputs are recomputed at the current tick first when an input or a
+        parameter was set since they were last computed.
+
+        Parameters
+        ----------
+        vrs : list of int
+            Value references: 0 is time, then every scalar of the inputs,
+            outputs and parameters in :func:`interface` order.
+
+        Returns
+        -------
+        list of float
+            The values, in the order of ``vrs`` (time in s).
+        """
         needs_outputs = any(self._refs[vr][0] is not None and self._refs[vr][0].kind == K_OUTPUT for vr in vrs)
         ctx = self._outputs() if needs_outputs else self._context()
         out = []
@@ -286,6 +397,25 @@ class ShadDiagramSlave(Fmi2Slave):
         return out
 
     def set_real(self, vrs: list[int], values: list[float]) -> None:
+        """``fmi2SetReal``: set inputs and parameters.
+
+        An input is held over the following steps; a parameter set before
+        the first step rebuilds the run, a tunable one set later re-runs the
+        blocks' ``setup`` and keeps the state.
+
+        Parameters
+        ----------
+        vrs : list of int
+            Value references of inputs or parameters (see :meth:`get_real`).
+        values : list of float
+            The new values, one per value reference.
+
+        Raises
+        ------
+        ValueError
+            A value reference of time or of an output, or a fixed parameter
+            set after the first step (also logged as an FMI error).
+        """
         for vr, value in zip(vrs, values):
             binding, e = self._refs[vr]
             if binding is None or binding.kind == K_OUTPUT:
@@ -307,6 +437,7 @@ class ShadDiagramSlave(Fmi2Slave):
             self._outputs_stale = True
 
     def terminate(self) -> None:
+        """``fmi2Terminate``: release the run's context (its states and signals)."""
         self._ctx = None
 
     # -- FMU state: a snapshot of the run's context (tick, states, signals) and the FMU's values

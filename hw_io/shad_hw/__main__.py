@@ -4,4 +4,5 @@ import sys
 
 from .cli import main_live
 
-sys.exit(main_live())
+if __name__ == "__main__":
+    sys.exit(main_live())

@@ -36,7 +36,22 @@ def _cost(fn: Callable[[], None], n: int) -> dict[str, float]:
 
 
 def tick_costs(n: int = 2000) -> dict[str, dict[str, dict[str, float]]]:
-    """Per-tick cost in us of advance() and of TickStepper.step() for the live diagrams."""
+    """Per-tick cost in us of advance() and of TickStepper.step() for the live diagrams.
+
+    The diagrams are the live admittance controller with and without
+    null-space avoidance, and the emulated robot's plant, all with zero
+    inputs; each measurement follows 50 warm-up calls.
+
+    Parameters
+    ----------
+    n : int
+        Number of timed calls per measurement.
+
+    Returns
+    -------
+    dict
+        ``{diagram: {"advance" | "TickStepper": {"p50", "p99", "max": cost in us}}}``.
+    """
     import shad_blocks as sb
     from shad_blocks.shad import simulated_robot
 
@@ -72,7 +87,23 @@ def tick_costs(n: int = 2000) -> dict[str, dict[str, dict[str, float]]]:
 
 
 def pacing(seconds: float, options: RealtimeOptions) -> dict[str, object]:
-    """Lateness of an empty loop at 1 kHz with sleep-then-spin deadlines."""
+    """Lateness of an empty loop at 1 kHz with sleep-then-spin deadlines.
+
+    Parameters
+    ----------
+    seconds : float
+        Length of the test, s (``round(seconds * 1000)`` ticks).
+    options : RealtimeOptions
+        Real-time setup applied to the calling thread for the test (and
+        restored afterwards); its ``spin_us`` is the spin before each deadline.
+
+    Returns
+    -------
+    dict
+        The ``ticks``, ``late_us`` (statistics of the lateness, us),
+        ``misses`` (ticks started more than 1 ms late), ``realtime`` (what
+        the setup achieved) and ``host`` entries of :func:`summarise_timing`.
+    """
     n = round(seconds * 1000)
     late = np.zeros(n, dtype=np.int64)
     rt = RealtimeSession(options)
@@ -91,7 +122,19 @@ def pacing(seconds: float, options: RealtimeOptions) -> dict[str, object]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Print the figures as JSON."""
+    """Print the figures as JSON.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Command-line arguments (default: ``sys.argv[1:]``): ``--seconds``,
+        ``--ticks``, ``--fifo``, ``--mlock``, ``--cpu``, ``--skip-costs``.
+
+    Returns
+    -------
+    int
+        The exit status, 0.
+    """
     p = argparse.ArgumentParser(prog="python -m shad_hw.bench", description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=20.0, help="length of the pacing test")
     p.add_argument("--ticks", type=int, default=2000, help="ticks per cost measurement")

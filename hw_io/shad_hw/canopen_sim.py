@@ -121,7 +121,22 @@ def decode_controlword(cw: int) -> str:
 
 @dataclass
 class FaultEvent:
-    """A fault of a simulated drive: EMCY ``code``, when it was detected, when the drive last heard the master."""
+    """A fault of a simulated drive: EMCY ``code``, when it was detected, when the drive last heard the master.
+
+    Attributes
+    ----------
+    code : int
+        The EMCY error code sent (e.g. an over-current, an RPDO timeout or a
+        heartbeat loss).
+    detected_at : float
+        When the drive detected the fault, on the drive's clock (s).
+    last_rx_at : float or None
+        When the drive last heard the master, on the same clock (s): its
+        last heartbeat for a heartbeat loss, its last RPDO otherwise; None
+        if there was none since the watchdog was (re-)armed.
+    reason : str
+        What happened, in words.
+    """
 
     code: int
     detected_at: float

@@ -29,7 +29,26 @@ __all__ = ["build_live_parser", "main_live", "resolve_diagram"]
 
 
 def resolve_diagram(spec: str) -> Callable[..., Any]:
-    """A diagram factory from a name in :data:`shad_hw.controllers.DIAGRAMS` or ``module:function``."""
+    """A diagram factory from a name in :data:`shad_hw.controllers.DIAGRAMS` or ``module:function``.
+
+    Parameters
+    ----------
+    spec : str
+        A key of :data:`shad_hw.controllers.DIAGRAMS` (``admittance``,
+        ``admittance-noavoid``), or ``module:function`` naming an importable
+        callable that returns the controller diagram.
+
+    Returns
+    -------
+    callable
+        The factory (not called).
+
+    Raises
+    ------
+    ValueError
+        An unknown name, a module or function that cannot be loaded, or a
+        ``function`` that is not callable.
+    """
     from .controllers import DIAGRAMS
 
     if spec in DIAGRAMS:
@@ -57,7 +76,19 @@ def _param(text: str) -> tuple[str, Any]:
 
 
 def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser:
-    """The argument parser of ``shad-blocks live`` (exposed for the main CLI and docs)."""
+    """The argument parser of ``shad-blocks live`` (exposed for the main CLI and docs).
+
+    Parameters
+    ----------
+    prog : str
+        Program name shown in the usage and error messages.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser (diagram, backend, duration, output folder and the
+        options of each backend, of real time and of safety).
+    """
     p = argparse.ArgumentParser(prog=prog, description="Run a controller diagram live at 1 kHz on a backend.")
     p.add_argument("diagram", help="admittance, admittance-noavoid, or module:function returning a Diagram")
     p.add_argument("--backend", choices=["quanser", "fake", "emulator", "canopen"], required=True)
@@ -167,7 +198,21 @@ def _backend(args: argparse.Namespace) -> Any:
 
 
 def main_live(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``shad-blocks live`` (``argv``: the arguments after ``live``)."""
+    """Entry point of ``shad-blocks live`` (``argv``: the arguments after ``live``).
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments after ``live`` (default: ``sys.argv[1:]``); a leading
+        ``live`` is dropped.
+
+    Returns
+    -------
+    int
+        The exit status: 0 normal end, 3 safety stop, 2 error (message on
+        stderr). Invalid arguments and ``--help`` exit through argparse
+        (``SystemExit`` with status 2 and 0).
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["live"]:
         argv = argv[1:]

@@ -92,7 +92,30 @@ class ATICalibration:
 
 
 def parse_calibration(text: str, source: str = "<string>") -> ATICalibration:
-    """Parse the XML text of an ATI ``.cal`` file (see :func:`load_calibration`)."""
+    """Parse the XML text of an ATI ``.cal`` file (see :func:`load_calibration`).
+
+    Parameters
+    ----------
+    text : str
+        The XML: an ``<FTSensor>`` root holding a ``<Calibration>`` (or a
+        bare ``<Calibration>``), with the six ``<UserAxis Name="Fx"
+        values="...">`` .. ``Tz`` rows of six numbers each.
+    source : str
+        Where the text comes from, prefixed to the error messages.
+
+    Returns
+    -------
+    ATICalibration
+        The matrix, the file's force and torque units, the rated ranges
+        (``max``; NaN when absent), the serial number and body style (when
+        the root is ``<FTSensor>``) and the output range (V, default 20).
+
+    Raises
+    ------
+    ValueError
+        Invalid XML, no ``<Calibration>``, a missing or malformed
+        ``<UserAxis>`` row, unknown units, or a non-finite matrix.
+    """
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
@@ -136,7 +159,25 @@ def parse_calibration(text: str, source: str = "<string>") -> ATICalibration:
 
 
 def load_calibration(path: str | Path) -> ATICalibration:
-    """Read the sensor's ``.cal`` file (``<UserAxis Name="Fx" values="...">`` rows, units from the file)."""
+    """Read the sensor's ``.cal`` file (``<UserAxis Name="Fx" values="...">`` rows, units from the file).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The ATI calibration file (UTF-8, with or without a byte-order mark).
+
+    Returns
+    -------
+    ATICalibration
+        As :func:`parse_calibration`.
+
+    Raises
+    ------
+    OSError
+        The file cannot be read.
+    ValueError
+        The file is not a valid calibration (see :func:`parse_calibration`).
+    """
     p = Path(path)
     return parse_calibration(p.read_text(encoding="utf-8-sig"), str(p))
 
@@ -157,7 +198,7 @@ class FTInput:
 
     * ``saturated`` (3,): ``|F_i| >= saturation_fraction * ranges_i`` (the
       Nano25's 125/125/500 N by default), or any gauge within 2 % of its
-      +-10 V rail (then all three are flagged: the matrix mixes every gauge);
+      +-``rail`` (then all three are flagged: the matrix mixes every gauge);
     * ``finite``: every gauge voltage is a number;
     * ``stale``: the six raw voltages were bit-identical for ``frozen_samples``
       samples in a row. A live 16-bit converter on a strain-gauge bridge
@@ -181,6 +222,9 @@ class FTInput:
         Sample period in s.
     frozen_samples : int
         Identical raw readings in a row that make a sample stale.
+    rail : float
+        Rail of the gauge outputs in V (default 10: +-10 V). A gauge at 98 %
+        of it or more flags the sample saturated and refuses a tare.
     """
 
     def __init__(self, calibration: ATICalibration, rotation: Any = None, ranges: Any = P.FT_RANGES,
@@ -223,7 +267,10 @@ class FTInput:
 
     # -- per sample -------------------------------------------------------------------------------
     def convert(self, volts: Any) -> tuple[np.ndarray, np.ndarray, bool, bool]:
-        """One sample: ``(f (3,) N, saturated (3,) 0/1, finite, stale)``; the torque is kept in :attr:`torque`."""
+        """One sample: ``(f (3,) N, saturated (3,) 0/1, finite, stale)``.
+
+        The torque (N m, robot frame, not filtered) is kept in the attribute ``torque``.
+        """
         v = np.asarray(volts, dtype=float)
         finite = bool(np.all(np.isfinite(v)))
         if self._last_raw is not None and np.array_equal(v, self._last_raw):
@@ -305,7 +352,8 @@ class SpeedOutput:
     """Joint speed commands -> drive volts, and the drive-enable line.
 
     ``volts = sign * w * transmission * volts_at_rated / rated_speed``,
-    clamped to ``+-v_limit`` (:attr:`saturated` flags it). With the defaults
+    clamped to ``+-v_limit`` (the attribute ``saturated``, shape (4,), flags
+    the channels clamped by the last :meth:`volts` call). With the defaults
     one volt asks for 0.05 m/s of s1 and 0.449 rad/s of a revolute joint
     (the :class:`shad_blocks.shad.DrivePlant` scaling). Non-finite commands
     are written as 0 V.

@@ -301,7 +301,24 @@ def _alive(pid: int) -> bool:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the emulator process."""
+    """Entry point of the emulator process.
+
+    Serves the emulated robot over UDP on 127.0.0.1 until it stops by itself
+    (idle, maximum run time, ``quit``, or its parent gone).
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Command-line arguments (default: ``sys.argv[1:]``): ``--port``,
+        ``--dt`` (s), ``--force`` (N), ``--th-i``, ``--noise``,
+        ``--watchdog-s``, ``--idle-exit-s``, ``--max-runtime-s``,
+        ``--parent-pid``, ``--fifo-priority``, ``--operator`` (JSON).
+
+    Returns
+    -------
+    int
+        The exit status, 0.
+    """
     p = argparse.ArgumentParser(prog="python -m shad_hw.emulator", description="Emulated SHAD robot over UDP")
     p.add_argument("--port", type=int, default=0, help="UDP port on 127.0.0.1 (0: any free port)")
     p.add_argument("--dt", type=float, default=1e-3)
@@ -342,7 +359,8 @@ class EmulatorBackend(Backend):
     noise : bool
         Speed-command noise in the emulated drives.
     watchdog_s : float
-        The emulator's command watchdog.
+        The emulator's command watchdog, s: no command for this long latches
+        it (zero commands, drives disabled) until a clear.
     read_timeout_s : float
         How long :meth:`read` waits for the sample of the tick.
     max_age_ticks : int
@@ -354,7 +372,10 @@ class EmulatorBackend(Backend):
     startup_timeout_s : float
         Seconds to wait for the spawned emulator to say READY.
     max_runtime_s : float
-        The spawned emulator exits after this long whatever happens.
+        The spawned emulator exits after this long whatever happens, s.
+    dt : float
+        Step of the spawned emulator's robot simulation, s (an emulator
+        given by ``address`` keeps its own).
     fifo_priority : int
         Run the spawned emulator under SCHED_FIFO at this priority (0: normal; fails soft).
     operator : mapping, optional

@@ -114,7 +114,14 @@ _MESSAGES = {
 
 
 class HILError(Exception):
-    """Error of a HIL call; ``error_code`` is negative, as in ``quanser.hardware.HILError``."""
+    """Error of a HIL call; ``error_code`` is negative, as in ``quanser.hardware.HILError``.
+
+    Parameters
+    ----------
+    error_code : int
+        The negated Quanser error number (e.g. ``-QERR_BOARD_NOT_FOUND``);
+        kept as the attribute ``error_code``.
+    """
 
     def __init__(self, error_code: int) -> None:
         super().__init__(error_code)
@@ -176,7 +183,13 @@ class RealClock:
 
 
 class VirtualClock:
-    """A clock that moves only when told: ``wait_until`` jumps to the time, ``advance`` adds a stall."""
+    """A clock that moves only when told: ``wait_until`` jumps to the time, ``advance`` adds a stall.
+
+    Parameters
+    ----------
+    start_ns : int
+        The time it starts at, ns.
+    """
 
     virtual = True
 
@@ -514,6 +527,21 @@ class FakeHIL:
 
     Opened cards come from the class's ``_cards`` registry; use
     :func:`fake_quanser` to make a module with a registry.
+
+    Parameters
+    ----------
+    card_type : str, optional
+        The card type (``"q8_usb"``, ``"q8"``) of the registered card to
+        open at once; with neither argument the HIL is created closed
+        (open it with :meth:`open`).
+    card_identifier : str, optional
+        The card identifier (``"0"``) of that card.
+
+    Raises
+    ------
+    HILError
+        No card is registered under ``(card_type, card_identifier)``, or it
+        is already open.
     """
 
     INFINITE = -1

@@ -140,6 +140,27 @@ def parse_record(data: bytes, counts_per_force: float, counts_per_torque: float
 
     Force and torque are in the box's configured units (counts divided by
     counts per force / torque). Raises ValueError for a datagram of the wrong size.
+
+    Parameters
+    ----------
+    data : bytes
+        The UDP datagram: one big-endian ``>III6i`` record.
+    counts_per_force : float
+        The box's counts per configured force unit (``cfgcpf``).
+    counts_per_torque : float
+        The box's counts per configured torque unit (``cfgcpt``).
+
+    Returns
+    -------
+    rdt_sequence, ft_sequence, status : int
+        The record's counters and status word (0 = healthy).
+    force, torque : ndarray, shape (3,)
+        Fx, Fy, Fz and Tx, Ty, Tz in the box's configured units.
+
+    Raises
+    ------
+    ValueError
+        ``data`` is not 36 bytes long.
     """
     if len(data) != RECORD.size:
         raise ValueError(f"RDT record must be {RECORD.size} bytes, got {len(data)}")
@@ -150,7 +171,24 @@ def parse_record(data: bytes, counts_per_force: float, counts_per_torque: float
 
 
 def pack_record(rdt_seq: int, ft_seq: int, status: int, counts: Sequence[int]) -> bytes:
-    """Encode one RDT record (the inverse of :func:`parse_record`, for fakes and tests)."""
+    """Encode one RDT record (the inverse of :func:`parse_record`, for fakes and tests).
+
+    Parameters
+    ----------
+    rdt_seq : int
+        The RDT sequence number (wrapped modulo 2^32).
+    ft_seq : int
+        The F/T sample sequence number (wrapped modulo 2^32).
+    status : int
+        The status word (0 = healthy; wrapped modulo 2^32).
+    counts : sequence of int
+        Fx, Fy, Fz, Tx, Ty, Tz in counts (signed 32-bit).
+
+    Returns
+    -------
+    bytes
+        The 36-byte ``>III6i`` record.
+    """
     return RECORD.pack(rdt_seq % _U32, ft_seq % _U32, status % _U32, *(int(c) for c in counts))
 
 

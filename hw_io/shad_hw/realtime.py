@@ -35,7 +35,21 @@ MCL_CURRENT, MCL_FUTURE = 1, 2
 
 
 def wait_until(deadline_ns: int, spin_ns: int = 200_000) -> int:
-    """Sleep until ``spin_ns`` before ``deadline_ns`` (``perf_counter_ns`` time), then spin; returns the wake time."""
+    """Sleep until ``spin_ns`` before ``deadline_ns`` (``perf_counter_ns`` time), then spin; returns the wake time.
+
+    Parameters
+    ----------
+    deadline_ns : int
+        The deadline, ns on the ``time.perf_counter_ns`` clock.
+    spin_ns : int
+        How long before the deadline to stop sleeping and spin, ns.
+
+    Returns
+    -------
+    int
+        The ``time.perf_counter_ns`` time on return: at or after the
+        deadline (immediately when it has already passed).
+    """
     while True:
         now = time.perf_counter_ns()
         rem = deadline_ns - now
@@ -79,17 +93,44 @@ class RealtimeOptions:
 
 @dataclass
 class RealtimeSession:
-    """Applies :class:`RealtimeOptions` to the calling thread and undoes them; ``report`` says what worked."""
+    """Applies :class:`RealtimeOptions` to the calling thread and undoes them; ``report`` says what worked.
+
+    Only ``options`` (and possibly ``report``) are passed; the private fields
+    hold the state :meth:`restore` goes back to, set by :meth:`apply`.
+
+    Attributes
+    ----------
+    options : RealtimeOptions
+        What to ask of the OS.
+    report : dict
+        What :meth:`apply` achieved, by setting (``"gc"``, ``"cpu"``,
+        ``"mlockall"``, ``"sched"``): the setting reached, or why it failed.
+    """
 
     options: RealtimeOptions
     report: dict[str, Any] = field(default_factory=dict)
+    #: scheduling policy and parameters before ``SCHED_FIFO`` (None: not changed)
     _old_policy: Any = None
+    #: CPU affinity before pinning (None: not changed)
     _old_affinity: Any = None
+    #: whether the garbage collector was enabled before :meth:`apply`
     _gc_was_enabled: bool = True
+    #: whether ``mlockall`` succeeded (so :meth:`restore` calls ``munlockall``)
     _locked: bool = False
 
     def apply(self) -> dict[str, Any]:
-        """Switch the calling thread to the requested policy; never raises."""
+        """Switch the calling thread to the requested policy; an OS refusal is reported, not raised.
+
+        Returns
+        -------
+        dict
+            ``report``, filled in.
+
+        Raises
+        ------
+        ValueError
+            ``options.gc`` is not ``"freeze"``, ``"disable"`` or ``"none"``.
+        """
         o = self.options
         rep = self.report
         if o.gc not in ("freeze", "disable", "none"):
@@ -197,6 +238,33 @@ def summarise_timing(late_ns: np.ndarray, compute_ns: np.ndarray, overrun: np.nd
     time from then to the end of the write. An *overrun* is a tick whose
     write ended after the next tick's deadline; a *miss* a tick that started
     more than ``miss_threshold_s`` (default one period) late.
+
+    Parameters
+    ----------
+    late_ns : array_like of int
+        Lateness of each tick's start, ns.
+    compute_ns : array_like of int
+        Compute time of each tick (start to end of the write), ns.
+    overrun : array_like of bool
+        Whether each tick overran (its write ended after the next deadline).
+    dt : float
+        The loop period, s.
+    clock : str
+        What paced the loop: ``"hardware"`` or ``"software"``.
+    realtime : dict, optional
+        The ``report`` of the run's :class:`RealtimeSession` (copied).
+    miss_threshold_s : float, optional
+        Lateness above which a tick counts as a miss, s (default: ``dt``).
+
+    Returns
+    -------
+    dict
+        ``ticks``, ``dt_s``, ``clock``; ``late_us`` and ``compute_us``
+        (``p50``, ``p99``, ``p99.9``, ``max``, ``mean``, us; NaN when there
+        are no ticks); ``overruns`` and ``longest_overrun_streak`` (ticks);
+        ``misses`` and ``miss_threshold_us``; ``budget_used_p99`` (p99
+        compute time over the period); ``realtime``; ``host`` (CPUs, kernel,
+        Python, PREEMPT_RT, load average).
     """
     late_us = np.asarray(late_ns, dtype=float) / 1e3
     comp_us = np.asarray(compute_ns, dtype=float) / 1e3

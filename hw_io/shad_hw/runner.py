@@ -71,6 +71,12 @@ class LiveResult:
         The timing summary (also in ``timing.json``).
     out_dir : Path
         The run folder.
+    dropped_rows : int
+        Telemetry rows lost because the log writer fell behind (the ring
+        buffer was full; the loop ran on).
+    realtime : dict
+        What the real-time setup achieved (the ``report`` of
+        :class:`~shad_hw.realtime.RealtimeSession`).
     """
 
     trigger: Trigger
@@ -119,7 +125,52 @@ class LiveResult:
 
 
 class LiveRun:
-    """One live run (built by :func:`run_live`; exposed for tests that inject faults through ``on_tick``)."""
+    """One live run (built by :func:`run_live`; exposed for tests that inject faults through ``on_tick``).
+
+    Constructing it checks the wiring and writes the log header; :meth:`run`
+    runs the loop.
+
+    Parameters
+    ----------
+    diagram : Diagram, CompiledDiagram or callable
+        The controller (or a factory returning it, called once). Its
+        exported inputs are taken from the backend's samples by name and
+        must have the shapes the backend provides; it must export ``w_cmd``
+        (4,); an exported ``D`` feeds the clearance trigger.
+    backend : Backend
+        Where the samples come from and the commands go; its sample period
+        must equal the diagram's ``dt``.
+    duration : float
+        Seconds of normal operation (> 0); then the normal stop sequence runs.
+    out_dir : str or Path
+        Folder for the telemetry log, events, timing and run summaries
+        (created if missing).
+    params : mapping, optional
+        Parameter overrides of the diagram (``"block.param": value``).
+    safety : SafetyConfig, optional
+        Limits and stop timing (default: ``SafetyConfig()``).
+    realtime : RealtimeOptions, optional
+        Real-time setup of the loop thread (default: ``RealtimeOptions()``).
+    log : sequence of str, optional
+        Diagram signals to log (default: its exported outputs other than ``w_cmd``).
+    on_tick : callable, optional
+        ``on_tick(k, run)`` at the start of every tick ``k`` (fault injection in tests).
+    flush_interval : float
+        Seconds between log writes, in (0, 0.1].
+    handle_signals : bool
+        Turn SIGINT/SIGTERM into a safety stop (only when run in the main thread).
+    meta : mapping, optional
+        Extra fields for the log header.
+
+    Raises
+    ------
+    ValueError
+        ``duration`` is not a positive number, the diagram's step differs
+        from the backend's sample period, or ``flush_interval`` is out of range.
+    WiringError
+        The diagram exports no ``w_cmd`` of shape (4,), or has an input the
+        backend does not provide (or of another shape).
+    """
 
     def __init__(self, diagram: Diagram | CompiledDiagram | Callable[[], Diagram], backend: Backend, duration: float,
                  out_dir: str | Path, *, params: Mapping[str, Any] | None = None, safety: SafetyConfig | None = None,

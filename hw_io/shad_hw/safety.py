@@ -90,6 +90,19 @@ def ee_position(q: Any, a: tuple[float, float, float]) -> tuple[float, float, fl
     Same formula as :func:`shad_blocks.shad.kinematics.forward_kinematics`
     (tested against it), which is written for batches and costs ~30 us per
     call here: too much to spend twice per tick on supervision.
+
+    Parameters
+    ----------
+    q : sequence of float, length 4
+        Absolute joint positions: s1 (m), theta2, theta3, theta4 (rad).
+    a : tuple of float
+        Link lengths (a2, a3, a4), m.
+
+    Returns
+    -------
+    tuple of float
+        Handle position ``(x, y, z)``, m: ``x``, ``y`` in the plane of the
+        revolute joints, ``z = s1``.
     """
     t2 = q[1]
     t23 = t2 + q[2]
@@ -99,7 +112,21 @@ def ee_position(q: Any, a: tuple[float, float, float]) -> tuple[float, float, fl
 
 
 def ee_jacobian(q: Any, a: tuple[float, float, float]) -> list[list[float]]:
-    """Jacobian dX/dq (3x4, nested lists) for one configuration, as :func:`shad_blocks.shad.kinematics.jacobian`."""
+    """Jacobian dX/dq (3x4, nested lists) for one configuration, as :func:`shad_blocks.shad.kinematics.jacobian`.
+
+    Parameters
+    ----------
+    q : sequence of float, length 4
+        Absolute joint positions: s1 (m), theta2, theta3, theta4 (rad).
+    a : tuple of float
+        Link lengths (a2, a3, a4), m.
+
+    Returns
+    -------
+    list of list of float
+        Rows x, y, z of the handle position (:func:`ee_position`), columns
+        the joints s1, theta2, theta3, theta4 (m/m and m/rad).
+    """
     t2 = q[1]
     t23 = t2 + q[2]
     t234 = t23 + q[3]
@@ -118,7 +145,55 @@ class SafetyConfig:
     """Limits and the stop sequence of the supervisor (SI units; defaults documented in the module).
 
     ``disabled`` names triggers to ignore (e.g. ``{"OVERRUN"}`` on a VM);
-    SIGINT, SIGTERM, EXCEPTION, BAD_OUTPUT, IO_ERROR and END cannot be disabled.
+    SIGINT, SIGTERM, EXCEPTION, BAD_OUTPUT, IO_ERROR, END and USER cannot be disabled.
+
+    Joint quantities are per joint s1, theta2, theta3, theta4 (m for s1,
+    rad for the revolute joints); a scalar given for one applies to all.
+
+    Attributes
+    ----------
+    th_i : array_like, shape (4,)
+        Joint positions at the start of the run; the absolute position is
+        ``th_i + q_enc`` (default :data:`shad_blocks.shad.params.TH_I`).
+    q_min, q_max : array_like, shape (4,)
+        Joint limits, m and rad (default ``JOINT_MIN``, ``JOINT_MAX`` of
+        :mod:`shad_blocks.shad.params`).
+    limit_margin : array_like, shape (4,)
+        Distance from a limit at which S1_LIMIT / JOINT_LIMIT trip, m and rad.
+    joint_speed_max : array_like, shape (4,)
+        Largest commanded or measured joint speed, m/s and rad/s (JOINT_SPEED).
+    ee_speed_max : float
+        Largest commanded or measured handle speed, m/s (EE_SPEED).
+    speed_window : int
+        Ticks over which the measured speeds are finite differences.
+    force_max : array_like, shape (3,)
+        Largest ``|f_meas|`` per axis, N (FORCE; default 95 % of the F/T ranges).
+    stale_ticks : int
+        Consecutive stale samples that trip STALE.
+    jump_limit : array_like, shape (4,)
+        Largest encoder move in one tick, m and rad (ENCODER_JUMP).
+    max_overruns : int
+        Overruns allowed in ``overrun_window`` ticks; one more trips OVERRUN.
+    overrun_window : int
+        Length of the overrun window, ticks.
+    clearance_min : float
+        Smallest link clearance ``D_i``, m (CLEARANCE; when the diagram exports ``D``).
+    links : array_like, shape (3,)
+        Link lengths (a2, a3, a4) of the speed checks' kinematics, m.
+    ramp_s : float
+        Duration of the stop ramp to zero command, s (> 0).
+    hold_s : float
+        Time the zero command is held with the drives enabled, s (>= 0).
+    post_s : float
+        Time the run goes on after the drives are disabled, s (>= 0).
+    disabled : set of str
+        Names of the triggers to ignore (any case).
+
+    Raises
+    ------
+    ValueError
+        ``disabled`` names an unknown trigger or one that cannot be
+        disabled, or ``ramp_s``, ``hold_s``, ``post_s`` are out of range.
     """
 
     th_i: Any = P.TH_I

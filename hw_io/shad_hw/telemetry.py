@@ -49,7 +49,18 @@ EVENTS_NAME = "events.jsonl"
 
 
 class Column:
-    """One logged quantity: name, shape and unit; ``offset`` into the row is assigned by the writer."""
+    """One logged quantity: name, shape and unit; ``offset`` into the row is assigned by the writer.
+
+    Parameters
+    ----------
+    name : str
+        Column name (unique in a log), e.g. ``"q_enc"`` or ``"diagram.x_d"``.
+    shape : sequence of int
+        Shape of one tick's value (``()`` for a scalar); it takes
+        ``prod(shape)`` float64 values of the row.
+    unit : str
+        Unit of the values (``""``: none), stored in the log header.
+    """
 
     def __init__(self, name: str, shape: Sequence[int] = (), unit: str = "") -> None:
         self.name = name
@@ -210,6 +221,24 @@ def read_log(path: str | os.PathLike[str]) -> Any:
     Rows up to the last complete one are returned, so a log of a killed run
     reads as far as it was flushed. ``results.meta`` holds the header plus
     ``rows`` and ``torn_bytes`` (bytes of a partial last row, dropped).
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``.shlog`` file, or a run folder (then its ``telemetry.shlog``).
+
+    Returns
+    -------
+    shad_blocks.core.results.Results
+        One unbatched entry per column, shape ``(rows, 1, *shape)``; time is
+        the ``tick`` column (or the row index) times the header's ``dt``, s.
+
+    Raises
+    ------
+    OSError
+        The file cannot be read.
+    ValueError
+        The file is not a telemetry log, or its header is truncated.
     """
     from shad_blocks.core.results import Results  # here, so a writer process needs only numpy
 
@@ -234,7 +263,19 @@ def read_log(path: str | os.PathLike[str]) -> Any:
 
 
 def read_events(run_dir: str | os.PathLike[str]) -> list[dict[str, Any]]:
-    """The events of a run (``events.jsonl``), ignoring a torn last line."""
+    """The events of a run (``events.jsonl``), ignoring a torn last line.
+
+    Parameters
+    ----------
+    run_dir : str or path-like
+        The run folder (then its ``events.jsonl``), or the events file itself.
+
+    Returns
+    -------
+    list of dict
+        The events in file order, up to the first line that is not valid
+        JSON (a torn last line); empty when the file does not exist.
+    """
     p = Path(run_dir)
     p = p / EVENTS_NAME if p.is_dir() else p
     out = []

@@ -49,7 +49,24 @@ def build_display_parser() -> argparse.ArgumentParser:
 
 
 def main_display(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``shad-blocks display`` (``argv``: the arguments after ``display``)."""
+    """Entry point of ``shad-blocks display`` (``argv``: the arguments after ``display``).
+
+    Serves the display until the replay (or the simulated trials) ends and
+    ``--linger`` s have passed, until ``--duration`` s, or until Ctrl-C.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments after ``display`` (default: ``sys.argv[1:]``); a
+        leading ``display`` is dropped.
+
+    Returns
+    -------
+    int
+        The exit status: 0 when the display was served, 2 on an error
+        (message on stderr). Invalid arguments and ``--help`` exit through
+        argparse (``SystemExit`` with status 2 and 0).
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["display"]:
         argv = argv[1:]

@@ -448,6 +448,25 @@ def trials_from_meta(meta: Mapping[str, Any]) -> list[Trial]:
 
     ``procedure`` holds :class:`TrialProcedure`'s fields (missing ones take
     the paper's values). A header without ``trial`` gives no trials.
+
+    Parameters
+    ----------
+    meta : mapping
+        The log header (``Results.meta`` of a telemetry log): its ``trial``
+        record (``x_lower`` in m is required; ``start_tick`` defaults to 0,
+        ``id`` to ``""``, ``y`` to 0 m) and its ``dt`` (s, default 0.001),
+        which turns ``start_tick`` into the trial's start time.
+
+    Returns
+    -------
+    list of Trial
+        No trial, or the one trial the header records.
+
+    Raises
+    ------
+    ValueError
+        ``trial`` is not a mapping, or is malformed (no ``x_lower``, a
+        value that is not a number, an unknown procedure field).
     """
     rec = meta.get("trial")
     if not rec:

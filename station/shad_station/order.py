@@ -46,7 +46,27 @@ def balanced_latin_square(n: int) -> list[list[int]]:
 
 
 def subject_row(subject: str, n: int) -> int:
-    """Row of the balanced Latin square for ``subject`` (see the module docstring)."""
+    """Row of the balanced Latin square for ``subject`` (see the module docstring).
+
+    Parameters
+    ----------
+    subject : str
+        The subject ID (surrounding blanks ignored): the integer it ends with
+        gives the row (``S03`` -> ``(3 - 1) mod n``); an ID without a final
+        integer is hashed (SHA-256).
+    n : int
+        Number of rows of the square (the number of terms).
+
+    Returns
+    -------
+    int
+        The row, in ``0 .. n-1``.
+
+    Raises
+    ------
+    ValueError
+        The subject ID is empty.
+    """
     subject = str(subject).strip()
     if not subject:
         raise ValueError("subject ID is empty")
@@ -57,6 +77,26 @@ def subject_row(subject: str, n: int) -> int:
 
 
 def term_order(subject: str, n_terms: int = 8) -> tuple[int, list[int]]:
-    """``(row, order)`` for a subject: the experiments (1-based, Table III numbering) in the order to run them."""
+    """``(row, order)`` for a subject: the experiments (1-based, Table III numbering) in the order to run them.
+
+    Parameters
+    ----------
+    subject : str
+        The subject ID (see :func:`subject_row`).
+    n_terms : int
+        Number of admittance terms, even (8: Table III).
+
+    Returns
+    -------
+    row : int
+        The subject's row of the balanced Latin square, in ``0 .. n_terms-1``.
+    order : list of int
+        The experiments ``1 .. n_terms`` in the order to run them.
+
+    Raises
+    ------
+    ValueError
+        The subject ID is empty, or ``n_terms`` is not an even integer >= 2.
+    """
     row = subject_row(subject, n_terms)
     return row, [c + 1 for c in balanced_latin_square(n_terms)[row]]

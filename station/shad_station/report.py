@@ -36,7 +36,29 @@ __all__ = ["report", "trial_metrics"]
 
 
 def trial_metrics(folder: str | Path) -> list[dict[str, Any]]:
-    """MSE and effort of every completed trial of one session folder (see the module docstring)."""
+    """MSE and effort of every completed trial of one session folder (see the module docstring).
+
+    Parameters
+    ----------
+    folder : str or pathlib.Path
+        A session folder (``session.json`` and its ``segment_NN/`` logs),
+        live or simulated.
+
+    Returns
+    -------
+    list of dict
+        One record per completed trial, in ``session.json`` order:
+        ``subject``, ``kind``, ``position``, ``experiment``, ``M`` (kg),
+        ``B`` (N s/m), ``attempt``, ``mse`` (m^2), ``effort`` (integral of
+        ``|F_x|``, N s), ``effort_sample_sum`` (sum of ``|F_x|`` over the
+        samples, N), ``segment``, ``start_tick`` and ``n_ticks``.
+
+    Raises
+    ------
+    ValueError
+        The folder is not a session, a trial's segment folder is missing,
+        or its log lacks some of the trial's rows.
+    """
     from shad_diagrams.metrics import trial_effort, trial_mse
     from shad_hw.telemetry import read_log
 

@@ -84,7 +84,18 @@ SESSION_FILE = "session.json"
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:
-    """Write JSON next to ``path`` and rename it into place (never a half-written file)."""
+    """Write JSON next to ``path`` and rename it into place (never a half-written file).
+
+    The temporary file is fsynced before the rename, and removed on an error.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file to write (its folder must exist; an existing file is replaced).
+    obj : object
+        What to write, as indented JSON; values JSON cannot represent are
+        written as their ``str()``.
+    """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
@@ -170,7 +181,23 @@ class StudyConfig:
 
 
 def simulated_operator_spec(config: StudyConfig, seed: int) -> dict[str, Any]:
-    """The emulator's operator mode for population member ``seed mod 10`` (times scaled with the trial)."""
+    """The emulator's operator mode for population member ``seed mod 10`` (times scaled with the trial).
+
+    Parameters
+    ----------
+    config : StudyConfig
+        The session's configuration: its procedure, lower target and
+        ``trial_scale`` (which also scales the operator's ``move_time``).
+    seed : int
+        Picks the member of the simulated operator population (modulo its size).
+
+    Returns
+    -------
+    dict
+        ``{"x_lower": m, "member": int, "subject": {...}, "procedure":
+        {"hold", "move", "distance", "target_diameter"}}``: the ``operator``
+        argument of :class:`shad_hw.emulator.EmulatorBackend`.
+    """
     pop = operator_population()
     member = int(seed) % len(pop["seed"])
     subject = {k: float(v[member]) for k, v in pop.items()}
@@ -221,6 +248,9 @@ class Sequencer:
         Hooks ``f(record, start_tick)`` / ``f(record)`` (the emulator's operator, the display).
     event : callable, optional
         ``event(kind, **fields)`` (the run's ``events.jsonl``).
+    segment : int
+        Number of the segment (the live run, from 1) it sequences; recorded
+        in each trial it starts or ends.
     """
 
     def __init__(self, queue: list[TrialRecord], config: StudyConfig, dt: float, M0: float, B0: float,
@@ -662,6 +692,29 @@ def simulate_subject(subject: str, out_dir: str | Path, seed: int = 0, config: S
     subject). Encoders and measured force go to a ``telemetry.shlog`` with the
     live columns' names, so :mod:`shad_station.report` reads it with the same
     code as a live session. The folder appears complete or not at all.
+
+    Parameters
+    ----------
+    subject : str
+        The subject ID; it gives the Latin-square row and so the order of the terms.
+    out_dir : str or pathlib.Path
+        The session folder to write; it must not exist or be empty (its
+        parent is created if missing).
+    seed : int
+        Picks the simulated operator (population member ``seed mod 10``)
+        and the seeds of the robot's command and sensor noise.
+    config : StudyConfig, optional
+        Terms, procedure (``trial_scale``) and start pose (default: ``StudyConfig()``).
+
+    Returns
+    -------
+    pathlib.Path
+        ``out_dir``.
+
+    Raises
+    ------
+    ValueError
+        ``out_dir`` exists and is not empty.
     """
     from shad_diagrams.factories import admittance_loop
     from shad_hw.telemetry import Column, TelemetryWriter

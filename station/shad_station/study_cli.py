@@ -36,7 +36,19 @@ def _positive(text: str) -> float:
 
 
 def build_study_parser(prog: str = "shad-blocks study") -> argparse.ArgumentParser:
-    """The argument parser of ``shad-blocks study`` (exposed for docs and tests)."""
+    """The argument parser of ``shad-blocks study`` (exposed for docs and tests).
+
+    Parameters
+    ----------
+    prog : str
+        Program name shown in the usage and error messages.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser, with the sub-commands ``run`` (a live session),
+        ``simulate`` (a simulated subject's session) and ``report``.
+    """
     p = argparse.ArgumentParser(prog=prog, description="The Sec. 4.2 admittance study on the station.")
     sub = p.add_subparsers(dest="action", required=True)
     r = sub.add_parser("run", help="run one subject's session live (8 terms, counterbalanced)")
@@ -173,7 +185,22 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def main_study(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``shad-blocks study`` (``argv``: the arguments after ``study``)."""
+    """Entry point of ``shad-blocks study`` (``argv``: the arguments after ``study``).
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The arguments after ``study`` (default: ``sys.argv[1:]``), starting
+        with the sub-command ``run``, ``simulate`` or ``report``.
+
+    Returns
+    -------
+    int
+        The exit status: 0 done (for ``run``: the session completed), 3 a
+        ``run`` session that did not complete, 2 an error (message on
+        stderr). Invalid arguments and ``--help`` exit through argparse
+        (``SystemExit`` with status 2 and 0).
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_study_parser().parse_args(argv)
     try:
