@@ -76,13 +76,13 @@ class WhiteNoise(Block):
         return SimpleNamespace(key=key, n_el=n_el, std=scale, mean=mean, period_ticks=max(1, round(dt / p.base_dt)))
 
     def samples(self, ticks: np.ndarray, c: Any) -> np.ndarray:
-        """Standard-normal samples for ``ticks``, shape (len, B, *shape)."""
+        """Standard-normal samples for ``ticks``, shape ``(len, B, *shape)``."""
         idx = (ticks // c.period_ticks).astype(np.uint64)  # sample number of the block's own clock
         el = np.arange(c.n_el, dtype=np.uint64)
         z = standard_normal(c.key[None, :, None], idx[:, None, None] * np.uint64(c.n_el) + el[None, None, :])
         return z.reshape(len(ticks), len(c.key), *self.shape)
 
-    def source_output(self, ticks: np.ndarray, dt: float, c: Any) -> tuple:
+    def source_output(self, ticks: np.ndarray, dt: float, c: Any) -> tuple[np.ndarray, ...]:
         return (c.mean[None] + c.std[None] * self.samples(ticks, c),)
 
 

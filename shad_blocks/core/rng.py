@@ -9,6 +9,7 @@ SplitMix64 + Box-Muller arithmetic is emitted in C by the code generator).
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -16,12 +17,12 @@ _M2 = np.uint64(0x94D049BB133111EB)
 _TWO53 = 2.0**-53
 
 
-def mix64(z: np.ndarray) -> np.ndarray:
+def mix64(z: ArrayLike) -> NDArray[np.uint64]:
     """SplitMix64 finaliser on uint64 arrays (wrapping arithmetic)."""
-    z = np.asarray(z, dtype=np.uint64)
-    z = (z ^ (z >> np.uint64(30))) * _M1
-    z = (z ^ (z >> np.uint64(27))) * _M2
-    return z ^ (z >> np.uint64(31))
+    bits = np.asarray(z, dtype=np.uint64)
+    bits = (bits ^ (bits >> np.uint64(30))) * _M1
+    bits = (bits ^ (bits >> np.uint64(27))) * _M2
+    return bits ^ (bits >> np.uint64(31))
 
 
 def fnv1a64(text: str) -> int:

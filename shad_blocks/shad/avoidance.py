@@ -80,6 +80,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from . import kinematics as kin
 from .kinematics import (
     LINKS,
     _as_batch,
@@ -849,3 +850,153 @@ def _damped_projection(
     gx = np.add.reduce(r * x[:, None, :], axis=2)  # (r_x . x, r_y . x)
     y = (Sd[:, ::-1] * gx - sxy[:, None] * gx[:, ::-1]) / det[:, None]
     return x - np.add.reduce(r * y[:, :, None], axis=1)
+
+
+# --------------------------------------------------------------------------
+# scalar fast path: a batch of one in Python floats
+# --------------------------------------------------------------------------
+def _scalar_velocity_settings(s: _VCSettings, weights: NDArray[np.float64]) -> tuple[Any, ...] | None:
+    """The settings of :func:`_velocity_command_scalar` as Python floats, or None for a batch.
+
+    None when any per-member setting (or ``weights``) has more than one row:
+    such runs stay on the vectorised path.
+    """
+    per_member = (s.ngamma, s.kgg, s.beta, s.center, s.rw, s.lam2, s.inv1, s.kthr, weights)
+    if any(len(v) != 1 for v in per_member) or s.mask is not None:
+        return None
+    a = s.a[0, 0].tolist()
+    cx, cy = float(s.center[0, 0, 0]), float(s.center[0, 1, 0])
+    logU = None if s.logU is None else s.logU[0].tolist()
+    return (a, cx, cy, s.rw[0].tolist(), s.paper, s.softmin, s.damped, s.avoid, float(s.ngamma[0]),
+            float(s.kgg[0]), float(s.beta[0]), float(s.nbeta[0, 0]), float(s.lam2[0, 0]), float(s.inv1[0]),
+            float(s.kthr[0]), float(s.kappa[0]), np.asarray(weights, dtype=float)[0].tolist(), logU)
+
+
+#: numpy's own exp, log and hypot (the math module's differ from them in the last bit for some arguments)
+_exp, _log, _hypot = np.exp, np.log, np.hypot
+
+
+def _velocity_command_scalar(
+    q: list[float], X_d: list[float], V_d: list[float], Kp: list[float], k: tuple[Any, ...]
+) -> tuple[list[float], list[float], list[float], float, list[float]] | None:
+    """:func:`_velocity_command_unchecked` for a batch of one, in Python floats.
+
+    ``q`` (4 floats), ``X_d``, ``V_d``, ``Kp`` (3 floats each) and ``k`` from
+    :func:`_scalar_velocity_settings`. Every value is computed by the same
+    IEEE operations in the same order as the vectorised path (numpy's sums of
+    three are sequential; ``exp``, ``log`` and ``hypot`` are numpy's own,
+    called on the floats), so ``(w_cmd, f, D, y_a, e)`` are bit-identical to
+    its batch-of-one result, and a member of a batched run equals its single
+    run. Returns None wherever the vectorised path would flag the member
+    (non-finite input, ill-conditioned Gram matrix, centre on a link): the
+    caller then takes the vectorised path, which handles those.
+    """
+    q0, q1, q2, q3 = q
+    if not math.isfinite(q0 + q1 + q2 + q3):  # NaN or inf somewhere (or an overflowing sum: just slower)
+        return None
+    a, cx, cy, rw, paper, softmin, damped, avoid, ngamma, kgg, beta, nbeta, lam2, inv1, kthr, kappa, U, logU = k
+    cos, sin = kin._cos, kin._sin
+    # Joint points: link vectors a_i (cos phi_i, sin phi_i), summed from the base.
+    phi1 = q1 + q2
+    phi2 = phi1 + q3
+    x0 = cos(q1) * a[0]
+    y0 = sin(q1) * a[0]
+    x1 = x0 + cos(phi1) * a[1]
+    y1 = y0 + sin(phi1) * a[1]
+    x2 = x1 + cos(phi2) * a[2]
+    y2 = y1 + sin(phi2) * a[2]
+    e = [X_d[0] - x2, X_d[1] - y2, X_d[2] - q0]
+    ux = V_d[0] + Kp[0] * e[0]
+    uy = V_d[1] + Kp[1] * e[1]
+    uz = V_d[2] + Kp[2] * e[2]
+    if not math.isfinite(ux + uy + uz):
+        return None
+    # Lever arms from the revolute axes (base, joint 3, joint 4) to the end effector (v - 0.0 is v, bit for bit).
+    rx0, rx1, rx2 = x2, x2 - x0, x2 - x1
+    ry0, ry1, ry2 = y2, y2 - y0, y2 - y1
+    Sxx = (rx0 * rx0 + rx1 * rx1) + rx2 * rx2
+    Syy = (ry0 * ry0 + ry1 * ry1) + ry2 * ry2
+    if damped:
+        Sxx = Sxx + lam2
+        Syy = Syy + lam2
+    sxy = (rx0 * ry0 + rx1 * ry1) + rx2 * ry2
+    det = Sxx * Syy - sxy * sxy
+    tr = Sxx + Syy
+    if not kappa * det > tr * tr + kthr:
+        return None
+    g0 = (Syy * uy + sxy * ux) / det
+    g1 = (Sxx * ux + sxy * uy) / det
+    w0, w1, w2, w3 = uz * inv1 if damped else uz, rx0 * g0 - ry0 * g1, rx1 * g0 - ry1 * g1, rx2 * g0 - ry2 * g1
+    # Clearances: closest point of each link (from start p to end p + d) to the centre.
+    dx0, dx1, dx2 = x0, x1 - x0, x2 - x1
+    dy0, dy1, dy2 = y0, y1 - y0, y2 - y1
+    tcx0, tcx1, tcx2 = cx, cx - x0, cx - x1
+    tcy0, tcy1, tcy2 = cy, cy - y0, cy - y1
+    l0, l1, l2 = _hypot([dx0, dx1, dx2], [dy0, dy1, dy2]).tolist()
+    t0 = (tcx0 * dx0 + tcy0 * dy0) / (l0 * l0)
+    t1 = (tcx1 * dx1 + tcy1 * dy1) / (l1 * l1)
+    t2 = (tcx2 * dx2 + tcy2 * dy2) / (l2 * l2)
+    if not paper:  # np.maximum(t, 0.0) then np.minimum(t, 1.0), NaN and signed zeros included
+        t0 = t0 if t0 > 0.0 or t0 != t0 else 0.0
+        t1 = t1 if t1 > 0.0 or t1 != t1 else 0.0
+        t2 = t2 if t2 > 0.0 or t2 != t2 else 0.0
+        t0 = t0 if t0 < 1.0 or t0 != t0 else 1.0
+        t1 = t1 if t1 < 1.0 or t1 != t1 else 1.0
+        t2 = t2 if t2 < 1.0 or t2 != t2 else 1.0
+    # From the closest point start + t d to the centre.
+    vx0, vx1, vx2 = cx - (0.0 + t0 * dx0), cx - (x0 + t1 * dx1), cx - (x1 + t2 * dx2)
+    vy0, vy1, vy2 = cy - (0.0 + t0 * dy0), cy - (y0 + t1 * dy1), cy - (y1 + t2 * dy2)
+    dist0, dist1, dist2 = _hypot([vx0, vx1, vx2], [vy0, vy1, vy2]).tolist()
+    if paper:
+        D = [abs(dx0 * tcy0 - dy0 * tcx0) / l0 - rw[0], abs(dx1 * tcy1 - dy1 * tcx1) / l1 - rw[1],
+             abs(dx2 * tcy2 - dy2 * tcx2) / l2 - rw[2]]
+    else:
+        D = [dist0 - rw[0], dist1 - rw[1], dist2 - rw[2]]
+    # Subtask value.
+    if softmin:
+        z = [nbeta * D[0] + logU[0], nbeta * D[1] + logU[1], nbeta * D[2] + logU[2]]
+        zmax = z[0] if z[0] > z[1] or z[0] != z[0] else z[1]  # np.maximum.reduce
+        zmax = zmax if zmax > z[2] or zmax != zmax else z[2]
+        ez = _exp([z[0] - zmax, z[1] - zmax, z[2] - zmax]).tolist()
+        total = (ez[0] + ez[1]) + ez[2]
+        m = -(zmax + float(_log(total))) / beta
+        ya = float(_exp(ngamma * m))
+    else:
+        ya = float(_exp(ngamma * ((U[0] * D[0] + U[1] * D[1]) + U[2] * D[2])))
+    if not avoid:
+        return [w0, w1, w2, w3], [0.0, 0.0, 0.0, 0.0], D, ya, e
+    if not (dist0 > 0.0 and dist1 > 0.0 and dist2 > 0.0):  # centre on a link: the vectorised path
+        return None
+    # Suffix sums W_j = sum_{i >= j} U_i n_i and S_j = W_j x (c - p_j), as in the vectorised path.
+    wt = [ez[0] / total, ez[1] / total, ez[2] / total] if softmin else U
+    wd2 = wt[2] / dist2
+    wd1 = wt[1] / dist1
+    wd0 = wt[0] / dist0
+    Wx2 = wd2 * vx2
+    Wy2 = wd2 * vy2
+    Wx1 = Wx2 + wd1 * vx1
+    Wy1 = Wy2 + wd1 * vy1
+    Wx0 = Wx1 + wd0 * vx0
+    Wy0 = Wy1 + wd0 * vy0
+    S0 = Wx0 * tcy0 - Wy0 * tcx0
+    S1 = Wx1 * tcy1 - Wy1 * tcx1
+    S2 = Wx2 * tcy2 - Wy2 * tcx2
+    if damped:
+        p = (S0, S1, S2)
+        for _ in range(2):  # _damped_projection applied twice
+            gx = (rx0 * p[0] + rx1 * p[1]) + rx2 * p[2]
+            gy = (ry0 * p[0] + ry1 * p[1]) + ry2 * p[2]
+            hx = (Syy * gx - sxy * gy) / det
+            hy = (Sxx * gy - sxy * gx) / det
+            p = (p[0] - (rx0 * hx + ry0 * hy), p[1] - (rx1 * hx + ry1 * hy), p[2] - (rx2 * hx + ry2 * hy))
+        fp0, fp1, fp2 = p
+    else:
+        # n = r_x x r_y, the null vector of the planar Jacobian.
+        n0 = rx1 * ry2 - ry1 * rx2
+        n1 = rx2 * ry0 - ry2 * rx0
+        n2 = rx0 * ry1 - ry0 * rx1
+        coef = ((n0 * S0 + n1 * S1) + n2 * S2) / ((n0 * n0 + n1 * n1) + n2 * n2)
+        fp0, fp1, fp2 = coef * n0, coef * n1, coef * n2
+    gain = kgg * (ya * ya)
+    f1, f2, f3 = gain * fp0, gain * fp1, gain * fp2
+    return [w0 + 0.0, w1 + f1, w2 + f2, w3 + f3], [0.0, f1, f2, f3], D, ya, e

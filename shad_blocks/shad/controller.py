@@ -14,6 +14,7 @@ parameters and state. Units are SI: m, rad, s, N.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
@@ -74,9 +75,30 @@ class ForwardKinematics(Block):
 
     def output(self, t: float, x: np.ndarray | None, u: tuple, c: np.ndarray) -> tuple:
         q = u[0]
+        if q.shape == (1, 4):  # a batch of one: the same floats from Python scalars
+            return (np.array(self.scalar_output(t, None, (q.tolist()[0],), c)),)
+        return (self._vectorised(q, c),)
+
+    @staticmethod
+    def _vectorised(q: np.ndarray, c: np.ndarray) -> np.ndarray:
         if np.isfinite(q).all():  # c was validated by setup: skip the checks, same arithmetic
-            return (kin._forward_kinematics_unchecked(q, c),)
-        return (kin.forward_kinematics(q, c),)  # raises, naming q
+            return kin._forward_kinematics_unchecked(q, c)
+        return kin.forward_kinematics(q, c)  # raises, naming q
+
+    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): bit-identical steps.
+    def scalar_ready(self, c: np.ndarray) -> bool:
+        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
+        return True
+
+    def scalar_output(self, t: float, x: None, u: tuple, c: np.ndarray) -> tuple:
+        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
+        q = u[0]
+        if not math.isfinite(q[0] + q[1] + q[2] + q[3]):  # (or an overflowing sum) the checked path raises
+            return (self._vectorised(np.array([q]), c).tolist()[0],)
+        links = self.__dict__.get("_scalar_links")
+        if links is None or links[0] is not c:
+            links = self._scalar_links = (c, tuple(c.tolist()))
+        return (kin._forward_kinematics_scalar(q, links[1]),)
 
 
 class Admittance(Block):
@@ -172,8 +194,10 @@ class Admittance(Block):
                                                         self.method, who)] for mi, bi in uniq])
         abcd = mats[inv.reshape(-1)].reshape(M.shape + (4,))
         a, b, cc, d = (abcd[..., i] for i in range(4))
+        # The run constants of a batch of one as Python floats, for the scalar step (None for a batch).
+        scalar = tuple(v[0].tolist() for v in (a, b, cc, d)) if len(a) == 1 else None
         return SimpleNamespace(a=a, b=b, c=cc, d=d, has_d=bool(np.any(d != 0)), dt=dt,
-                               x_d0=member_vector(p, "x_d0", 3))
+                               x_d0=member_vector(p, "x_d0", 3), scalar=scalar)
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         x_d0 = c.x_d0
@@ -190,11 +214,39 @@ class Admittance(Block):
         return (self._velocity(x, u, c), x[:, 3:])
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+        if c.scalar is not None and x.shape == (1, 6) and u[0].shape == (1, 3) and u[1].shape == (1, 3):
+            return np.array([self.scalar_update(t, x.tolist()[0], (u[0].tolist()[0], u[1].tolist()[0]), c)])
         dF = u[0] - u[1]
         out = np.empty(x.shape)
         np.add(c.a * x[:, :3], c.b * dF, out=out[:, :3])
         np.add(x[:, 3:], c.dt * self._velocity(x, u, c), out=out[:, 3:])
         return out
+
+    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): the operations of
+    # output() and update() in the same order, bit-identical.
+    def scalar_ready(self, c: Any) -> bool:
+        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
+        return c.scalar is not None
+
+    def scalar_output(self, t: float, x: list[float], u: tuple, c: Any) -> tuple:
+        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
+        cc, d = c.scalar[2], c.scalar[3]
+        if not c.has_d:
+            return ([cc[0] * x[0], cc[1] * x[1], cc[2] * x[2]], x[3:])
+        f_d, f_s = u
+        return ([cc[i] * x[i] + d[i] * (f_d[i] - f_s[i]) for i in range(3)], x[3:])
+
+    def scalar_update(self, t: float, x: list[float], u: tuple, c: Any) -> list[float]:
+        """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""
+        a, b, cc, d = c.scalar
+        f_d, f_s = u
+        dF0, dF1, dF2 = f_d[0] - f_s[0], f_d[1] - f_s[1], f_d[2] - f_s[2]
+        v0, v1, v2 = cc[0] * x[0], cc[1] * x[1], cc[2] * x[2]
+        if c.has_d:
+            v0, v1, v2 = v0 + d[0] * dF0, v1 + d[1] * dF1, v2 + d[2] * dF2
+        dt = c.dt
+        return [a[0] * x[0] + b[0] * dF0, a[1] * x[1] + b[1] * dF1, a[2] * x[2] + b[2] * dF2,
+                x[3] + dt * v0, x[4] + dt * v1, x[5] + dt * v2]
 
 
 @dataclass(frozen=True)
@@ -392,10 +444,43 @@ class VelocityCommand(Block):
         x_d, v_d, q = u
         # The fast path: the whole batch in one vectorised evaluation without re-validating
         # the settings (setup did), bit-identical D, y_a and e, w_cmd and f to O(kappa eps).
+        cache = self._fast_cache_of(c)
+        if cache[2] is not None and q.shape == (1, 4) and x_d.shape == (1, 3) and v_d.shape == (1, 3):
+            # A batch of one: the same floats from Python scalars, several times faster than numpy on 3-vectors.
+            one = av._velocity_command_scalar(q.tolist()[0], x_d.tolist()[0], v_d.tolist()[0], cache[3], cache[2])
+            if one is not None:
+                w, f, D, ya, e = one
+                return np.array([w]), np.array([f]), np.array([D]), np.array([ya]), np.array([e])
+        return self._vectorised(x_d, v_d, q, c, cache)
+
+    def _fast_cache_of(self, c: Any) -> tuple[Any, ...]:
+        """``(c, vectorised settings, scalar settings or None, Kp as floats)``, computed once per run."""
         cache = self.__dict__.get("_fast_cache")
         if cache is None or cache[0] is not c:
-            cache = (c, _fast_settings(c))
+            fast = _fast_settings(c)
+            scalar = None if fast is None or c.n != 1 else av._scalar_velocity_settings(fast, c.U)
+            cache = (c, fast, scalar, c.Kp[0].tolist())
             self._fast_cache = cache
+        return cache  # type: ignore[no-any-return]
+
+    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): bit-identical to output().
+    def scalar_ready(self, c: Any) -> bool:
+        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
+        return self._fast_cache_of(c)[2] is not None
+
+    def scalar_output(self, t: float, x: None, u: tuple, c: Any) -> tuple:
+        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
+        cache = self._fast_cache_of(c)
+        x_d, v_d, q = u
+        one = av._velocity_command_scalar(q, x_d, v_d, cache[3], cache[2])
+        if one is not None:
+            w, f, D, ya, e = one
+            return (w, f, D, [ya], e)
+        # Near a singularity, or a non-finite input: the array path decides (and raises as it does).
+        outs = self._vectorised(np.array([x_d]), np.array([v_d]), np.array([q]), c, cache)
+        return tuple(np.asarray(o, dtype=float).reshape(-1).tolist() for o in outs)
+
+    def _vectorised(self, x_d: np.ndarray, v_d: np.ndarray, q: np.ndarray, c: Any, cache: tuple[Any, ...]) -> tuple:
         res = None if cache[1] is None else av._velocity_command_unchecked(q, x_d, v_d, c.Kp, c.U, cache[1])
         if res is None:  # a non-finite input (or a soft-min without weights): the checked path raises
             return self._checked(x_d, v_d, q, c)
@@ -497,7 +582,10 @@ class PCompensation(Block):
         self.declare_state(4)  # th_d
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
-        return SimpleNamespace(th_i=member_vector(p, "th_i", 4), Kq=member_vector(p, "Kq", 4), dt=dt)
+        Kq = member_vector(p, "Kq", 4)
+        # Kq of a batch of one as Python floats, for the scalar step (None for a batch).
+        return SimpleNamespace(th_i=member_vector(p, "th_i", 4), Kq=Kq, dt=dt,
+                               Kq_scalar=Kq[0].tolist() if len(Kq) == 1 else None)
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         return c.th_i
@@ -507,3 +595,21 @@ class PCompensation(Block):
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
         return x + c.dt * u[0]
+
+    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): bit-identical steps.
+    def scalar_ready(self, c: Any) -> bool:
+        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
+        return c.Kq_scalar is not None
+
+    def scalar_output(self, t: float, x: list[float], u: tuple, c: Any) -> tuple:
+        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
+        w, q = u
+        k = c.Kq_scalar
+        return ([w[0] + k[0] * (x[0] - q[0]), w[1] + k[1] * (x[1] - q[1]), w[2] + k[2] * (x[2] - q[2]),
+                 w[3] + k[3] * (x[3] - q[3])],)
+
+    def scalar_update(self, t: float, x: list[float], u: tuple, c: Any) -> list[float]:
+        """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""
+        dt = c.dt
+        w = u[0]
+        return [x[0] + dt * w[0], x[1] + dt * w[1], x[2] + dt * w[2], x[3] + dt * w[3]]

@@ -25,6 +25,7 @@ folded arm). :func:`pseudo_inverse` either refuses such configurations
 from __future__ import annotations
 
 import itertools
+import math
 from typing import Literal
 
 import numpy as np
@@ -159,6 +160,39 @@ def _forward_kinematics_unchecked(q: NDArray[np.float64], a: NDArray[np.float64]
     links *= a
     # A sum of three along the last axis is sequential, like the cumsum of _points.
     return np.concatenate((np.add.reduce(links, axis=-1), q[..., :1]), axis=-1)
+
+
+def _math_trig_is_numpys() -> bool:
+    """Whether ``math.cos``/``math.sin`` give numpy's float64 results bit for bit.
+
+    Both call the C library on common builds; a numpy with its own SIMD
+    trigonometry would differ in the last bit for some arguments, which a
+    few thousand samples reveal.
+    """
+    golden = np.arange(2000) * 0.6180339887498949 % 1.0  # well spread in [0, 1), no generator needed
+    x = np.concatenate((np.linspace(-60.0, 60.0, 2001), 14.0 * golden - 7.0))
+    xs = x.tolist()
+    return np.array_equal(np.cos(x), [math.cos(v) for v in xs]) and np.array_equal(np.sin(x), [math.sin(v) for v in xs])
+
+
+#: cos and sin of the scalar (batch of one) fast paths: the math module when it agrees with numpy bit for
+#: bit (it is several times faster on a Python float), else numpy's own functions on the float.
+_cos, _sin = (math.cos, math.sin) if _math_trig_is_numpys() else (np.cos, np.sin)
+
+
+def _forward_kinematics_scalar(q: list[float], a: tuple[float, float, float]) -> list[float]:
+    """:func:`_forward_kinematics_unchecked` of one finite configuration, in Python floats.
+
+    The same operations in the same order on IEEE doubles, so the result is
+    bit-identical to the vectorised path (a batch of one costs a few numpy
+    calls of about a microsecond each; this costs a fraction of one).
+    """
+    phi1 = q[1] + q[2]
+    phi2 = phi1 + q[3]
+    cos, sin = _cos, _sin
+    x = (cos(q[1]) * a[0] + cos(phi1) * a[1]) + cos(phi2) * a[2]
+    y = (sin(q[1]) * a[0] + sin(phi1) * a[1]) + sin(phi2) * a[2]
+    return [x, y, q[0]]
 
 
 def forward_kinematics(q: ArrayLike, a: ArrayLike = LINKS) -> NDArray[np.float64]:

@@ -5,38 +5,39 @@ table says what the simulation assumes. Values come from the paper (Tables
 I-III, Sec. 4.1) where it gives them; the rest are *assumptions*, marked as
 such, chosen to be plausible for the hardware and easy to change.
 
-=========================  =====================================  ============================
-name                       value                                  source
-=========================  =====================================  ============================
-``LINKS``                  (0.8, 0.7, 0.5) m                      Table II
-``S1_RANGE``               (0.0, 2.0) m                           Table II (2000 mm stroke)
-``REVOLUTE_RANGE``         (-2 pi, 2 pi) rad                      assumption (not given)
-``BALL_SCREW_LEAD``        0.01 m/rev                             Table I (10 mm/rev)
-``GEAR_RATIO``             70                                     Table I (planetary 1:70)
-``TRANSMISSION``           (2 pi/0.01 rad/m, 70, 70, 70)          Table I
-``RATED_SPEED``            3000 rpm = 314.16 rad/s (motor)        assumption (NOTES.md 1)
-``VOLTS_AT_RATED``         10 V                                   assumption (NOTES.md 1)
-``V_LIMIT``                10 V                                   Q8 analog output range
-``SPEED_LOOP_TAU``         5 ms                                   assumption (NOTES.md 1)
-``ENCODER_COUNTS_PER_REV`` 10000 (2500 lines x 4)                 assumption (NOTES.md 1)
-``KP``                     (10, 10, 10) 1/s                       assumption (not given)
-``KQ``                     (5, 5, 5, 5) 1/s                       assumption (not given)
-``GAMMA``, ``KG``, ``U``   3 1/m, 1, (1, 1, 1)                    assumption, as avoidance.py
-``OBSTACLE_*``             centre (0.75, 0) m, r 0.275 m,         Sec. 4.1 (NOTES.md 3)
-                           R_A 0.09 m
-``X_START``                (1.3, 0.0, 1.0) m                      Sec. 4.1; z is an assumption
-``TH4_START``              -1.0 rad                               assumption (redundancy)
-``TH_I``                   start_configuration(1.3, 0, 1.0,       derived
-                           th4=-1.0)
-``M``, ``B``               100 kg, 100 N s/m                      Table III, experiment 1
-``FT_RANGES``              (125, 125, 500) N                      Sec. 3.1 (ATI Nano25)
-``FT_SIGN``                -1                                     convention, see below
-``FT_NOISE_STD``           (0.05, 0.05, 0.1) N                    assumption
-``CMD_NOISE_STD``          5 mV rms white noise per channel       assumption (Sec. 3.2 says
-``CMD_HUM_AMPLITUDE``      10 mV of mains hum per channel         only "noise")
-``CMD_HUM_FREQUENCY``      50 Hz                                  mains (Turkey)
-``CMD_OFFSET``             2 mV DC offset per channel             assumption
-=========================  =====================================  ============================
+============================  =====================================  ============================
+name                          value                                  source
+============================  =====================================  ============================
+``LINKS``                     (0.8, 0.7, 0.5) m                      Table II
+``S1_RANGE``                  (0.0, 2.0) m                           Table II (2000 mm stroke)
+``REVOLUTE_RANGE``            (-2 pi, 2 pi) rad                      assumption (not given)
+``BALL_SCREW_LEAD``           0.01 m/rev                             Table I (10 mm/rev)
+``GEAR_RATIO``                70                                     Table I (planetary 1:70)
+``TRANSMISSION``              (2 pi/0.01 rad/m, 70, 70, 70)          Table I
+``RATED_SPEED``               3000 rpm = 314.16 rad/s (motor)        assumption (NOTES.md 1)
+``VOLTS_AT_RATED``            10 V                                   assumption (NOTES.md 1)
+``V_LIMIT``                   10 V                                   Q8 analog output range
+``SPEED_LOOP_TAU``            5 ms                                   assumption (NOTES.md 1)
+``ENCODER_COUNTS_PER_REV``    10000 (2500 lines x 4)                 assumption (NOTES.md 1)
+``KP``                        (10, 10, 10) 1/s                       assumption (not given)
+``KQ``                        (5, 5, 5, 5) 1/s                       assumption (not given)
+``GAMMA``, ``KG``, ``U``      3 1/m, 1, (1, 1, 1)                    assumption, as avoidance.py
+``OBSTACLE_*``                centre (0.75, 0) m, r 0.275 m,         Sec. 4.1 (NOTES.md 3)
+                              R_A 0.09 m
+``X_START``                   (1.3, 0.0, 1.0) m                      Sec. 4.1; z is an assumption
+``TH4_START``                 -1.0 rad                               assumption (redundancy)
+``TH_I``                      start_configuration(1.3, 0, 1.0,       derived
+                              th4=-1.0)
+``M``, ``B``                  100 kg, 100 N s/m                      Table III, experiment 1
+``FT_RANGES``                 (125, 125, 500) N                      Sec. 3.1 (ATI Nano25)
+``FT_SIGN``                   -1                                     convention, see below
+``FT_NOISE_STD``              (0.05, 0.05, 0.1) N                    assumption
+``CMD_NOISE_STD``             5 mV rms white noise per channel       assumption (Sec. 3.2 says
+                                                                     only "noise")
+``CMD_HUM_AMPLITUDE``         10 mV of mains hum per channel         assumption
+``CMD_HUM_FREQUENCY``         50 Hz                                  mains (Turkey)
+``CMD_OFFSET``                2 mV DC offset per channel             assumption
+============================  =====================================  ============================
 
 Notes on the choices
 --------------------

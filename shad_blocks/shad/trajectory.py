@@ -1,7 +1,7 @@
 """Reference trajectories for the task space: rest-to-rest minimum-jerk segments.
 
-The paper's Fig. 5 trajectory is lost; :data:`OBSTACLE_STUDY_WAYPOINTS` is the
-one this project designed to reproduce Sec. 4.1 (see ``shad_diagrams.obstacle``).
+The paper's Fig. 5 trajectory is lost; ``shad_diagrams.obstacle.ObstacleStudy.waypoints`` is
+the one this project designed to reproduce Sec. 4.1.
 """
 
 from __future__ import annotations

@@ -150,32 +150,7 @@ def _own_init(cls: type) -> Callable[..., Any] | None:
 
 # Public objects whose docstrings do not yet document every argument. Each is an expected failure that
 # must fail (strict): once its docstring is complete the test passes and asks for its removal from here.
-KNOWN_UNDOCUMENTED = {
-    # the scalar fast-path methods (scalar_output/ready/update) being added to the SHAD blocks
-    "shad_blocks.shad.controller.Admittance.scalar_output",
-    "shad_blocks.shad.controller.Admittance.scalar_ready",
-    "shad_blocks.shad.controller.Admittance.scalar_update",
-    "shad_blocks.shad.controller.ForwardKinematics.scalar_output",
-    "shad_blocks.shad.controller.ForwardKinematics.scalar_ready",
-    "shad_blocks.shad.controller.PCompensation.scalar_output",
-    "shad_blocks.shad.controller.PCompensation.scalar_ready",
-    "shad_blocks.shad.controller.PCompensation.scalar_update",
-    "shad_blocks.shad.controller.VelocityCommand.scalar_output",
-    "shad_blocks.shad.controller.VelocityCommand.scalar_ready",
-    "shad_blocks.shad.plant.DrivePlant.scalar_output",
-    "shad_blocks.shad.plant.DrivePlant.scalar_ready",
-    "shad_blocks.shad.plant.DrivePlant.scalar_update",
-    "shad_blocks.shad.plant.IdealKinematicPlant.scalar_output",
-    "shad_blocks.shad.plant.IdealKinematicPlant.scalar_ready",
-    "shad_blocks.shad.plant.IdealKinematicPlant.scalar_update",
-    "shad_blocks.shad.sensors.Encoder.scalar_output",
-    "shad_blocks.shad.sensors.Encoder.scalar_ready",
-    "shad_blocks.shad.sensors.EncoderToAbsolute.scalar_output",
-    "shad_blocks.shad.sensors.EncoderToAbsolute.scalar_ready",
-    "shad_blocks.shad.sensors.FTSensor.scalar_output",
-    "shad_blocks.shad.sensors.FTSensor.scalar_ready",
-    "shad_blocks.shad.sensors.FTSensor.scalar_update",
-}
+KNOWN_UNDOCUMENTED: set[str] = set()
 
 
 def _params(names: Iterator[str] | list[str]) -> list[Any]:
