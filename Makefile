@@ -18,12 +18,14 @@ demo: $(VENV)/.installed
 
 test: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
 	$(PY) -m pytest --cov=shad_blocks --cov=shad_diagrams --cov=shad_fmi --cov=shad_hw --cov=shad_station --cov-report=term:skip-covered
 	$(MAKE) docs
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 # strict on the framework, the block library and the public API (files and flags: [tool.mypy] in pyproject.toml)
 typecheck: $(VENV)/.installed

@@ -83,8 +83,9 @@ def build_master(tmp: Path) -> Path:
     return exe
 
 
-def c_master(exe: Path, unzip: str, md: object, vin: int, vout: int, n: int, repeats: int,
-             out: Path) -> tuple[float, np.ndarray]:
+def c_master(
+    exe: Path, unzip: str, md: object, vin: int, vout: int, n: int, repeats: int, out: Path
+) -> tuple[float, np.ndarray]:
     """Best us/step of the C master, and its outputs."""
     best = math.inf
     for _ in range(repeats):

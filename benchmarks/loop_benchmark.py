@@ -112,20 +112,28 @@ def compiled(steps: int, d: sb.Diagram, db: sb.Diagram, kps: np.ndarray, res: sb
         crun.clear_cache(disk=False)
         first = d.simulate(T_END, log=["x"], mode="compiled")
         second = build().simulate(T_END, log=["x"], mode="compiled")  # a new diagram, same structure
-        print(f"compile: miss {first.meta['compile_time_s']:.3f} s (cache {first.meta['compile_cache']}, "
-              f"code generation {first.meta['codegen_time_s'] * 1e3:.1f} ms); same structure again: "
-              f"{second.meta['compile_time_s']:.3f} s (cache {second.meta['compile_cache']})")
+        print(
+            f"compile: miss {first.meta['compile_time_s']:.3f} s (cache {first.meta['compile_cache']}, "
+            f"code generation {first.meta['codegen_time_s'] * 1e3:.1f} ms); same structure again: "
+            f"{second.meta['compile_time_s']:.3f} s (cache {second.meta['compile_cache']})"
+        )
         wall, rc = best_of(lambda: d.simulate(T_END, log=["x"], mode="compiled"), repeats=20)
-        print(f"x[20000] compiled = {float(rc['x'][-1])!r}, equal to interpreted: "
-              f"{bool(np.array_equal(rc['x'], res['x']))}")
+        print(
+            f"x[20000] compiled = {float(rc['x'][-1])!r}, equal to interpreted: "
+            f"{bool(np.array_equal(rc['x'], res['x']))}"
+        )
         loop = rc.meta["run_time_s"]
-        print(f"single run, compiled:     {steps / wall:12,.0f} steps/s  ({wall * 1e3:.2f} ms per simulate() call, "
-              f"logging x; the C loop alone {steps / loop:,.0f} steps/s)")
+        print(
+            f"single run, compiled:     {steps / wall:12,.0f} steps/s  ({wall * 1e3:.2f} ms per simulate() call, "
+            f"logging x; the C loop alone {steps / loop:,.0f} steps/s)"
+        )
         n = len(kps)
         wall_b, rb = best_of(lambda: db.simulate(T_END, log=["x"], mode="compiled"), repeats=3)
-        print(f"batch of {n}, compiled:    {steps * n / wall_b:12,.0f} steps/s per member  ({wall_b:.3f} s; "
-              f"cache {rb.meta['compile_cache']}; equal to interpreted: "
-              f"{bool(np.array_equal(rb['x'], res_b['x']))})")
+        print(
+            f"batch of {n}, compiled:    {steps * n / wall_b:12,.0f} steps/s per member  ({wall_b:.3f} s; "
+            f"cache {rb.meta['compile_cache']}; equal to interpreted: "
+            f"{bool(np.array_equal(rb['x'], res_b['x']))})"
+        )
         del os.environ["SHAD_BLOCKS_CACHE_DIR"]
 
 

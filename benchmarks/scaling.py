@@ -97,14 +97,20 @@ def memory_table(quick: bool) -> None:
     n_batch, t_end = (100, 100.0) if quick else (100, 400.0)
     ticks = int(round(t_end / 1e-3)) + 1
     log_mib = 8 * n_batch * 3 * ticks / 2**20
-    print(f"\npeak RSS of a logged run: loop benchmark, batch {n_batch}, {t_end:g} s at 1 kHz, 3 signals logged "
-          f"(8 B x {n_batch} x 3 x {ticks} ticks = {log_mib:,.0f} MiB of log); each run in a fresh process")
+    print(
+        f"\npeak RSS of a logged run: loop benchmark, batch {n_batch}, {t_end:g} s at 1 kHz, 3 signals logged "
+        f"(8 B x {n_batch} x 3 x {ticks} ticks = {log_mib:,.0f} MiB of log); each run in a fresh process"
+    )
     print(f"{'mode':>12} {'log':>9} {'peak RSS MiB':>13} {'wall s':>7}  x[-1] of the last member")
     for mode in ("interpreted", "compiled"):
         for how in ("memory", "streamed"):
             with tempfile.TemporaryDirectory(prefix="sb_rss-") as folder:
-                out = subprocess.run([sys.executable, __file__, "--rss-child", how, mode, str(n_batch), str(t_end),
-                                      folder], capture_output=True, text=True, check=True).stdout.split()
+                out = subprocess.run(
+                    [sys.executable, __file__, "--rss-child", how, mode, str(n_batch), str(t_end), folder],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                ).stdout.split()
             print(f"{mode:>12} {how:>9} {float(out[0]):>13,.0f} {float(out[1]):>7.2f}  {out[2]}")
 
 
@@ -127,8 +133,10 @@ def main() -> None:
     rows = []
     brows: list[tuple[int, float, float]] = []
     if args.only in (None, "blocks"):
-        print(f"{'diagram':>10} {'blocks':>7} {'interp steps/s':>15} {'us/block/step':>14} "
-              f"{'compiled steps/s':>17} {'compile s':>10} {'gcc s':>6} {'gcc ms/block':>12}")
+        print(
+            f"{'diagram':>10} {'blocks':>7} {'interp steps/s':>15} {'us/block/step':>14} "
+            f"{'compiled steps/s':>17} {'compile s':>10} {'gcc s':>6} {'gcc ms/block':>12}"
+        )
         for kind, make in (("chain", chain), ("tree", tree)):
             for n in (10, 100, 1000):
                 d = make(n)
@@ -141,12 +149,16 @@ def main() -> None:
                 tc = timed(lambda d=d: d.simulate(t_end, log=[], mode="compiled"))
                 gcc = first.meta["compile_time_s"]
                 rows.append((kind, n_real, steps / ti, steps / tc, tc_first - tc))
-                print(f"{kind:>10} {n_real:>7} {steps / ti:>15,.0f} {ti / steps / n_real * 1e6:>14.2f} "
-                      f"{steps / tc:>17,.0f} {tc_first - tc:>10.2f} {gcc:>6.2f} {gcc / n_real * 1e3:>12.2f}")
+                print(
+                    f"{kind:>10} {n_real:>7} {steps / ti:>15,.0f} {ti / steps / n_real * 1e6:>14.2f} "
+                    f"{steps / tc:>17,.0f} {tc_first - tc:>10.2f} {gcc:>6.2f} {gcc / n_real * 1e3:>12.2f}"
+                )
     if args.only in (None, "batch"):
         lb = _loop_benchmark()
-        print(f"\n{'batch N':>8} {'interp member-steps/s':>22} {'compiled member-steps/s':>24}"
-              f" {'log bytes/signal/step':>22}")
+        print(
+            f"\n{'batch N':>8} {'interp member-steps/s':>22} {'compiled member-steps/s':>24}"
+            f" {'log bytes/signal/step':>22}"
+        )
         for n in (1, 10, 100, 1000, 10000):
             d = lb.build(sb.Batch(np.linspace(1.0, 10.0, n)) if n > 1 else 5.0)
             ti = timed(lambda d=d: d.simulate(t_end, log=["x"]))

@@ -75,19 +75,25 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="sb_bench_cache-") as cache:
         os.environ["SHAD_BLOCKS_CACHE_DIR"] = cache
         crun.clear_cache(disk=False)
-        print(f"== admittance loop, drive plant + command noise + avoidance + P compensation, {args.seconds:g} s "
-              "at 1 kHz ==")
+        print(
+            f"== admittance loop, drive plant + command noise + avoidance + P compensation, {args.seconds:g} s "
+            "at 1 kHz =="
+        )
         first = shad_loop().simulate(0.01, inputs=inputs, log=LOG, mode="compiled")
         hit = shad_loop().simulate(0.01, inputs=inputs, log=LOG, mode="compiled")  # a new diagram, same structure
-        print(f"compile: miss {first.meta['compile_time_s']:.3f} s (code generation "
-              f"{first.meta['codegen_time_s'] * 1e3:.1f} ms), same structure again {hit.meta['compile_time_s']:.3f} s "
-              f"(cache {hit.meta['compile_cache']})")
+        print(
+            f"compile: miss {first.meta['compile_time_s']:.3f} s (code generation "
+            f"{first.meta['codegen_time_s'] * 1e3:.1f} ms), same structure again {hit.meta['compile_time_s']:.3f} s "
+            f"(cache {hit.meta['compile_cache']})"
+        )
         d = shad_loop()
         wall_i, ref = best(lambda: d.simulate(args.seconds, inputs=inputs, log=LOG), 2)
         wall_c, got = best(lambda: d.simulate(args.seconds, inputs=inputs, log=LOG, mode="compiled"), 5)
         print(f"interpreted: {steps / wall_i:12,.0f} steps/s ({wall_i:.3f} s)")
-        print(f"compiled:    {steps / wall_c:12,.0f} steps/s ({wall_c * 1e3:.1f} ms per simulate() call; the C loop "
-              f"alone {steps / got.meta['run_time_s']:,.0f} steps/s) -> {wall_i / wall_c:.0f}x")
+        print(
+            f"compiled:    {steps / wall_c:12,.0f} steps/s ({wall_c * 1e3:.1f} ms per simulate() call; the C loop "
+            f"alone {steps / got.meta['run_time_s']:,.0f} steps/s) -> {wall_i / wall_c:.0f}x"
+        )
         print(f"max |compiled - interpreted| over {len(LOG)} logged signals: {max_diff(ref, got):.2e}")
 
         study = AdmittanceStudy()
@@ -96,8 +102,10 @@ def main() -> None:
         print(f"\n== Table III study: {n_runs} runs of {T:g} s at 1 kHz, one batched simulation ==")
         t0 = time.perf_counter()
         warm = study.diagram().simulate(0.01, log=STUDY_LOGGED, mode="compiled")
-        print(f"compile (first run of the structure): {warm.meta['compile_time_s']:.3f} s "
-              f"({time.perf_counter() - t0:.2f} s with the setup of {n_runs} members)")
+        print(
+            f"compile (first run of the structure): {warm.meta['compile_time_s']:.3f} s "
+            f"({time.perf_counter() - t0:.2f} s with the setup of {n_runs} members)"
+        )
         runs = []
         for _ in range(3):  # a new diagram each time: block setup and code generation are part of the cost
             c0, t0 = time.process_time(), time.perf_counter()
@@ -116,13 +124,17 @@ def main() -> None:
         meta = res_c.meta
         member_ticks = n_runs * (int(round(T * 1000)) + 1)
         python_s = t_build + meta["total_time_s"] - meta["run_time_s"]
-        print(f"compiled, excluding compilation: {wall:.3f} s wall per study (best of {len(runs)}; cache "
-              f"{meta['compile_cache']}; {cpu:.2f} CPU-s with the metrics)")
-        print(f"  where the wall time goes: Python before and after the loop {python_s:.3f} s (diagram "
-              f"{t_build:.3f}, code generation {meta['codegen_time_s']:.3f}), C loop "
-              f"{meta['run_time_s']:.3f} s ({member_ticks / meta['run_time_s']:,.0f} member-steps/s, "
-              f"{crun._threads(n_runs, member_ticks // n_runs)} thread(s)); Table III metrics (records) "
-              f"{t_metrics:.3f} s -> {wall + t_metrics:.3f} s for the whole study")
+        print(
+            f"compiled, excluding compilation: {wall:.3f} s wall per study (best of {len(runs)}; cache "
+            f"{meta['compile_cache']}; {cpu:.2f} CPU-s with the metrics)"
+        )
+        print(
+            f"  where the wall time goes: Python before and after the loop {python_s:.3f} s (diagram "
+            f"{t_build:.3f}, code generation {meta['codegen_time_s']:.3f}), C loop "
+            f"{meta['run_time_s']:.3f} s ({member_ticks / meta['run_time_s']:,.0f} member-steps/s, "
+            f"{crun._threads(n_runs, member_ticks // n_runs)} thread(s)); Table III metrics (records) "
+            f"{t_metrics:.3f} s -> {wall + t_metrics:.3f} s for the whole study"
+        )
         if not args.quick:
             t0 = time.perf_counter()
             res_i = study.diagram().simulate(T, log=STUDY_LOGGED)

@@ -43,8 +43,14 @@ DT = 1e-3
 
 def _tracking(study: ObstacleStudy, avoidance: bool):  # -> compiled diagram
     robot = simulated_robot(th_i=study.th_i, plant="ideal", encoder=False)
-    d = tracking_loop(robot, trajectory=study.trajectory(), th_i=study.th_i, avoidance=avoidance,
-                      controller=study.controller(), dt=study.dt)
+    d = tracking_loop(
+        robot,
+        trajectory=study.trajectory(),
+        th_i=study.th_i,
+        avoidance=avoidance,
+        controller=study.controller(),
+        dt=study.dt,
+    )
     return d.compile()
 
 
@@ -76,7 +82,9 @@ def cases(quick: bool) -> dict[str, tuple[Callable[[float], sb.Results], float]]
             t_single,
         ),
         f"batch of {N_BATCH}, gamma/kg per member": (
-            lambda t: track_on.simulate(t, params=batch_params, log=LOGGED), t_batch),
+            lambda t: track_on.simulate(t, params=batch_params, log=LOGGED),
+            t_batch,
+        ),
         f"batch of {N_BATCH}, Kp per member": (lambda t: track_on.simulate(t, params=kp_params, log=LOGGED), t_batch),
     }
 

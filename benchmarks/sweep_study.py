@@ -31,8 +31,18 @@ from shad_diagrams.metrics import trial_effort, trial_mse
 import shad_blocks as sb
 
 LOGGED = ["robot.x_handle", "operator.x_target", "operator.f_human", "vc.D", "robot.limit"]
-SUBJECT_KEYS = ("reaction_delay", "tau_n", "w_co", "lead_max", "move_time", "f_max", "b_hat_factor", "c_sd", "c_0",
-                "seed")
+SUBJECT_KEYS = (
+    "reaction_delay",
+    "tau_n",
+    "w_co",
+    "lead_max",
+    "move_time",
+    "f_max",
+    "b_hat_factor",
+    "c_sd",
+    "c_0",
+    "seed",
+)
 
 
 def study_cases(study: AdmittanceStudy) -> list[dict[str, Any]]:
@@ -95,8 +105,10 @@ def main() -> None:
         print("dask: distributed not installed (pip install 'shad-blocks[distributed]'); skipped")
         dask = None
     else:
-        cluster = timed(f"dask LocalCluster start ({w} worker processes x 1 thread)",
-                        lambda: LocalCluster(n_workers=w, threads_per_worker=1, dashboard_address=None))
+        cluster = timed(
+            f"dask LocalCluster start ({w} worker processes x 1 thread)",
+            lambda: LocalCluster(n_workers=w, threads_per_worker=1, dashboard_address=None),
+        )
         with cluster, Client(cluster) as client:
             dask = timed(f"dask, {w} chunks of {n // w}", lambda: sb.sweep(study.diagram, scheduler=client, **kw))
 

@@ -62,8 +62,9 @@ def _controller_tail(d: sb.Diagram, th_i: Any, compensation: bool, Kq: Any, *, r
     return command
 
 
-def _admittance_front(d: sb.Diagram, M: Any, B: Any, th_i: Any, avoidance: bool,
-                      controller: Mapping[str, Any] | None, links: Any) -> None:
+def _admittance_front(
+    d: sb.Diagram, M: Any, B: Any, th_i: Any, avoidance: bool, controller: Mapping[str, Any] | None, links: Any
+) -> None:
     """F_D = 0 -> admittance (eq. 11) -> X_d, V_d -> velocity command (its q and F_S left to the caller)."""
     d.add("f_d", sb.Constant(np.zeros(3), unit="N"))
     d.add("adm", Admittance(M=M, B=B, x_d0=start_position(th_i, links)))

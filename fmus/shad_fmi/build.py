@@ -27,13 +27,18 @@ CFLAGS = ("-O2", "-shared", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off")
 
 #: How the unsupported-block error names this package's fallback.
 UNSUPPORTED_HINT = (
-    "or export with route=\"python\" (--route python on the command line: the pythonfmu fallback, an FMI 2.0 "
+    'or export with route="python" (--route python on the command line: the pythonfmu fallback, an FMI 2.0 '
     "FMU that runs the Python diagram and needs Python and shad-blocks at the importer)"
 )
 
 
-def generate_model(diagram: sb.Diagram, params: Mapping[str, Any] | None = None, *, expose_signals: bool = False,
-                   model_identifier: str | None = None) -> GeneratedModel:
+def generate_model(
+    diagram: sb.Diagram,
+    params: Mapping[str, Any] | None = None,
+    *,
+    expose_signals: bool = False,
+    model_identifier: str | None = None,
+) -> GeneratedModel:
     """Generate the C model of ``diagram`` for an FMU (:func:`shad_blocks.cgen.generate_model`).
 
     The same as :func:`shad_blocks.cgen.generate_model`, with the FMU export's
@@ -64,8 +69,14 @@ def generate_model(diagram: sb.Diagram, params: Mapping[str, Any] | None = None,
     ExportError
         A block that cannot be exported as C, or a bad parameter for it.
     """
-    return cgen.generate_model(diagram, params, expose_signals=expose_signals, model_identifier=model_identifier,
-                               purpose="export as a C FMU the", unsupported_hint=UNSUPPORTED_HINT)
+    return cgen.generate_model(
+        diagram,
+        params,
+        expose_signals=expose_signals,
+        model_identifier=model_identifier,
+        purpose="export as a C FMU the",
+        unsupported_hint=UNSUPPORTED_HINT,
+    )
 
 
 def fmi_headers_dir() -> Path:
@@ -126,8 +137,9 @@ def write_sources(gm: GeneratedModel, fmi_version: int, dest: Path, arrays: bool
     return ["model.c", wrapper]
 
 
-def compile_binary(src: Path, c_files: Sequence[str], out: Path, cc: str | None = None,
-                   extra_cflags: Sequence[str] = ()) -> None:
+def compile_binary(
+    src: Path, c_files: Sequence[str], out: Path, cc: str | None = None, extra_cflags: Sequence[str] = ()
+) -> None:
     """``gcc -O2 -shared -fPIC -fvisibility=hidden`` the sources into ``out`` (links libm only).
 
     The flags are :data:`CFLAGS` (no FMA contraction, no fast-math, so the C
@@ -162,10 +174,19 @@ def compile_binary(src: Path, c_files: Sequence[str], out: Path, cc: str | None 
         raise ExportError(f"compiling the FMU failed ({' '.join(cmd)}):\n{proc.stderr[-4000:]}")
 
 
-def export_fmu(diagram: sb.Diagram, path: str | os.PathLike[str], fmi_version: int = 2,
-               params: Mapping[str, Any] | None = None, *, route: str = "c", expose_signals: bool = False,
-               fmi3_arrays: bool = True, model_identifier: str | None = None, cc: str | None = None,
-               extra_cflags: Sequence[str] = ()) -> Path:
+def export_fmu(
+    diagram: sb.Diagram,
+    path: str | os.PathLike[str],
+    fmi_version: int = 2,
+    params: Mapping[str, Any] | None = None,
+    *,
+    route: str = "c",
+    expose_signals: bool = False,
+    fmi3_arrays: bool = True,
+    model_identifier: str | None = None,
+    cc: str | None = None,
+    extra_cflags: Sequence[str] = (),
+) -> Path:
     """Export ``diagram`` as an FMI 2.0 or 3.0 co-simulation FMU at ``path``.
 
     Parameters
@@ -212,8 +233,10 @@ def export_fmu(diagram: sb.Diagram, path: str | os.PathLike[str], fmi_version: i
         if fmi_version != 2:
             raise ExportError(FMI3_REFUSAL)
         if expose_signals:
-            raise ExportError("route=\"python\" does not support expose_signals=True (export the signals "
-                              "with diagram.export_output instead)")
+            raise ExportError(
+                'route="python" does not support expose_signals=True (export the signals '
+                "with diagram.export_output instead)"
+            )
         return export_python_fmu(diagram, path, params, model_identifier=model_identifier)
     out = Path(path)
     gm = generate_model(diagram, params, expose_signals=expose_signals, model_identifier=model_identifier)

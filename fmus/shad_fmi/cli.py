@@ -49,15 +49,23 @@ def build_parser() -> argparse.ArgumentParser:
     from .examples import EXAMPLES
 
     p = _Parser(prog=PROG, description="Export a SHAD example diagram as an FMI co-simulation FMU.")
-    p.add_argument("diagram", metavar="DIAGRAM", choices=list(EXAMPLES),
-                   help="which diagram: " + ", ".join(EXAMPLES))
+    p.add_argument("diagram", metavar="DIAGRAM", choices=list(EXAMPLES), help="which diagram: " + ", ".join(EXAMPLES))
     p.add_argument("--fmi", required=True, choices=["2", "3"], help="FMI version of the FMU (2.0 or 3.0)")
-    p.add_argument("--route", default="native", choices=["native", "python"],
-                   help="native: generated C, compiled with gcc (default); python: a pythonfmu FMI 2.0 FMU that runs "
-                        "the Python diagram (needs Python and shad-blocks at the importer)")
+    p.add_argument(
+        "--route",
+        default="native",
+        choices=["native", "python"],
+        help="native: generated C, compiled with gcc (default); python: a pythonfmu FMI 2.0 FMU that runs "
+        "the Python diagram (needs Python and shad-blocks at the importer)",
+    )
     p.add_argument("-o", "--output", required=True, metavar="X.fmu", help="the FMU file to write")
-    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                   help="set a block parameter, e.g. adm.M=200 or vc.Kp=5,5,5 (repeatable)")
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a block parameter, e.g. adm.M=200 or vc.Kp=5,5,5 (repeatable)",
+    )
     p.add_argument("--dt", type=float, default=1e-3, help="base step of the diagram in s (default 0.001)")
     return p
 
@@ -169,14 +177,17 @@ def check_names(diagram: Any, params: dict[str, Any]) -> None:
         if path not in leaves:
             close = difflib.get_close_matches(path, list(leaves), n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise UsageError(f"--param {key}: diagram {diagram.name!r} has no block {path!r}{hint} "
-                             f"(its blocks: {', '.join(leaves)})")
+            raise UsageError(
+                f"--param {key}: diagram {diagram.name!r} has no block {path!r}{hint} (its blocks: {', '.join(leaves)})"
+            )
         block = leaves[path]
         if pname not in block.params:
             close = difflib.get_close_matches(pname, list(block.params), n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise UsageError(f"--param {key}: block {path!r} ({type(block).__name__}) has no parameter "
-                             f"{pname!r}{hint} (its parameters: {', '.join(block.params)})")
+            raise UsageError(
+                f"--param {key}: block {path!r} ({type(block).__name__}) has no parameter "
+                f"{pname!r}{hint} (its parameters: {', '.join(block.params)})"
+            )
 
 
 def _first_line(exc: BaseException) -> str:
@@ -235,8 +246,10 @@ def _export(args: argparse.Namespace) -> int:
     ins = ", ".join(diagram.inputs) or "none"
     outs = ", ".join(diagram.outputs) or "none"
     needs = "; python route: the importer needs Python and shad-blocks" if route == "python" else ""
-    print(f"wrote {path} (FMI {version}.0 co-simulation of {args.diagram!r}, dt = {args.dt:g} s; "
-          f"inputs: {ins}; outputs: {outs}{needs})")
+    print(
+        f"wrote {path} (FMI {version}.0 co-simulation of {args.diagram!r}, dt = {args.dt:g} s; "
+        f"inputs: {ins}; outputs: {outs}{needs})"
+    )
     return 0
 
 

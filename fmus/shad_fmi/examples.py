@@ -67,8 +67,18 @@ def admittance(dt: float = 1e-3) -> sb.Diagram:
     from shad_diagrams.factories import admittance_loop
 
     d = admittance_loop(simulated_robot(th_i=P.TH_I), M=P.M, B=P.B, th_i=P.TH_I, dt=dt, name="admittance")
-    return _export_outputs(d, {"x_handle": "robot.x_handle", "x_d": "adm.x_d", "v_d": "adm.v_d",
-                               "f_meas": "robot.f_meas", "q": "q_abs", "D": "vc.D", "w_cmd": "pcomp.w_out"})
+    return _export_outputs(
+        d,
+        {
+            "x_handle": "robot.x_handle",
+            "x_d": "adm.x_d",
+            "v_d": "adm.v_d",
+            "f_meas": "robot.f_meas",
+            "q": "q_abs",
+            "D": "vc.D",
+            "w_cmd": "pcomp.w_out",
+        },
+    )
 
 
 def tracking(dt: float = 1e-3) -> sb.Diagram:
@@ -90,10 +100,27 @@ def tracking(dt: float = 1e-3) -> sb.Diagram:
     study = ObstacleStudy()
     study.validate()
     robot = simulated_robot(th_i=study.th_i, plant="ideal", encoder=False)
-    d = tracking_loop(robot, trajectory=study.trajectory(), th_i=study.th_i, avoidance=True,
-                      controller=study.controller(), dt=dt, name="tracking")
-    return _export_outputs(d, {"x_handle": "robot.x_handle", "x_d": "traj.x_d", "e": "vc.e", "q": "q_abs",
-                               "D": "vc.D", "f": "vc.f", "w_cmd": "vc.w_cmd"})
+    d = tracking_loop(
+        robot,
+        trajectory=study.trajectory(),
+        th_i=study.th_i,
+        avoidance=True,
+        controller=study.controller(),
+        dt=dt,
+        name="tracking",
+    )
+    return _export_outputs(
+        d,
+        {
+            "x_handle": "robot.x_handle",
+            "x_d": "traj.x_d",
+            "e": "vc.e",
+            "q": "q_abs",
+            "D": "vc.D",
+            "f": "vc.f",
+            "w_cmd": "vc.w_cmd",
+        },
+    )
 
 
 def controller_admittance(dt: float = 1e-3) -> sb.Diagram:
@@ -111,8 +138,7 @@ def controller_admittance(dt: float = 1e-3) -> sb.Diagram:
     """
     from shad_diagrams.factories import admittance_controller
 
-    return admittance_controller(th_i=P.TH_I, M=P.M, B=P.B, export_clearance=False, dt=dt,
-                                 name="controller_admittance")
+    return admittance_controller(th_i=P.TH_I, M=P.M, B=P.B, export_clearance=False, dt=dt, name="controller_admittance")
 
 
 def plant(dt: float = 1e-3) -> sb.Diagram:

@@ -67,9 +67,11 @@ def tick_costs(n: int = 2000) -> dict[str, dict[str, dict[str, float]]]:
         return d
 
     out = {}
-    for name, make in (("controller, avoidance", lambda: admittance_controller(avoidance=True)),
-                       ("controller, no avoidance", lambda: admittance_controller(avoidance=False)),
-                       ("emulated robot plant", plant)):
+    for name, make in (
+        ("controller, avoidance", lambda: admittance_controller(avoidance=True)),
+        ("controller, no avoidance", lambda: admittance_controller(avoidance=False)),
+        ("emulated robot plant", plant),
+    ):
         d = make()
         cd = d.compile()
         ctx = cd.create_context()
@@ -79,8 +81,9 @@ def tick_costs(n: int = 2000) -> dict[str, dict[str, dict[str, float]]]:
         st.warm_up()
         args = list(vals.values())
         out[name] = {
-            "advance": _cost(lambda cd=cd, ctx=ctx, prov=prov: cd.advance(ctx, 1, providers=prov, final_outputs=False),
-                             n),
+            "advance": _cost(
+                lambda cd=cd, ctx=ctx, prov=prov: cd.advance(ctx, 1, providers=prov, final_outputs=False), n
+            ),
             "TickStepper": _cost(lambda st=st, args=args: st.step(args), n),
         }
     return out

@@ -153,20 +153,41 @@ class CanopenBackend(Backend):
 
     name = "canopen"
     hardware_clock = False
-    telemetry_channels = {"statusword": (4,), "position_counts": (4,), "target_counts": (4,),
-                          "velocity_actual": (4,), "torque": (3,)}
+    telemetry_channels = {
+        "statusword": (4,),
+        "position_counts": (4,),
+        "target_counts": (4,),
+        "velocity_actual": (4,),
+        "torque": (3,),
+    }
 
-    def __init__(self, force: ForceSource | None = None, node_ids: Sequence[int] = (1, 2, 3, 4),
-                 interface: str = "socketcan", channel: str = "can0", bitrate: int = 1_000_000,
-                 eds: str | Path | None = None, counts_per_rev: Any = P.ENCODER_COUNTS_PER_REV,
-                 transmission: Any = P.TRANSMISSION, sign: Any = 1.0, master_id: int = 0x7F,
-                 heartbeat_period: float = 0.01, heartbeat_timeout: float = 0.05, rpdo_timeout: float = 0.05,
-                 abort_option: int = 1, velocity_every: int = 1, tpdo_wait: float = 0.0005,
-                 lost_after: float = 0.05, sdo_timeout: float = 0.3, dt: float = 1e-3) -> None:
+    def __init__(
+        self,
+        force: ForceSource | None = None,
+        node_ids: Sequence[int] = (1, 2, 3, 4),
+        interface: str = "socketcan",
+        channel: str = "can0",
+        bitrate: int = 1_000_000,
+        eds: str | Path | None = None,
+        counts_per_rev: Any = P.ENCODER_COUNTS_PER_REV,
+        transmission: Any = P.TRANSMISSION,
+        sign: Any = 1.0,
+        master_id: int = 0x7F,
+        heartbeat_period: float = 0.01,
+        heartbeat_timeout: float = 0.05,
+        rpdo_timeout: float = 0.05,
+        abort_option: int = 1,
+        velocity_every: int = 1,
+        tpdo_wait: float = 0.0005,
+        lost_after: float = 0.05,
+        sdo_timeout: float = 0.3,
+        dt: float = 1e-3,
+    ) -> None:
         ids = [int(n) for n in node_ids]
         if len(ids) != 4 or len(set(ids)) != 4 or not all(1 <= n <= 127 for n in ids):
-            raise ValueError(f"CanopenBackend: node_ids must be 4 distinct ids in 1..127 (P1, R2, R3, R4), "
-                             f"got {list(node_ids)}")
+            raise ValueError(
+                f"CanopenBackend: node_ids must be 4 distinct ids in 1..127 (P1, R2, R3, R4), got {list(node_ids)}"
+            )
         if not 1 <= master_id <= 127 or master_id in ids:
             raise ValueError(f"CanopenBackend: master_id {master_id} must be in 1..127 and not a drive's node id")
         if abort_option not in (0, 1, 2, 3):
@@ -177,14 +198,17 @@ class CanopenBackend(Backend):
             if not 1e-3 <= v <= 65.535:
                 raise ValueError(f"CanopenBackend: {what} must be 1 ms .. 65.535 s, got {v!r}")
         if not 0 < heartbeat_period < heartbeat_timeout:
-            raise ValueError(f"CanopenBackend: heartbeat_period ({heartbeat_period}) must be > 0 and shorter than "
-                             f"heartbeat_timeout ({heartbeat_timeout})")
+            raise ValueError(
+                f"CanopenBackend: heartbeat_period ({heartbeat_period}) must be > 0 and shorter than "
+                f"heartbeat_timeout ({heartbeat_timeout})"
+            )
         self.force = force if force is not None else ConstantForce()
         self.node_ids = ids
         self.interface, self.channel, self.bitrate = interface, channel, int(bitrate)
         self.eds = str(eds) if eds is not None else None
-        self.encoders = EncoderInput(_vec(counts_per_rev, 4, "counts_per_rev"), _vec(transmission, 4, "transmission"),
-                                     _vec(sign, 4, "sign"))
+        self.encoders = EncoderInput(
+            _vec(counts_per_rev, 4, "counts_per_rev"), _vec(transmission, 4, "transmission"), _vec(sign, 4, "sign")
+        )
         self.counts_per_unit = self.encoders.counts_per_unit * self.encoders.sign
         self.master_id = int(master_id)
         self.heartbeat_period = float(heartbeat_period)
@@ -263,8 +287,10 @@ class CanopenBackend(Backend):
         try:
             device_type = node.sdo[0x1000].raw
         except sdo_errors as exc:
-            raise BackendError(f"{who}: no SDO answer on {self.interface} {self.channel!r} ({exc}): wrong node "
-                               "id, drive unpowered, bitrate or bus termination?") from exc
+            raise BackendError(
+                f"{who}: no SDO answer on {self.interface} {self.channel!r} ({exc}): wrong node "
+                "id, drive unpowered, bitrate or bus termination?"
+            ) from exc
         try:
             if device_type & 0xFFFF != 402:
                 raise BackendError(f"{who}: device type 0x{device_type:08X} is not a CiA 402 drive")
@@ -275,8 +301,10 @@ class CanopenBackend(Backend):
                 node.sdo[0x6040].raw = CW_FAULT_RESET
                 time.sleep(0.01)
                 if node.sdo[0x6041].raw & 0x4F == SW_FAULT:
-                    raise BackendError(f"{who}: in FAULT (error code 0x{node.sdo[0x603F].raw:04X}) and a fault "
-                                       "reset did not clear it: check the drive")
+                    raise BackendError(
+                        f"{who}: in FAULT (error code 0x{node.sdo[0x603F].raw:04X}) and a fault "
+                        "reset did not clear it: check the drive"
+                    )
             node.sdo[0x60FF].raw = 0
             node.sdo[0x6040].raw = CW_DISABLE_VOLTAGE
             node.sdo[0x6060].raw = PROFILE_VELOCITY
@@ -379,16 +407,20 @@ class CanopenBackend(Backend):
             emcy = list(self._emcy)
         if emcy:
             j, err = emcy[0]
-            raise BackendError(f"EMCY from the drive of {self.joint(j)}: code 0x{err.code:04X} ({err.get_desc()}), "
-                               f"error register 0x{err.register:02X}")
+            raise BackendError(
+                f"EMCY from the drive of {self.joint(j)}: code 0x{err.code:04X} ({err.get_desc()}), "
+                f"error register 0x{err.register:02X}"
+            )
         for j in range(4):
             if sw[j] & SW_FAULT:
                 raise BackendError(f"the drive of {self.joint(j)} is in FAULT (statusword 0x{sw[j]:04X})")
         now = time.monotonic()
         for j in range(4):
             if now - rx_at[j] > self.lost_after:
-                raise BackendError(f"no TPDO from the drive of {self.joint(j)} for {(now - rx_at[j]) * 1e3:.0f} ms: "
-                                   "bus lost, cable, or the drive stopped")
+                raise BackendError(
+                    f"no TPDO from the drive of {self.joint(j)} for {(now - rx_at[j]) * 1e3:.0f} ms: "
+                    "bus lost, cable, or the drive stopped"
+                )
         self._force = f = self.force.read()
         q = self.encoders.convert(counts)
         return Sample(q_enc=q, f_meas=f.force, f_saturated=f.saturated, stale=not all(fresh) or f.stale, seq=gen)
@@ -422,8 +454,10 @@ class CanopenBackend(Backend):
                 self._sync_gen += 1  # TPDOs received from now on answer this SYNC
             self.network.sync.transmit()
         except Exception as exc:  # noqa: BLE001 - can.CanError, OSError, "not connected": the bus is gone
-            raise BackendError(f"CAN bus {self.channel!r}: sending failed ({type(exc).__name__}: {exc}): "
-                               "bus off, interface down or cable?") from exc
+            raise BackendError(
+                f"CAN bus {self.channel!r}: sending failed ({type(exc).__name__}: {exc}): "
+                "bus off, interface down or cable?"
+            ) from exc
         self._target = targets
 
     def write(self, w_cmd: np.ndarray, enable: bool) -> None:
@@ -437,8 +471,13 @@ class CanopenBackend(Backend):
         vel = np.zeros(4)
         for j, node in enumerate(self.nodes):
             vel[j] = node.tpdo_values.get(0x606C, 0) / self.counts_per_unit[j]
-        return {"statusword": np.array(self._statusword, float), "position_counts": np.array(self._position, float),
-                "target_counts": self._target, "velocity_actual": vel, "torque": self._force.torque}
+        return {
+            "statusword": np.array(self._statusword, float),
+            "position_counts": np.array(self._position, float),
+            "target_counts": self._target,
+            "velocity_actual": vel,
+            "torque": self._force.torque,
+        }
 
     # -- stopping ---------------------------------------------------------------------------------
     def safe_state(self, wait: float = 0.05) -> bool:
@@ -514,6 +553,13 @@ class CanopenBackend(Backend):
 
 
 #: statusword (mask, value) of each CiA 402 state (the standard's table, as canopen's State402.SW_MASK)
-_SW_MASK = {"NOT READY TO SWITCH ON": (0x4F, 0x00), "SWITCH ON DISABLED": (0x4F, 0x40),
-            "READY TO SWITCH ON": (0x6F, 0x21), "SWITCHED ON": (0x6F, 0x23), "OPERATION ENABLED": (0x6F, 0x27),
-            "FAULT": (0x4F, 0x08), "FAULT REACTION ACTIVE": (0x4F, 0x0F), "QUICK STOP ACTIVE": (0x6F, 0x07)}
+_SW_MASK = {
+    "NOT READY TO SWITCH ON": (0x4F, 0x00),
+    "SWITCH ON DISABLED": (0x4F, 0x40),
+    "READY TO SWITCH ON": (0x6F, 0x21),
+    "SWITCHED ON": (0x6F, 0x23),
+    "OPERATION ENABLED": (0x6F, 0x27),
+    "FAULT": (0x4F, 0x08),
+    "FAULT REACTION ACTIVE": (0x4F, 0x0F),
+    "QUICK STOP ACTIVE": (0x6F, 0x07),
+}

@@ -91,8 +91,10 @@ def _layout(pdo_map: Any) -> tuple[struct.Struct, list[int]]:
             continue
         code = _STRUCT_CODES.get(var.od.data_type)
         if code is None or var.offset % 8 or struct.calcsize(code) * 8 != var.length:
-            raise ValueError(f"simulated drive: PDO entry 0x{var.index:04X} ({var.length} bits) is not a "
-                             "byte-aligned integer, which this simulation does not handle")
+            raise ValueError(
+                f"simulated drive: PDO entry 0x{var.index:04X} ({var.length} bits) is not a "
+                "byte-aligned integer, which this simulation does not handle"
+            )
         codes.append(code)
         indexes.append(var.index)
     return struct.Struct("<" + "".join(codes)), indexes
@@ -205,8 +207,15 @@ class SimulatedDrive:
         return sw
 
     def _on_read(self, index: int, subindex: int, od: Any, every: bool = False) -> Any:
-        values = {0x6041: self.statusword, 0x6064: round(self.position), 0x606C: round(self.velocity),
-                  0x6061: self.mode, 0x603F: self.fault_code, 0x6040: self.controlword, 0x60FF: self.target}
+        values = {
+            0x6041: self.statusword,
+            0x6064: round(self.position),
+            0x606C: round(self.velocity),
+            0x6061: self.mode,
+            0x603F: self.fault_code,
+            0x6040: self.controlword,
+            0x60FF: self.target,
+        }
         return values if every else values.get(index)
 
     def _on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
@@ -245,8 +254,9 @@ class SimulatedDrive:
                     m.callbacks = [self._on_rpdo]
                     if m.enabled:
                         self._rx_layout[m.cob_id] = _layout(m)
-                self._tx = [(m.cob_id, m.trans_type or 0, *_layout(m)) for m in self.node.tpdo.map.values()
-                            if m.enabled]
+                self._tx = [
+                    (m.cob_id, m.trans_type or 0, *_layout(m)) for m in self.node.tpdo.map.values() if m.enabled
+                ]
 
     def _on_rpdo(self, pdo_map: Any) -> None:
         with self.lock:
@@ -379,8 +389,14 @@ class SimulatedDrives:
         Watchdog check period in s.
     """
 
-    def __init__(self, node_ids: Any = (1, 2, 3, 4), channel: str = "shad-canopen", interface: str = "virtual",
-                 eds: str | Path | None = None, check_period: float = 1e-3) -> None:
+    def __init__(
+        self,
+        node_ids: Any = (1, 2, 3, 4),
+        channel: str = "shad-canopen",
+        interface: str = "virtual",
+        eds: str | Path | None = None,
+        check_period: float = 1e-3,
+    ) -> None:
         import canopen
 
         self.network = canopen.Network()

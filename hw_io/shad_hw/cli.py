@@ -94,8 +94,14 @@ def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser
     p.add_argument("--backend", choices=["quanser", "fake", "emulator", "canopen"], required=True)
     p.add_argument("--duration", type=float, required=True, help="seconds of operation before the normal stop")
     p.add_argument("--out", required=True, help="output folder (telemetry.shlog, events.jsonl, timing.json, run.json)")
-    p.add_argument("--param", type=_param, action="append", default=[], metavar="BLOCK.PARAM=VALUE",
-                   help="diagram parameter override (JSON value), repeatable")
+    p.add_argument(
+        "--param",
+        type=_param,
+        action="append",
+        default=[],
+        metavar="BLOCK.PARAM=VALUE",
+        help="diagram parameter override (JSON value), repeatable",
+    )
     p.add_argument("--log", action="append", default=None, metavar="SIGNAL", help="diagram signal to log, repeatable")
     g = p.add_argument_group("quanser")
     g.add_argument("--card", default="q8_usb", help="card type (q8_usb, q8)")
@@ -103,28 +109,54 @@ def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser
     g.add_argument("--cal", help="ATI calibration file (.cal) of the F/T sensor (required for quanser)")
     g.add_argument("--tare", action="store_true", help="zero the F/T bias before starting (robot at rest)")
     g.add_argument("--watchdog", type=float, default=0.05, help="card watchdog timeout, s")
-    g.add_argument("--samples-in-buffer", type=int, default=100,
-                   help="reader task buffer: a loop this many samples behind stops with a buffer overflow")
+    g.add_argument(
+        "--samples-in-buffer",
+        type=int,
+        default=100,
+        help="reader task buffer: a loop this many samples behind stops with a buffer overflow",
+    )
     g = p.add_argument_group("fake and emulator")
-    g.add_argument("--force", type=float, nargs=3, default=[0.0, 0.0, 0.0], metavar=("FX", "FY", "FZ"),
-                   help="operator force on the handle in N (sensor reading F_S for the fake card)")
+    g.add_argument(
+        "--force",
+        type=float,
+        nargs=3,
+        default=[0.0, 0.0, 0.0],
+        metavar=("FX", "FY", "FZ"),
+        help="operator force on the handle in N (sensor reading F_S for the fake card)",
+    )
     g.add_argument("--fake-card", help="fake: keep the card registers in this file (inspectable after a crash)")
-    g.add_argument("--fake-clock", choices=["real", "virtual"], default="real",
-                   help="fake: real-time 1 kHz clock, or a virtual one (as fast as the code)")
+    g.add_argument(
+        "--fake-clock",
+        choices=["real", "virtual"],
+        default="real",
+        help="fake: real-time 1 kHz clock, or a virtual one (as fast as the code)",
+    )
     g = p.add_argument_group("canopen (CiA 402 velocity drives; force from an ATI Net F/T)")
     g.add_argument("--can-interface", default="socketcan", help="python-can interface (socketcan, virtual, ...)")
     g.add_argument("--can-channel", default="can0", help="CAN channel (can0; any name for virtual)")
     g.add_argument("--can-bitrate", type=int, default=1_000_000, help="bit/s")
-    g.add_argument("--node-ids", type=int, nargs=4, default=[1, 2, 3, 4], metavar=("P1", "R2", "R3", "R4"),
-                   help="CANopen node id of each joint's drive")
+    g.add_argument(
+        "--node-ids",
+        type=int,
+        nargs=4,
+        default=[1, 2, 3, 4],
+        metavar=("P1", "R2", "R3", "R4"),
+        help="CANopen node id of each joint's drive",
+    )
     g.add_argument("--eds", help="the drives' EDS file (default: the package's minimal CiA 402 velocity drive)")
-    g.add_argument("--drive-watchdog", type=float, default=0.05,
-                   help="drives' RPDO deadline and master-heartbeat timeout, s")
-    g.add_argument("--simulate-drives", action="store_true",
-                   help="run simulated CiA 402 drives on the bus in this process (use with --can-interface virtual)")
-    g.add_argument("--netft", metavar="HOST",
-                   help="ATI Net F/T address for f_meas ('fake': a simulated box streaming --force); default: "
-                        "a constant --force")
+    g.add_argument(
+        "--drive-watchdog", type=float, default=0.05, help="drives' RPDO deadline and master-heartbeat timeout, s"
+    )
+    g.add_argument(
+        "--simulate-drives",
+        action="store_true",
+        help="run simulated CiA 402 drives on the bus in this process (use with --can-interface virtual)",
+    )
+    g.add_argument(
+        "--netft",
+        metavar="HOST",
+        help="ATI Net F/T address for f_meas ('fake': a simulated box streaming --force); default: a constant --force",
+    )
     g.add_argument("--netft-cpf", type=float, default=1_000_000.0, help="Net F/T counts per force unit (N)")
     g.add_argument("--netft-cpt", type=float, default=1_000_000.0, help="Net F/T counts per torque unit (N m)")
     g = p.add_argument_group("real time (optional, failing soft without privileges)")
@@ -134,8 +166,13 @@ def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser
     g.add_argument("--cpu", type=int, default=None, help="pin the loop thread to this CPU")
     g.add_argument("--gc", choices=["freeze", "disable", "none"], default="freeze")
     g = p.add_argument_group("safety")
-    g.add_argument("--disable", action="append", default=[], metavar="TRIGGER",
-                   help="ignore a trigger (e.g. OVERRUN on a VM), repeatable")
+    g.add_argument(
+        "--disable",
+        action="append",
+        default=[],
+        metavar="TRIGGER",
+        help="ignore a trigger (e.g. OVERRUN on a VM), repeatable",
+    )
     g.add_argument("--max-overruns", type=int, default=None)
     g.add_argument("--ee-speed-max", type=float, default=None, help="m/s (default 0.25)")
     g.add_argument("--ramp", type=float, default=None, help="stop ramp duration, s (default 0.2)")
@@ -165,9 +202,17 @@ def _canopen_backend(args: argparse.Namespace) -> tuple[Any, list[Any]]:
         force = NetFTSource(args.netft, counts_per_force=args.netft_cpf, counts_per_torque=args.netft_cpt)
     else:
         force = ConstantForce(args.force)
-    be = CanopenBackend(force, node_ids=args.node_ids, interface=args.can_interface, channel=args.can_channel,
-                        bitrate=args.can_bitrate, eds=args.eds, rpdo_timeout=args.drive_watchdog,
-                        heartbeat_timeout=args.drive_watchdog, heartbeat_period=args.drive_watchdog / 5)
+    be = CanopenBackend(
+        force,
+        node_ids=args.node_ids,
+        interface=args.can_interface,
+        channel=args.can_channel,
+        bitrate=args.can_bitrate,
+        eds=args.eds,
+        rpdo_timeout=args.drive_watchdog,
+        heartbeat_timeout=args.drive_watchdog,
+        heartbeat_period=args.drive_watchdog / 5,
+    )
     return be, extras
 
 
@@ -183,8 +228,13 @@ def _backend(args: argparse.Namespace) -> Any:
     if args.backend == "quanser":
         if not args.cal:
             raise ValueError("--backend quanser needs --cal FILE (the F/T sensor's ATI calibration file)")
-        return QuanserBackend(args.card, args.card_id, calibration=load_calibration(args.cal),
-                              watchdog_timeout=args.watchdog, samples_in_buffer=args.samples_in_buffer)
+        return QuanserBackend(
+            args.card,
+            args.card_id,
+            calibration=load_calibration(args.cal),
+            watchdog_timeout=args.watchdog,
+            samples_in_buffer=args.samples_in_buffer,
+        )
     from .fake_hil import FakeCard, FakePlant, RealClock, VirtualClock, default_calibration, fake_quanser
 
     cal = load_calibration(args.cal) if args.cal else default_calibration()
@@ -192,9 +242,15 @@ def _backend(args: argparse.Namespace) -> Any:
     plant.force[:] = args.force
     clock = RealClock() if args.fake_clock == "real" else VirtualClock()
     card = FakeCard(args.card, path=args.fake_card, clock=clock, plant=plant)
-    return QuanserBackend(args.card, args.card_id, ft=FTInput(cal), watchdog_timeout=args.watchdog,
-                          samples_in_buffer=args.samples_in_buffer,
-                          hil_module=fake_quanser((args.card, args.card_id, card)), clock_ns=clock.now_ns)
+    return QuanserBackend(
+        args.card,
+        args.card_id,
+        ft=FTInput(cal),
+        watchdog_timeout=args.watchdog,
+        samples_in_buffer=args.samples_in_buffer,
+        hil_module=fake_quanser((args.card, args.card_id, card)),
+        clock_ns=clock.now_ns,
+    )
 
 
 def main_live(argv: Sequence[str] | None = None) -> int:
@@ -245,8 +301,17 @@ def main_live(argv: Sequence[str] | None = None) -> int:
             print(f"F/T tare: bias {[round(float(b), 4) for b in bias]} V")
             backend.close()
         try:
-            result = run_live(factory, backend, args.duration, Path(args.out), params=dict(args.param),
-                              safety=safety, realtime=rt, log=args.log, meta={"argv": argv})
+            result = run_live(
+                factory,
+                backend,
+                args.duration,
+                Path(args.out),
+                params=dict(args.param),
+                safety=safety,
+                realtime=rt,
+                log=args.log,
+                meta={"argv": argv},
+            )
         finally:
             for extra in extras:
                 extra.close()

@@ -20,9 +20,16 @@ from shad_blocks.shad import params as P
 __all__ = ["admittance_controller", "DIAGRAMS"]
 
 
-def admittance_controller(M: Any = P.M, B: Any = P.B, avoidance: bool = True, compensation: bool = False,
-                          th_i: Any = P.TH_I, dt: float = 1e-3, export_clearance: bool = True,
-                          **velocity: Any) -> sb.Diagram:
+def admittance_controller(
+    M: Any = P.M,
+    B: Any = P.B,
+    avoidance: bool = True,
+    compensation: bool = False,
+    th_i: Any = P.TH_I,
+    dt: float = 1e-3,
+    export_clearance: bool = True,
+    **velocity: Any,
+) -> sb.Diagram:
     """The hand-guiding controller (Fig. 3-4) with live ports ``q_enc``, ``f_meas`` -> ``w_cmd``.
 
     Parameters
@@ -49,8 +56,17 @@ def admittance_controller(M: Any = P.M, B: Any = P.B, avoidance: bool = True, co
     """
     from shad_diagrams.factories import admittance_controller as shared
 
-    return shared(M=M, B=B, th_i=np.asarray(th_i, dtype=float), avoidance=avoidance, controller=velocity,
-                  compensation=compensation, export_clearance=export_clearance, dt=dt, name="admittance_live")
+    return shared(
+        M=M,
+        B=B,
+        th_i=np.asarray(th_i, dtype=float),
+        avoidance=avoidance,
+        controller=velocity,
+        compensation=compensation,
+        export_clearance=export_clearance,
+        dt=dt,
+        name="admittance_live",
+    )
 
 
 #: diagram names accepted by ``shad-blocks live`` -> factory

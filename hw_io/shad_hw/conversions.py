@@ -38,13 +38,27 @@ __all__ = [
 
 AXES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
 #: factors to N
-FORCE_UNITS = {"N": 1.0, "kN": 1000.0, "lbf": 4.4482216152605, "klbf": 4448.2216152605, "kgf": 9.80665,
-               "gf": 9.80665e-3}
+FORCE_UNITS = {
+    "N": 1.0,
+    "kN": 1000.0,
+    "lbf": 4.4482216152605,
+    "klbf": 4448.2216152605,
+    "kgf": 9.80665,
+    "gf": 9.80665e-3,
+}
 #: factors to N m
 TORQUE_UNITS = {
-    "N-m": 1.0, "Nm": 1.0, "N-mm": 1e-3, "Nmm": 1e-3, "kN-m": 1000.0,
-    "lbf-in": 0.1129848290276167, "lbf-ft": 1.3558179483314004, "kgf-cm": 0.0980665, "kgf-m": 9.80665,
-    "gf-cm": 9.80665e-5, "ozf-in": 0.00706155181422604,
+    "N-m": 1.0,
+    "Nm": 1.0,
+    "N-mm": 1e-3,
+    "Nmm": 1e-3,
+    "kN-m": 1000.0,
+    "lbf-in": 0.1129848290276167,
+    "lbf-ft": 1.3558179483314004,
+    "kgf-cm": 0.0980665,
+    "kgf-m": 9.80665,
+    "gf-cm": 9.80665e-5,
+    "ozf-in": 0.00706155181422604,
 }
 
 
@@ -150,7 +164,9 @@ def parse_calibration(text: str, source: str = "<string>") -> ATICalibration:
         raise ValueError(f"{source}: the calibration matrix contains NaN or inf")
     sensor = root if root.tag == "FTSensor" else None
     return ATICalibration(
-        matrix=matrix, force_units=fu, torque_units=tu,
+        matrix=matrix,
+        force_units=fu,
+        torque_units=tu,
         max=np.array([maxima.get(a, np.nan) for a in AXES]),
         serial=sensor.get("Serial", "") if sensor is not None else "",
         body_style=sensor.get("BodyStyle", "") if sensor is not None else "",
@@ -227,9 +243,17 @@ class FTInput:
         of it or more flags the sample saturated and refuses a tare.
     """
 
-    def __init__(self, calibration: ATICalibration, rotation: Any = None, ranges: Any = P.FT_RANGES,
-                 saturation_fraction: float = 0.95, cutoff: float = 0.0, dt: float = 1e-3,
-                 frozen_samples: int = 25, rail: float = 10.0) -> None:
+    def __init__(
+        self,
+        calibration: ATICalibration,
+        rotation: Any = None,
+        ranges: Any = P.FT_RANGES,
+        saturation_fraction: float = 0.95,
+        cutoff: float = 0.0,
+        dt: float = 1e-3,
+        frozen_samples: int = 25,
+        rail: float = 10.0,
+    ) -> None:
         self.cal = calibration
         self.C = calibration.si_matrix
         self._C_inv = np.linalg.inv(self.C)
@@ -316,8 +340,9 @@ class EncoderInput:
         +1 or -1 per channel (counting direction of the wiring).
     """
 
-    def __init__(self, counts_per_rev: Any = P.ENCODER_COUNTS_PER_REV, transmission: Any = P.TRANSMISSION,
-                 sign: Any = 1.0) -> None:
+    def __init__(
+        self, counts_per_rev: Any = P.ENCODER_COUNTS_PER_REV, transmission: Any = P.TRANSMISSION, sign: Any = 1.0
+    ) -> None:
         cpr = np.broadcast_to(np.asarray(counts_per_rev, float), (4,))
         tr = np.broadcast_to(np.asarray(transmission, float), (4,))
         self.counts_per_unit = cpr * tr / (2.0 * math.pi)
@@ -371,12 +396,22 @@ class SpeedOutput:
         or tristated means disabled (what a card gives after its watchdog expired).
     """
 
-    def __init__(self, transmission: Any = P.TRANSMISSION, rated_speed: Any = P.RATED_SPEED,
-                 volts_at_rated: Any = P.VOLTS_AT_RATED, v_limit: float = P.V_LIMIT, sign: Any = 1.0,
-                 offset: Any = 0.0, enable_active_low: bool = True) -> None:
+    def __init__(
+        self,
+        transmission: Any = P.TRANSMISSION,
+        rated_speed: Any = P.RATED_SPEED,
+        volts_at_rated: Any = P.VOLTS_AT_RATED,
+        v_limit: float = P.V_LIMIT,
+        sign: Any = 1.0,
+        offset: Any = 0.0,
+        enable_active_low: bool = True,
+    ) -> None:
         tr = np.broadcast_to(np.asarray(transmission, float), (4,))
-        self.volts_per_unit = np.broadcast_to(np.asarray(volts_at_rated, float), (4,)) * tr / np.broadcast_to(
-            np.asarray(rated_speed, float), (4,))
+        self.volts_per_unit = (
+            np.broadcast_to(np.asarray(volts_at_rated, float), (4,))
+            * tr
+            / np.broadcast_to(np.asarray(rated_speed, float), (4,))
+        )
         self.sign = np.broadcast_to(np.asarray(sign, float), (4,)).copy()
         self.offset = np.broadcast_to(np.asarray(offset, float), (4,)).copy()
         self.v_limit = float(v_limit)

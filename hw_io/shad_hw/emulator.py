@@ -127,10 +127,21 @@ class _Emulator:
         f = s(self.idx["f_meas"])
         if self.nan_force:
             f = np.full(3, np.nan)
-        flags = (FLAG_WATCHDOG if self.expired else 0) | (FLAG_NAN if self.nan_force else 0) | (
-            FLAG_ENABLED if self.enabled else 0)
-        return SMP.pack(b"SSMP", self.tick, flags, *(s(self.idx["q_enc"]) + self.q_offset), *f,
-                        *s(self.j_sat), *s(self.idx["x_handle"]), *s(self.idx["limit"]))
+        flags = (
+            (FLAG_WATCHDOG if self.expired else 0)
+            | (FLAG_NAN if self.nan_force else 0)
+            | (FLAG_ENABLED if self.enabled else 0)
+        )
+        return SMP.pack(
+            b"SSMP",
+            self.tick,
+            flags,
+            *(s(self.idx["q_enc"]) + self.q_offset),
+            *f,
+            *s(self.j_sat),
+            *s(self.idx["x_handle"]),
+            *s(self.idx["limit"]),
+        )
 
     def advance(self, w: np.ndarray, enable: bool) -> None:
         self.enabled = bool(enable) and not self.expired
@@ -189,9 +200,15 @@ class _Emulator:
             if "force" in msg:
                 self.force = np.asarray(msg["force"], float).reshape(3)
         elif cmd == "status":
-            reply.update(tick=self.tick, watchdog_expired=self.expired, enabled=self.enabled,
-                         w_applied=self.w_applied.tolist(), commands=self.commands, pid=os.getpid(),
-                         x_handle=self.st.signal(self.idx["x_handle"]).tolist())
+            reply.update(
+                tick=self.tick,
+                watchdog_expired=self.expired,
+                enabled=self.enabled,
+                w_applied=self.w_applied.tolist(),
+                commands=self.commands,
+                pid=os.getpid(),
+                x_handle=self.st.signal(self.idx["x_handle"]).tolist(),
+            )
         elif cmd == "quit":
             self.sock.sendto(CTL + json.dumps(reply).encode(), peer)
             raise SystemExit(0)
@@ -259,8 +276,10 @@ class _OperatorMode:
 
         proc = TrialProcedure(**spec.get("procedure", {}))
         d = sb.Diagram("emulated_operator", dt=dt)
-        d.add("operator", SimulatedOperator(x_lower=float(spec["x_lower"]), procedure=proc, dt=dt,
-                                            **spec.get("subject", {})))
+        d.add(
+            "operator",
+            SimulatedOperator(x_lower=float(spec["x_lower"]), procedure=proc, dt=dt, **spec.get("subject", {})),
+        )
         d.export_input("x_handle", "operator.x_handle")
         d.export_output("f_human", "operator.f_human")
         self.cd = d.compile()
@@ -391,10 +410,21 @@ class EmulatorBackend(Backend):
     extra_fields = {"x_handle": (3,), "limit": (4,)}
     telemetry_channels = {"x_handle": (3,), "limit": (4,), "sample_tick": (), "flags": ()}
 
-    def __init__(self, force: Any = (0.0, 0.0, 0.0), th_i: Any = None, noise: bool = True, watchdog_s: float = 0.1,
-                 read_timeout_s: float = 0.0006, max_age_ticks: int = 20, address: tuple[str, int] | None = None,
-                 startup_timeout_s: float = 60.0, max_runtime_s: float = 600.0, dt: float = 1e-3,
-                 fifo_priority: int = 0, operator: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        force: Any = (0.0, 0.0, 0.0),
+        th_i: Any = None,
+        noise: bool = True,
+        watchdog_s: float = 0.1,
+        read_timeout_s: float = 0.0006,
+        max_age_ticks: int = 20,
+        address: tuple[str, int] | None = None,
+        startup_timeout_s: float = 60.0,
+        max_runtime_s: float = 600.0,
+        dt: float = 1e-3,
+        fifo_priority: int = 0,
+        operator: dict[str, Any] | None = None,
+    ) -> None:
         self.force = np.asarray(force, float).reshape(3)
         self.operator = operator
         self.th_i = None if th_i is None else [float(v) for v in th_i]
@@ -422,9 +452,23 @@ class EmulatorBackend(Backend):
     def open(self) -> None:
         """Spawn (or reach) the emulator and wait until it is ready."""
         if self.address is None:
-            cmd = [sys.executable, "-m", "shad_hw.emulator", "--port", "0", "--force", *map(str, self.force),
-                   "--watchdog-s", str(self.watchdog_s), "--parent-pid", str(os.getpid()),
-                   "--max-runtime-s", str(self.max_runtime_s), "--dt", str(self.dt)]
+            cmd = [
+                sys.executable,
+                "-m",
+                "shad_hw.emulator",
+                "--port",
+                "0",
+                "--force",
+                *map(str, self.force),
+                "--watchdog-s",
+                str(self.watchdog_s),
+                "--parent-pid",
+                str(os.getpid()),
+                "--max-runtime-s",
+                str(self.max_runtime_s),
+                "--dt",
+                str(self.dt),
+            ]
             if self.th_i is not None:
                 cmd += ["--th-i", *map(str, self.th_i)]
             if not self.noise:
@@ -492,8 +536,14 @@ class EmulatorBackend(Backend):
             return
         vals = np.array(v[3:])
         self.last_tick, self.flags = tick, flags
-        self.last = Sample(q_enc=vals[0:4], f_meas=vals[4:7], f_saturated=vals[7:10], stale=False, seq=tick,
-                           extra={"x_handle": vals[10:13], "limit": vals[13:17]})
+        self.last = Sample(
+            q_enc=vals[0:4],
+            f_meas=vals[4:7],
+            f_saturated=vals[7:10],
+            stale=False,
+            seq=tick,
+            extra={"x_handle": vals[10:13], "limit": vals[13:17]},
+        )
 
     def _drain(self) -> None:
         assert self.sock is not None
@@ -525,8 +575,9 @@ class EmulatorBackend(Backend):
                     self._drain()
         if self.last is None:
             self.stale_reads += 1
-            return Sample(np.zeros(4), np.zeros(3), stale=True, seq=-1,
-                          extra={"x_handle": np.zeros(3), "limit": np.zeros(4)})
+            return Sample(
+                np.zeros(4), np.zeros(3), stale=True, seq=-1, extra={"x_handle": np.zeros(3), "limit": np.zeros(4)}
+            )
         new = self.last_tick > self._seen
         self._seen = self.last_tick
         stale = not new or want - self.last_tick > self.max_age_ticks or bool(self.flags & FLAG_WATCHDOG)
@@ -550,8 +601,7 @@ class EmulatorBackend(Backend):
         s = self.last
         if s is None:
             return {"x_handle": np.zeros(3), "limit": np.zeros(4), "sample_tick": -1, "flags": 0}
-        return {"x_handle": s.extra["x_handle"], "limit": s.extra["limit"], "sample_tick": s.seq,
-                "flags": self.flags}
+        return {"x_handle": s.extra["x_handle"], "limit": s.extra["limit"], "sample_tick": s.seq, "flags": self.flags}
 
     # -- test and operator hooks ------------------------------------------------------------------
     def set_force(self, f: Any) -> None:

@@ -213,16 +213,35 @@ class VirtualClock:
 # -- card registers ------------------------------------------------------------------------------
 N_AI, N_AO, N_ENC, N_DIO = 8, 8, 8, 16
 _MAGIC = 0x5348_4144_4843_4144  # "SHADHCAD"
-_DTYPE = np.dtype([
-    ("magic", "<u8"), ("owner_pid", "<i8"), ("q8", "u1"), ("clock_virtual", "u1"), ("clock_ns", "<i8"),
-    ("ao", "<f8", N_AO), ("ao_exp", "<f8", N_AO), ("ao_exp_set", "u1", N_AO),
-    ("ao_min", "<f8", N_AO), ("ao_max", "<f8", N_AO), ("ai_min", "<f8", N_AI), ("ai_max", "<f8", N_AI),
-    ("ai", "<f8", N_AI), ("enc", "<i8", N_ENC), ("enc_mode", "<i4", N_ENC),
-    ("dio_dir", "u1", N_DIO), ("dio_out", "u1", N_DIO), ("dio_level", "u1", N_DIO), ("dio_exp", "<i4", N_DIO),
-    ("dio_tristate", "u1", N_DIO),
-    ("wd_running", "u1"), ("wd_expired", "u1"), ("wd_timeout_ns", "<i8"), ("wd_deadline_ns", "<i8"),
-    ("wd_expirations", "<i8"),
-])
+_DTYPE = np.dtype(
+    [
+        ("magic", "<u8"),
+        ("owner_pid", "<i8"),
+        ("q8", "u1"),
+        ("clock_virtual", "u1"),
+        ("clock_ns", "<i8"),
+        ("ao", "<f8", N_AO),
+        ("ao_exp", "<f8", N_AO),
+        ("ao_exp_set", "u1", N_AO),
+        ("ao_min", "<f8", N_AO),
+        ("ao_max", "<f8", N_AO),
+        ("ai_min", "<f8", N_AI),
+        ("ai_max", "<f8", N_AI),
+        ("ai", "<f8", N_AI),
+        ("enc", "<i8", N_ENC),
+        ("enc_mode", "<i4", N_ENC),
+        ("dio_dir", "u1", N_DIO),
+        ("dio_out", "u1", N_DIO),
+        ("dio_level", "u1", N_DIO),
+        ("dio_exp", "<i4", N_DIO),
+        ("dio_tristate", "u1", N_DIO),
+        ("wd_running", "u1"),
+        ("wd_expired", "u1"),
+        ("wd_timeout_ns", "<i8"),
+        ("wd_deadline_ns", "<i8"),
+        ("wd_expirations", "<i8"),
+    ]
+)
 
 
 def default_calibration() -> ATICalibration:
@@ -238,9 +257,14 @@ def default_calibration() -> ATICalibration:
     m = np.array([fx, fy, fz, tx, ty, tz])
     m[0, 0] += 1.5
     m[1, 1] -= 2.0
-    return ATICalibration(matrix=m, force_units="N", torque_units="N-mm",
-                          max=np.array([125.0, 125.0, 500.0, 3000.0, 3000.0, 3000.0]),
-                          serial="FAKE0001", body_style="Nano25")
+    return ATICalibration(
+        matrix=m,
+        force_units="N",
+        torque_units="N-mm",
+        max=np.array([125.0, 125.0, 500.0, 3000.0, 3000.0, 3000.0]),
+        serial="FAKE0001",
+        body_style="Nano25",
+    )
 
 
 class FakePlant:
@@ -277,11 +301,19 @@ class FakePlant:
         Noise seed.
     """
 
-    def __init__(self, ft: FTInput | None = None, encoders: EncoderInput | None = None,
-                 speed: SpeedOutput | None = None, ao_channels: Any = (0, 1, 2, 3),
-                 ai_channels: Any = (0, 1, 2, 3, 4, 5),
-                 enc_channels: Any = (0, 1, 2, 3), enable_line: int = 0, tau: float = 0.005, noise_v: float = 0.0015,
-                 seed: int = 0) -> None:
+    def __init__(
+        self,
+        ft: FTInput | None = None,
+        encoders: EncoderInput | None = None,
+        speed: SpeedOutput | None = None,
+        ao_channels: Any = (0, 1, 2, 3),
+        ai_channels: Any = (0, 1, 2, 3, 4, 5),
+        enc_channels: Any = (0, 1, 2, 3),
+        enable_line: int = 0,
+        tau: float = 0.005,
+        noise_v: float = 0.0015,
+        seed: int = 0,
+    ) -> None:
         self.ft = ft if ft is not None else FTInput(default_calibration())
         self.encoders = encoders if encoders is not None else EncoderInput()
         self.speed_out = speed if speed is not None else SpeedOutput()
@@ -361,8 +393,13 @@ class FakeCard:
         What the outputs drive; ``None`` leaves the inputs at 0 V / 0 counts.
     """
 
-    def __init__(self, card_type: str = "q8_usb", path: str | os.PathLike[str] | None = None,
-                 clock: RealClock | VirtualClock | None = None, plant: FakePlant | None = None) -> None:
+    def __init__(
+        self,
+        card_type: str = "q8_usb",
+        path: str | os.PathLike[str] | None = None,
+        clock: RealClock | VirtualClock | None = None,
+        plant: FakePlant | None = None,
+    ) -> None:
         self.card_type = card_type
         self.clock = clock if clock is not None else VirtualClock()
         self.plant = plant
@@ -487,10 +524,17 @@ def _view(buf: Any, kind: str, n: int, name: str, writable: bool = False) -> np.
     if buf is None:
         raise HILError(-QERR_BUFFER_IS_NULL)
     if isinstance(buf, (list, tuple)):
-        codes = {"u32": "array('I')", "f64": "array('d')", "i32": "array('i')", "bool": "array('b')",
-                 "i32e": "array('i')"}
-        raise TypeError(f"{name}: HIL buffers are caller-allocated arrays ({codes[kind]} or a numpy array), "
-                        f"not a {type(buf).__name__}")
+        codes = {
+            "u32": "array('I')",
+            "f64": "array('d')",
+            "i32": "array('i')",
+            "bool": "array('b')",
+            "i32e": "array('i')",
+        }
+        raise TypeError(
+            f"{name}: HIL buffers are caller-allocated arrays ({codes[kind]} or a numpy array), "
+            f"not a {type(buf).__name__}"
+        )
     try:
         mv = memoryview(buf)
     except TypeError:
@@ -504,8 +548,13 @@ def _view(buf: Any, kind: str, n: int, name: str, writable: bool = False) -> np.
         "bool": mv.itemsize == 1 and fmt in ("b", "B", "?", "c"),
     }[kind]
     if not ok:
-        want = {"u32": "32-bit integers ('I')", "i32": "signed 32-bit integers ('i')", "i32e": "32-bit integers",
-                "f64": "doubles ('d')", "bool": "bytes ('b')"}[kind]
+        want = {
+            "u32": "32-bit integers ('I')",
+            "i32": "signed 32-bit integers ('i')",
+            "i32e": "32-bit integers",
+            "f64": "doubles ('d')",
+            "bool": "bytes ('b')",
+        }[kind]
         raise TypeError(f"{name}: buffer of element type {mv.format!r} (size {mv.itemsize}); expected {want}")
     if mv.ndim != 1 or mv.shape[0] < n:
         raise ValueError(f"{name}: buffer holds {mv.shape[0] if mv.ndim == 1 else mv.shape} elements, need {n}")
@@ -638,8 +687,9 @@ class FakeHIL:
         self._chan(channels, num_channels, N_ENC, QERR_INVALID_ENCODER_INPUT_CHANNEL, "channels")
         _view(frequencies, "f64", num_channels, "frequencies")
 
-    def set_digital_directions(self, input_channels: Any, num_input_channels: int, output_channels: Any,
-                               num_output_channels: int) -> None:
+    def set_digital_directions(
+        self, input_channels: Any, num_input_channels: int, output_channels: Any, num_output_channels: int
+    ) -> None:
         """Make lines inputs or outputs (an output starts low)."""
         card = self._c()
         ins = self._chan(input_channels, num_input_channels, N_DIO, QERR_INVALID_DIGITAL_INPUT_CHANNEL, "inputs")
@@ -724,9 +774,21 @@ class FakeHIL:
         card._levels()
         card.flush()
 
-    def read(self, analog_channels: Any, num_analog_channels: int, encoder_channels: Any, num_encoder_channels: int,
-             digital_channels: Any, num_digital_channels: int, other_channels: Any, num_other_channels: int,
-             analog_buffer: Any, encoder_buffer: Any, digital_buffer: Any, other_buffer: Any) -> None:
+    def read(
+        self,
+        analog_channels: Any,
+        num_analog_channels: int,
+        encoder_channels: Any,
+        num_encoder_channels: int,
+        digital_channels: Any,
+        num_digital_channels: int,
+        other_channels: Any,
+        num_other_channels: int,
+        analog_buffer: Any,
+        encoder_buffer: Any,
+        digital_buffer: Any,
+        other_buffer: Any,
+    ) -> None:
         """Combined immediate read (other channels are not supported by the fake)."""
         if num_other_channels:
             raise HILError(-QERR_FUNCTION_NOT_SUPPORTED)
@@ -737,9 +799,21 @@ class FakeHIL:
         if num_digital_channels:
             self.read_digital(digital_channels, num_digital_channels, digital_buffer)
 
-    def write(self, analog_channels: Any, num_analog_channels: int, pwm_channels: Any, num_pwm_channels: int,
-              digital_channels: Any, num_digital_channels: int, other_channels: Any, num_other_channels: int,
-              analog_buffer: Any, pwm_buffer: Any, digital_buffer: Any, other_buffer: Any) -> None:
+    def write(
+        self,
+        analog_channels: Any,
+        num_analog_channels: int,
+        pwm_channels: Any,
+        num_pwm_channels: int,
+        digital_channels: Any,
+        num_digital_channels: int,
+        other_channels: Any,
+        num_other_channels: int,
+        analog_buffer: Any,
+        pwm_buffer: Any,
+        digital_buffer: Any,
+        other_buffer: Any,
+    ) -> None:
         """Combined immediate write (no PWM or other channels in the fake)."""
         if num_pwm_channels or num_other_channels:
             raise HILError(-QERR_FUNCTION_NOT_SUPPORTED)
@@ -749,34 +823,89 @@ class FakeHIL:
         if num_digital_channels:
             self._write_digital(digital_channels, num_digital_channels, digital_buffer)
 
-    def read_analog_write_analog(self, input_channels: Any, num_input_channels: int, output_channels: Any,
-                                 num_output_channels: int, input_buffer: Any, output_buffer: Any) -> None:
+    def read_analog_write_analog(
+        self,
+        input_channels: Any,
+        num_input_channels: int,
+        output_channels: Any,
+        num_output_channels: int,
+        input_buffer: Any,
+        output_buffer: Any,
+    ) -> None:
         """Read analog inputs, then write analog outputs, in one call."""
         self.read_analog(input_channels, num_input_channels, input_buffer)
         self.write_analog(output_channels, num_output_channels, output_buffer)
 
-    def read_write(self, analog_input_channels: Any, num_analog_input_channels: int, encoder_input_channels: Any,
-                   num_encoder_input_channels: int, digital_input_lines: Any, num_digital_input_lines: int,
-                   other_input_channels: Any, num_other_input_channels: int, analog_output_channels: Any,
-                   num_analog_output_channels: int, pwm_output_channels: Any, num_pwm_output_channels: int,
-                   digital_output_lines: Any, num_digital_output_lines: int, other_output_channels: Any,
-                   num_other_output_channels: int, analog_input_buffer: Any, encoder_input_buffer: Any,
-                   digital_input_buffer: Any, other_input_buffer: Any, analog_output_buffer: Any,
-                   pwm_output_buffer: Any, digital_output_buffer: Any, other_output_buffer: Any) -> None:
+    def read_write(
+        self,
+        analog_input_channels: Any,
+        num_analog_input_channels: int,
+        encoder_input_channels: Any,
+        num_encoder_input_channels: int,
+        digital_input_lines: Any,
+        num_digital_input_lines: int,
+        other_input_channels: Any,
+        num_other_input_channels: int,
+        analog_output_channels: Any,
+        num_analog_output_channels: int,
+        pwm_output_channels: Any,
+        num_pwm_output_channels: int,
+        digital_output_lines: Any,
+        num_digital_output_lines: int,
+        other_output_channels: Any,
+        num_other_output_channels: int,
+        analog_input_buffer: Any,
+        encoder_input_buffer: Any,
+        digital_input_buffer: Any,
+        other_input_buffer: Any,
+        analog_output_buffer: Any,
+        pwm_output_buffer: Any,
+        digital_output_buffer: Any,
+        other_output_buffer: Any,
+    ) -> None:
         """Combined read then write."""
-        self.read(analog_input_channels, num_analog_input_channels, encoder_input_channels,
-                  num_encoder_input_channels, digital_input_lines, num_digital_input_lines, other_input_channels,
-                  num_other_input_channels, analog_input_buffer, encoder_input_buffer, digital_input_buffer,
-                  other_input_buffer)
-        self.write(analog_output_channels, num_analog_output_channels, pwm_output_channels,
-                   num_pwm_output_channels, digital_output_lines, num_digital_output_lines, other_output_channels,
-                   num_other_output_channels, analog_output_buffer, pwm_output_buffer, digital_output_buffer,
-                   other_output_buffer)
+        self.read(
+            analog_input_channels,
+            num_analog_input_channels,
+            encoder_input_channels,
+            num_encoder_input_channels,
+            digital_input_lines,
+            num_digital_input_lines,
+            other_input_channels,
+            num_other_input_channels,
+            analog_input_buffer,
+            encoder_input_buffer,
+            digital_input_buffer,
+            other_input_buffer,
+        )
+        self.write(
+            analog_output_channels,
+            num_analog_output_channels,
+            pwm_output_channels,
+            num_pwm_output_channels,
+            digital_output_lines,
+            num_digital_output_lines,
+            other_output_channels,
+            num_other_output_channels,
+            analog_output_buffer,
+            pwm_output_buffer,
+            digital_output_buffer,
+            other_output_buffer,
+        )
 
     # -- hardware-clocked tasks -------------------------------------------------------------------
-    def task_create_reader(self, samples_in_buffer: int, analog_channels: Any, num_analog_channels: int,
-                           encoder_channels: Any, num_encoder_channels: int, digital_channels: Any,
-                           num_digital_channels: int, other_channels: Any, num_other_channels: int) -> _Task:
+    def task_create_reader(
+        self,
+        samples_in_buffer: int,
+        analog_channels: Any,
+        num_analog_channels: int,
+        encoder_channels: Any,
+        num_encoder_channels: int,
+        digital_channels: Any,
+        num_digital_channels: int,
+        other_channels: Any,
+        num_other_channels: int,
+    ) -> _Task:
         """A reader task over analog, encoder and digital inputs."""
         card = self._c()
         if samples_in_buffer < 1:
@@ -822,8 +951,15 @@ class FakeHIL:
         t.running = True
         t.overflowed = False
 
-    def task_read(self, task: Any, num_samples: int, analog_buffer: Any, encoder_buffer: Any, digital_buffer: Any,
-                  other_buffer: Any) -> int:
+    def task_read(
+        self,
+        task: Any,
+        num_samples: int,
+        analog_buffer: Any,
+        encoder_buffer: Any,
+        digital_buffer: Any,
+        other_buffer: Any,
+    ) -> int:
         """Block until ``num_samples`` more samples exist and copy them out (oldest first); returns the count."""
         t = self._task(task)
         card = self._c()
@@ -851,11 +987,11 @@ class FakeHIL:
                 card.plant.step(card, t.t0 + i * t.period)
             card.reads += 1
             if a is not None:
-                self._fill_analog(card, t.a_ch, a[m * na:(m + 1) * na])
+                self._fill_analog(card, t.a_ch, a[m * na : (m + 1) * na])
             if e is not None:
-                self._fill_encoder(card, t.e_ch, e[m * ne:(m + 1) * ne])
+                self._fill_encoder(card, t.e_ch, e[m * ne : (m + 1) * ne])
             if d is not None:
-                d[m * nd:(m + 1) * nd] = card.state["dio_level"][t.d_ch]
+                d[m * nd : (m + 1) * nd] = card.state["dio_level"][t.d_ch]
             t.consumed += 1
         return num_samples
 
@@ -954,5 +1090,11 @@ def fake_quanser(*cards: tuple[str, str, FakeCard] | FakeCard) -> types.SimpleNa
         else:
             registry[(str(c[0]), str(c[1]))] = c[2]
     hil = type("HIL", (FakeHIL,), {"_cards": registry, "__doc__": FakeHIL.__doc__})
-    return types.SimpleNamespace(HIL=hil, HILError=HILError, Clock=Clock, DigitalState=DigitalState,
-                                 EncoderQuadratureMode=EncoderQuadratureMode, cards=registry)
+    return types.SimpleNamespace(
+        HIL=hil,
+        HILError=HILError,
+        Clock=Clock,
+        DigitalState=DigitalState,
+        EncoderQuadratureMode=EncoderQuadratureMode,
+        cards=registry,
+    )

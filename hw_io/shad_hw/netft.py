@@ -134,8 +134,9 @@ class ConstantForce(ForceSource):
         return ForceReading(self.force.copy(), seq=self.seq)
 
 
-def parse_record(data: bytes, counts_per_force: float, counts_per_torque: float
-                 ) -> tuple[int, int, int, np.ndarray, np.ndarray]:
+def parse_record(
+    data: bytes, counts_per_force: float, counts_per_torque: float
+) -> tuple[int, int, int, np.ndarray, np.ndarray]:
     """Decode one 36-byte RDT record: ``(rdt_sequence, ft_sequence, status, force (3,), torque (3,))``.
 
     Force and torque are in the box's configured units (counts divided by
@@ -224,13 +225,26 @@ class NetFTSource(ForceSource):
 
     name = "netft"
 
-    def __init__(self, host: str, port: int = RDT_PORT, counts_per_force: float = 1_000_000.0,
-                 counts_per_torque: float = 1_000_000.0, force_unit_n: float = 1.0, torque_unit_nm: float = 1.0,
-                 rotation: Any = None, ranges: Any = P.FT_RANGES, saturation_fraction: float = 0.95,
-                 stale_after: float = 0.0025, timeout: float = 0.05, clock: Any = None) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int = RDT_PORT,
+        counts_per_force: float = 1_000_000.0,
+        counts_per_torque: float = 1_000_000.0,
+        force_unit_n: float = 1.0,
+        torque_unit_nm: float = 1.0,
+        rotation: Any = None,
+        ranges: Any = P.FT_RANGES,
+        saturation_fraction: float = 0.95,
+        stale_after: float = 0.0025,
+        timeout: float = 0.05,
+        clock: Any = None,
+    ) -> None:
         if not (counts_per_force > 0 and counts_per_torque > 0):
-            raise ValueError(f"NetFTSource: counts_per_force and counts_per_torque must be > 0, got "
-                             f"{counts_per_force!r}, {counts_per_torque!r}")
+            raise ValueError(
+                f"NetFTSource: counts_per_force and counts_per_torque must be > 0, got "
+                f"{counts_per_force!r}, {counts_per_torque!r}"
+            )
         if not timeout > 0:
             raise ValueError(f"NetFTSource: timeout must be > 0 s, got {timeout!r}")
         self.host, self.port = host, int(port)
@@ -284,8 +298,10 @@ class NetFTSource(ForceSource):
             self._drain()
             self.last_new_at = self._clock()
             if self.last_seq is None and time.monotonic() > deadline:
-                raise BackendError(f"Net F/T at {self.where}: no RDT record within {wait:g} s of the start "
-                                   "request (address, cable, or the box's RDT interface disabled?)")
+                raise BackendError(
+                    f"Net F/T at {self.where}: no RDT record within {wait:g} s of the start "
+                    "request (address, cable, or the box's RDT interface disabled?)"
+                )
 
     def bias(self, at_rest: bool) -> None:
         """Tell the box to zero its readings (software bias); only with the robot verified at rest."""
@@ -331,8 +347,10 @@ class NetFTSource(ForceSource):
             self.last_new_at = now
             return self.last
         if now - self.last_new_at > self.timeout:
-            raise BackendError(f"Net F/T at {self.where}: no new RDT record for {(now - self.last_new_at) * 1e3:.0f} "
-                               f"ms (timeout {self.timeout * 1e3:.0f} ms)")
+            raise BackendError(
+                f"Net F/T at {self.where}: no new RDT record for {(now - self.last_new_at) * 1e3:.0f} "
+                f"ms (timeout {self.timeout * 1e3:.0f} ms)"
+            )
         r = self.last
         stale = now - self.last_new_at > self.stale_after or self.stale_after == 0
         return ForceReading(r.force, r.torque, r.saturated, stale, r.seq, r.status)
@@ -365,8 +383,9 @@ class FakeNetFT:
         Streaming rate after a start request (0 = manual).
     """
 
-    def __init__(self, counts_per_force: float = 1_000_000.0, counts_per_torque: float = 1_000_000.0,
-                 rate_hz: float = 0.0) -> None:
+    def __init__(
+        self, counts_per_force: float = 1_000_000.0, counts_per_torque: float = 1_000_000.0, rate_hz: float = 0.0
+    ) -> None:
         self.cpf, self.cpt = float(counts_per_force), float(counts_per_torque)
         self.rate_hz = float(rate_hz)
         self.force = np.zeros(3)

@@ -100,12 +100,25 @@ class QuanserBackend(Backend):
     hardware_clock = True
     telemetry_channels = {"volts": (4,), "counts": (4,), "ft_volts": (6,), "torque": (3,)}
 
-    def __init__(self, card_type: str = "q8_usb", card_id: str = "0", calibration: Any = None,
-                 ft: FTInput | None = None, encoders: EncoderInput | None = None, speed: SpeedOutput | None = None,
-                 ai_channels: Sequence[int] = (0, 1, 2, 3, 4, 5), enc_channels: Sequence[int] = (0, 1, 2, 3),
-                 ao_channels: Sequence[int] = (0, 1, 2, 3), enable_line: int = 0, frequency: float = 1000.0,
-                 samples_in_buffer: int = 100, watchdog_timeout: float = 0.05, card_options: str = "",
-                 hil_module: Any = None, clock_ns: Any = None) -> None:
+    def __init__(
+        self,
+        card_type: str = "q8_usb",
+        card_id: str = "0",
+        calibration: Any = None,
+        ft: FTInput | None = None,
+        encoders: EncoderInput | None = None,
+        speed: SpeedOutput | None = None,
+        ai_channels: Sequence[int] = (0, 1, 2, 3, 4, 5),
+        enc_channels: Sequence[int] = (0, 1, 2, 3),
+        ao_channels: Sequence[int] = (0, 1, 2, 3),
+        enable_line: int = 0,
+        frequency: float = 1000.0,
+        samples_in_buffer: int = 100,
+        watchdog_timeout: float = 0.05,
+        card_options: str = "",
+        hil_module: Any = None,
+        clock_ns: Any = None,
+    ) -> None:
         if ft is None:
             if calibration is None:
                 raise ValueError("QuanserBackend: give the F/T sensor's calibration (.cal file) or an FTInput")
@@ -211,10 +224,13 @@ class QuanserBackend(Backend):
         except Exception:  # noqa: BLE001 - diagnosing a failure; the original error is what matters
             pass
         if getattr(exc, "error_code", 0) == -QERR_BUFFER_OVERFLOW:
-            return BackendError(f"{what}: the loop fell more than {self.samples_in_buffer} samples behind "
-                                f"the card's clock (buffer overflow)")
-        return BackendError(f"{what}: {msg}" + (" (card watchdog expired: outputs at 0 V, drives disabled)"
-                                                 if expired else ""))
+            return BackendError(
+                f"{what}: the loop fell more than {self.samples_in_buffer} samples behind "
+                f"the card's clock (buffer overflow)"
+            )
+        return BackendError(
+            f"{what}: {msg}" + (" (card watchdog expired: outputs at 0 V, drives disabled)" if expired else "")
+        )
 
     def read(self) -> Sample:
         """Wait for the next hardware sample, reload the watchdog, convert."""
@@ -252,8 +268,12 @@ class QuanserBackend(Backend):
 
     def telemetry(self) -> dict[str, np.ndarray]:
         """Volts written, raw counts, gauge volts and torque of the last tick."""
-        return {"volts": self._volts, "counts": np.asarray(self.ebuf, float), "ft_volts": np.asarray(self.abuf, float),
-                "torque": self.ft.torque}
+        return {
+            "volts": self._volts,
+            "counts": np.asarray(self.ebuf, float),
+            "ft_volts": np.asarray(self.abuf, float),
+            "torque": self.ft.torque,
+        }
 
     # -- stopping ---------------------------------------------------------------------------------
     def safe_state(self) -> bool:

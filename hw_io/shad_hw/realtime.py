@@ -229,8 +229,15 @@ def _host() -> dict[str, Any]:
     return info
 
 
-def summarise_timing(late_ns: np.ndarray, compute_ns: np.ndarray, overrun: np.ndarray, dt: float, clock: str,
-                     realtime: dict[str, Any] | None = None, miss_threshold_s: float | None = None) -> dict[str, Any]:
+def summarise_timing(
+    late_ns: np.ndarray,
+    compute_ns: np.ndarray,
+    overrun: np.ndarray,
+    dt: float,
+    clock: str,
+    realtime: dict[str, Any] | None = None,
+    miss_threshold_s: float | None = None,
+) -> dict[str, Any]:
     """The JSON timing summary of a run.
 
     ``late`` is how far after its deadline each tick started (after the

@@ -107,20 +107,28 @@ class LiveResult:
         if self.normal:
             head = f"normal end after {self.trip_tick} ticks ({self.trip_tick * dt:.3f} s)"
         else:
-            head = (f"safety trigger {self.trigger.name} at tick {self.trip_tick} (t = {self.trip_tick * dt:.3f} s): "
-                    f"{self.detail}")
+            head = (
+                f"safety trigger {self.trigger.name} at tick {self.trip_tick} (t = {self.trip_tick * dt:.3f} s): "
+                f"{self.detail}"
+            )
         if self.zero_tick >= 0 and self.disable_tick >= 0:
-            tail = (f"; commands reached 0 at tick {self.zero_tick} ({self.zero_tick - self.trip_tick} ticks after), "
-                    f"drives disabled at tick {self.disable_tick}")
+            tail = (
+                f"; commands reached 0 at tick {self.zero_tick} ({self.zero_tick - self.trip_tick} ticks after), "
+                f"drives disabled at tick {self.disable_tick}"
+            )
         else:
             tail = "; the stop sequence did not complete"
-        safe = {True: "outputs in the safe state (0 V, drives disabled)",
-                False: "OUTPUTS NOT CONFIRMED SAFE: check the card (the watchdog holds 0 V if it expired)",
-                None: "outputs assumed safe (the backend cannot confirm)"}[self.outputs_safe]
+        safe = {
+            True: "outputs in the safe state (0 V, drives disabled)",
+            False: "OUTPUTS NOT CONFIRMED SAFE: check the card (the watchdog holds 0 V if it expired)",
+            None: "outputs assumed safe (the backend cannot confirm)",
+        }[self.outputs_safe]
         extra = "".join(f"; then {name} at tick {k}" for k, name, _ in self.later[:3])
         t = self.timing
-        timing = (f" Timing ({t.get('clock')} clock): late p99 {t['late_us']['p99']:.0f} us, compute p99 "
-                  f"{t['compute_us']['p99']:.0f} us, {t['overruns']} overruns, {t['misses']} misses.")
+        timing = (
+            f" Timing ({t.get('clock')} clock): late p99 {t['late_us']['p99']:.0f} us, compute p99 "
+            f"{t['compute_us']['p99']:.0f} us, {t['overruns']} overruns, {t['misses']} misses."
+        )
         return f"stopped: {head}{tail}{extra}; {safe}.{timing}"
 
 
@@ -172,11 +180,22 @@ class LiveRun:
         backend does not provide (or of another shape).
     """
 
-    def __init__(self, diagram: Diagram | CompiledDiagram | Callable[[], Diagram], backend: Backend, duration: float,
-                 out_dir: str | Path, *, params: Mapping[str, Any] | None = None, safety: SafetyConfig | None = None,
-                 realtime: RealtimeOptions | None = None, log: Sequence[str] | None = None,
-                 on_tick: Callable[[int, LiveRun], None] | None = None, flush_interval: float = 0.05,
-                 handle_signals: bool = True, meta: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        diagram: Diagram | CompiledDiagram | Callable[[], Diagram],
+        backend: Backend,
+        duration: float,
+        out_dir: str | Path,
+        *,
+        params: Mapping[str, Any] | None = None,
+        safety: SafetyConfig | None = None,
+        realtime: RealtimeOptions | None = None,
+        log: Sequence[str] | None = None,
+        on_tick: Callable[[int, LiveRun], None] | None = None,
+        flush_interval: float = 0.05,
+        handle_signals: bool = True,
+        meta: Mapping[str, Any] | None = None,
+    ) -> None:
         if callable(diagram) and not isinstance(diagram, (Diagram, CompiledDiagram)):
             diagram = diagram()
         if not (isinstance(duration, (int, float)) and duration > 0):
@@ -189,8 +208,10 @@ class LiveRun:
             raise ValueError(f"diagram step {self.dt} s differs from the backend's sample period {backend.dt} s")
         outs = self.stepper.output_names()
         if "w_cmd" not in outs:
-            raise WiringError(f"diagram {cd.diagram.name!r} exports no 'w_cmd' output (it exports {outs}); "
-                              "a live controller must export its joint speed commands as 'w_cmd'")
+            raise WiringError(
+                f"diagram {cd.diagram.name!r} exports no 'w_cmd' output (it exports {outs}); "
+                "a live controller must export its joint speed commands as 'w_cmd'"
+            )
         self.j_w = self.stepper.signal_index("w_cmd")
         if cd.signals[self.j_w].shape != (4,):
             raise WiringError(f"'w_cmd' has shape {cd.signals[self.j_w].shape}, expected (4,)")
@@ -199,11 +220,13 @@ class LiveRun:
         fields.update(getattr(backend, "extra_fields", {}))
         for name in self.stepper.inputs:
             if name not in fields:
-                raise WiringError(f"diagram input {name!r} has no source in backend {backend.name!r} "
-                                  f"(it provides {sorted(fields)})")
+                raise WiringError(
+                    f"diagram input {name!r} has no source in backend {backend.name!r} (it provides {sorted(fields)})"
+                )
             if fields[name] != self.stepper.shapes[name]:
-                raise WiringError(f"diagram input {name!r} has shape {self.stepper.shapes[name]}, the backend "
-                                  f"provides {fields[name]}")
+                raise WiringError(
+                    f"diagram input {name!r} has shape {self.stepper.shapes[name]}, the backend provides {fields[name]}"
+                )
         self.duration = float(duration)
         self.n_ticks = round(self.duration / self.dt)
         self.out_dir = Path(out_dir)
@@ -214,19 +237,40 @@ class LiveRun:
         self._signal: int | None = None
         self.log_names = list(log) if log is not None else [n for n in outs if n != "w_cmd"]
         self.log_idx = [self.stepper.signal_index(n) for n in self.log_names]
-        cols = [Column("tick"), Column("late_us", unit="us"), Column("compute_us", unit="us"), Column("overrun"),
-                Column("state"), Column("trigger"), Column("enable"), Column("w_cmd", (4,), "m/s,rad/s"),
-                Column("w_out", (4,), "m/s,rad/s"), Column("q_enc", (4,), "m,rad"), Column("f_meas", (3,), "N"),
-                Column("f_saturated", (3,)), Column("stale"), Column("seq"), Column("ee_speed_meas", unit="m/s"),
-                Column("ee_speed_cmd", unit="m/s")]
+        cols = [
+            Column("tick"),
+            Column("late_us", unit="us"),
+            Column("compute_us", unit="us"),
+            Column("overrun"),
+            Column("state"),
+            Column("trigger"),
+            Column("enable"),
+            Column("w_cmd", (4,), "m/s,rad/s"),
+            Column("w_out", (4,), "m/s,rad/s"),
+            Column("q_enc", (4,), "m,rad"),
+            Column("f_meas", (3,), "N"),
+            Column("f_saturated", (3,)),
+            Column("stale"),
+            Column("seq"),
+            Column("ee_speed_meas", unit="m/s"),
+            Column("ee_speed_cmd", unit="m/s"),
+        ]
         cols += [Column(f"backend.{n}", s) for n, s in backend.telemetry_channels.items()]
-        cols += [Column(f"diagram.{n}", cd.signals[j].shape, cd.signals[j].unit)
-                 for n, j in zip(self.log_names, self.log_idx)]
-        self.meta = {"diagram": cd.diagram.name, "backend": backend.name, "duration_s": self.duration,
-                     "params": {k: repr(v) for k, v in (params or {}).items()},
-                     "safety": {k: repr(v) for k, v in asdict(self.sup.cfg).items()},
-                     "ramp_ticks": self.sup.ramp_ticks, "hold_ticks": self.sup.hold_ticks,
-                     "post_ticks": self.sup.post_ticks, **dict(meta or {})}
+        cols += [
+            Column(f"diagram.{n}", cd.signals[j].shape, cd.signals[j].unit)
+            for n, j in zip(self.log_names, self.log_idx)
+        ]
+        self.meta = {
+            "diagram": cd.diagram.name,
+            "backend": backend.name,
+            "duration_s": self.duration,
+            "params": {k: repr(v) for k, v in (params or {}).items()},
+            "safety": {k: repr(v) for k, v in asdict(self.sup.cfg).items()},
+            "ramp_ticks": self.sup.ramp_ticks,
+            "hold_ticks": self.sup.hold_ticks,
+            "post_ticks": self.sup.post_ticks,
+            **dict(meta or {}),
+        }
         self.writer = TelemetryWriter(self.out_dir, cols, self.dt, self.meta, flush_interval=flush_interval)
         self.k = 0
 
@@ -322,8 +366,9 @@ class LiveRun:
                     sample = last_sample if last_sample is not None else Sample(np.zeros(4), np.zeros(3))
                     sample = Sample(sample.q_enc, sample.f_meas, sample.f_saturated, True, sample.seq, sample.extra)
                 else:
-                    sup.check_sample(k, sample.q_enc, sample.f_meas, sample.f_saturated, sample.stale,
-                                     sample.extra.get("limit"))
+                    sup.check_sample(
+                        k, sample.q_enc, sample.f_meas, sample.f_saturated, sample.stale, sample.extra.get("limit")
+                    )
                 # 2. the diagram
                 vals = self._inputs(sample, last_vals)
                 if diagram_ok:
@@ -343,8 +388,11 @@ class LiveRun:
                     sup.note_overrun(k, bool(over[k - 1]))  # the previous tick's overrun acts from this tick
                 if self._signal is not None:
                     sig = self._signal
-                    sup.trip(k, Trigger.SIGINT if sig == signal.SIGINT else Trigger.SIGTERM,
-                             f"received {signal.Signals(sig).name}")
+                    sup.trip(
+                        k,
+                        Trigger.SIGINT if sig == signal.SIGINT else Trigger.SIGTERM,
+                        f"received {signal.Signals(sig).name}",
+                    )
                 if k >= self.n_ticks and sup.running:
                     sup.trip(k, Trigger.END, f"duration {self.duration:g} s reached")
                 # 3. the output
@@ -396,18 +444,30 @@ class LiveRun:
                     outputs_safe = bool(outputs_safe) and confirmed
                 be.close()
             n = k + 1
-            timing = summarise_timing(late[:n], comp[:n], over[:n], self.dt,
-                                      "hardware" if be.hardware_clock else "software", self.rt.report)
+            timing = summarise_timing(
+                late[:n], comp[:n], over[:n], self.dt, "hardware" if be.hardware_clock else "software", self.rt.report
+            )
             wr.event("stop", tick=k, trigger=sup.trigger.name, detail=sup.detail, outputs_safe=outputs_safe)
-            timing["telemetry"] = {"dropped_rows": wr.dropped, "flushes": wr.flushes,
-                                   "max_write_ms": wr.max_write_s * 1e3}
+            timing["telemetry"] = {
+                "dropped_rows": wr.dropped,
+                "flushes": wr.flushes,
+                "max_write_ms": wr.max_write_s * 1e3,
+            }
             wr.close()
             (self.out_dir / "timing.json").write_text(json.dumps(timing, indent=2))
         result = LiveResult(
-            trigger=sup.trigger, detail=sup.detail, ticks=n, trip_tick=sup.trip_tick, zero_tick=sup.zero_tick,
-            disable_tick=sup.disable_tick, outputs_safe=outputs_safe,
-            later=[(kk, t.name, d) for kk, t, d in sup.later], timing=timing, out_dir=self.out_dir,
-            dropped_rows=wr.dropped, realtime=dict(self.rt.report),
+            trigger=sup.trigger,
+            detail=sup.detail,
+            ticks=n,
+            trip_tick=sup.trip_tick,
+            zero_tick=sup.zero_tick,
+            disable_tick=sup.disable_tick,
+            outputs_safe=outputs_safe,
+            later=[(kk, t.name, d) for kk, t, d in sup.later],
+            timing=timing,
+            out_dir=self.out_dir,
+            dropped_rows=wr.dropped,
+            realtime=dict(self.rt.report),
         )
         run_info = {k2: v for k2, v in asdict(result).items() if k2 not in ("timing", "out_dir")}
         run_info["trigger"] = result.trigger.name
@@ -416,8 +476,13 @@ class LiveRun:
         return result
 
 
-def run_live(diagram: Diagram | CompiledDiagram | Callable[[], Diagram], backend: Backend, duration: float,
-             out_dir: str | Path, **kwargs: Any) -> LiveResult:
+def run_live(
+    diagram: Diagram | CompiledDiagram | Callable[[], Diagram],
+    backend: Backend,
+    duration: float,
+    out_dir: str | Path,
+    **kwargs: Any,
+) -> LiveResult:
     """Run ``diagram`` live against ``backend`` for ``duration`` s at the backend's rate; results in ``out_dir``.
 
     Parameters

@@ -107,8 +107,11 @@ def ee_position(q: Any, a: tuple[float, float, float]) -> tuple[float, float, fl
     t2 = q[1]
     t23 = t2 + q[2]
     t234 = t23 + q[3]
-    return (a[0] * math.cos(t2) + a[1] * math.cos(t23) + a[2] * math.cos(t234),
-            a[0] * math.sin(t2) + a[1] * math.sin(t23) + a[2] * math.sin(t234), float(q[0]))
+    return (
+        a[0] * math.cos(t2) + a[1] * math.cos(t23) + a[2] * math.cos(t234),
+        a[0] * math.sin(t2) + a[1] * math.sin(t23) + a[2] * math.sin(t234),
+        float(q[0]),
+    )
 
 
 def ee_jacobian(q: Any, a: tuple[float, float, float]) -> list[list[float]]:
@@ -220,8 +223,10 @@ class SafetyConfig:
     def __post_init__(self) -> None:
         unknown = {d.upper() for d in self.disabled} - set(Trigger.__members__)
         if unknown:
-            raise ValueError(f"SafetyConfig.disabled: unknown triggers {sorted(unknown)}; "
-                             f"known: {[t for t in Trigger.__members__ if t not in ('NONE',)]}")
+            raise ValueError(
+                f"SafetyConfig.disabled: unknown triggers {sorted(unknown)}; "
+                f"known: {[t for t in Trigger.__members__ if t not in ('NONE',)]}"
+            )
         locked = {d.upper() for d in self.disabled} & self._ALWAYS
         if locked:
             raise ValueError(f"SafetyConfig.disabled: {sorted(locked)} cannot be disabled")
@@ -264,8 +269,10 @@ class Supervisor:
     def reset(self, force: bool = False) -> None:
         """Clear the latch (only once the drives are disabled; ``force`` for a fresh start)."""
         if not force and self.state not in (State.DISABLED,):
-            raise RuntimeError(f"supervisor reset refused in state {State(self.state).name}: "
-                               "wait until the stop sequence has disabled the drives")
+            raise RuntimeError(
+                f"supervisor reset refused in state {State(self.state).name}: "
+                "wait until the stop sequence has disabled the drives"
+            )
         self.state = State.RUN
         self.trigger = Trigger.NONE
         self.detail = ""
@@ -303,8 +310,15 @@ class Supervisor:
         return True
 
     # -- checks -----------------------------------------------------------------------------------
-    def check_sample(self, k: int, q_enc: np.ndarray, f: np.ndarray, f_sat: np.ndarray, stale: bool,
-                     at_limit: np.ndarray | None = None) -> None:
+    def check_sample(
+        self,
+        k: int,
+        q_enc: np.ndarray,
+        f: np.ndarray,
+        f_sat: np.ndarray,
+        stale: bool,
+        at_limit: np.ndarray | None = None,
+    ) -> None:
         """Sensor-side triggers for the sample of tick ``k``.
 
         Written with Python floats on purpose: a handful of comparisons per
@@ -324,25 +338,37 @@ class Supervisor:
             for j in range(4):
                 dq = abs(q[j] - prev[j])
                 if dq > self._jump[j]:
-                    self.trip(k, Trigger.ENCODER_JUMP, f"joint {j} moved {dq:.6g} in one tick "
-                              f"(limit {self._jump[j]:g})")
+                    self.trip(
+                        k, Trigger.ENCODER_JUMP, f"joint {j} moved {dq:.6g} in one tick (limit {self._jump[j]:g})"
+                    )
                     break
         self._prev_q = q
         lo, hi = self._lo, self._hi
         lim = at_limit.tolist() if at_limit is not None else (0.0, 0.0, 0.0, 0.0)
         if q[0] < lo[0] or q[0] > hi[0] or lim[0]:
-            self.trip(k, Trigger.S1_LIMIT, f"s1 = {q[0]:.4f} m outside [{lo[0]:.4f}, {hi[0]:.4f}]"
-                      + (" (at its end stop)" if lim[0] else ""))
+            self.trip(
+                k,
+                Trigger.S1_LIMIT,
+                f"s1 = {q[0]:.4f} m outside [{lo[0]:.4f}, {hi[0]:.4f}]" + (" (at its end stop)" if lim[0] else ""),
+            )
         for j in (1, 2, 3):
             if q[j] < lo[j] or q[j] > hi[j] or lim[j]:
-                self.trip(k, Trigger.JOINT_LIMIT, f"joint {j} at {q[j]:.4f} rad outside [{lo[j]:.4f}, {hi[j]:.4f}]"
-                          + (" (at its end stop)" if lim[j] else ""))
+                self.trip(
+                    k,
+                    Trigger.JOINT_LIMIT,
+                    f"joint {j} at {q[j]:.4f} rad outside [{lo[j]:.4f}, {hi[j]:.4f}]"
+                    + (" (at its end stop)" if lim[j] else ""),
+                )
                 break
         sat = f_sat.tolist()
         for i in range(3):
             if abs(fl[i]) > self._fmax[i] or sat[i]:
-                self.trip(k, Trigger.FORCE, f"force axis {'xyz'[i]} = {fl[i]:.1f} N (limit {self._fmax[i]:.1f} N"
-                          + (", saturated)" if sat[i] else ")"))
+                self.trip(
+                    k,
+                    Trigger.FORCE,
+                    f"force axis {'xyz'[i]} = {fl[i]:.1f} N (limit {self._fmax[i]:.1f} N"
+                    + (", saturated)" if sat[i] else ")"),
+                )
                 break
         x = ee_position(q, self.links)
         hist = self._hist
@@ -358,8 +384,11 @@ class Supervisor:
                     self.trip(k, Trigger.JOINT_SPEED, f"measured speed of joint {j} {wj:.4g} > {self._wmax[j]:g}")
                     break
             if v > self.cfg.ee_speed_max:
-                self.trip(k, Trigger.EE_SPEED, f"measured handle speed {v * 1e3:.0f} mm/s > "
-                          f"{self.cfg.ee_speed_max * 1e3:.0f} mm/s")
+                self.trip(
+                    k,
+                    Trigger.EE_SPEED,
+                    f"measured handle speed {v * 1e3:.0f} mm/s > {self.cfg.ee_speed_max * 1e3:.0f} mm/s",
+                )
 
     def check_command(self, k: int, w_cmd: np.ndarray, D: np.ndarray | None = None) -> None:
         """Command-side triggers: the diagram's ``w_cmd`` at tick ``k`` and its clearances ``D``."""
@@ -378,15 +407,21 @@ class Supervisor:
             v = math.sqrt(vx * vx + vy * vy + w[0] * w[0])
             self.commanded_ee_speed = v
             if v > self.cfg.ee_speed_max:
-                self.trip(k, Trigger.EE_SPEED, f"commanded handle speed {v * 1e3:.0f} mm/s > "
-                          f"{self.cfg.ee_speed_max * 1e3:.0f} mm/s")
+                self.trip(
+                    k,
+                    Trigger.EE_SPEED,
+                    f"commanded handle speed {v * 1e3:.0f} mm/s > {self.cfg.ee_speed_max * 1e3:.0f} mm/s",
+                )
         if D is not None:
             d = D.tolist()
             m = min(d)
             if m < self.cfg.clearance_min and all(map(math.isfinite, d)):
                 i = d.index(m)
-                self.trip(k, Trigger.CLEARANCE, f"clearance D_{i + 1} = {m * 1e3:.1f} mm < "
-                          f"{self.cfg.clearance_min * 1e3:.0f} mm")
+                self.trip(
+                    k,
+                    Trigger.CLEARANCE,
+                    f"clearance D_{i + 1} = {m * 1e3:.1f} mm < {self.cfg.clearance_min * 1e3:.0f} mm",
+                )
 
     def note_overrun(self, k: int, overrun: bool) -> None:
         """Count an overrun at tick ``k``; trip past ``max_overruns`` in ``overrun_window`` ticks."""

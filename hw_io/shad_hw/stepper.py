@@ -59,8 +59,13 @@ class TickStepper:
         Exported input names, in the order :meth:`step` expects them.
     """
 
-    def __init__(self, diagram: Diagram | CompiledDiagram, params: Mapping[str, Any] | None = None,
-                 chunk: int = 1000, watch: Sequence[str] = ()) -> None:
+    def __init__(
+        self,
+        diagram: Diagram | CompiledDiagram,
+        params: Mapping[str, Any] | None = None,
+        chunk: int = 1000,
+        watch: Sequence[str] = (),
+    ) -> None:
         cd = diagram if isinstance(diagram, CompiledDiagram) else diagram.compile()
         self.cd = cd
         self.ctx: Context = cd.create_context(params)
@@ -141,6 +146,6 @@ class TickStepper:
             if s >= 0:
                 tables.append(np.array(values[s], dtype=float).reshape(1, 1, *self.shapes[self.inputs[s]]))
             else:
-                tables.append(self._src[j][i:i + 1])
+                tables.append(self._src[j][i : i + 1])
         self._runner(k, k + 1, k + 1, self.cd.dt, ctx.signals, ctx.states, ctx.consts, tables, self._scratch, 0, 1)
         ctx.tick = k + 1

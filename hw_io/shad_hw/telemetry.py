@@ -91,9 +91,16 @@ class TelemetryWriter:
         Seconds between ``fsync`` calls (0 disables them).
     """
 
-    def __init__(self, out_dir: str | os.PathLike[str], columns: Sequence[Column], dt: float,
-                 meta: Mapping[str, Any] | None = None, capacity: int = 1 << 14, flush_interval: float = 0.05,
-                 fsync_interval: float = 1.0) -> None:
+    def __init__(
+        self,
+        out_dir: str | os.PathLike[str],
+        columns: Sequence[Column],
+        dt: float,
+        meta: Mapping[str, Any] | None = None,
+        capacity: int = 1 << 14,
+        flush_interval: float = 0.05,
+        fsync_interval: float = 1.0,
+    ) -> None:
         if not 0 < flush_interval <= 0.1:
             raise ValueError(f"flush_interval must be in (0, 0.1] s, got {flush_interval!r}")
         self.dir = Path(out_dir)
@@ -120,10 +127,14 @@ class TelemetryWriter:
         self.path = self.dir / LOG_NAME
         self.events_path = self.dir / EVENTS_NAME
         header = {
-            "format": "shad-blocks live telemetry", "version": 1, "dt": float(dt), "dtype": "<f8",
+            "format": "shad-blocks live telemetry",
+            "version": 1,
+            "dt": float(dt),
+            "dtype": "<f8",
             "row_values": self.width,
-            "columns": [{"name": c.name, "shape": list(c.shape), "offset": c.offset, "unit": c.unit}
-                        for c in self.columns],
+            "columns": [
+                {"name": c.name, "shape": list(c.shape), "offset": c.offset, "unit": c.unit} for c in self.columns
+            ],
             "created_unix": time.time(),
             **dict(meta or {}),
         }
@@ -149,7 +160,7 @@ class TelemetryWriter:
         if c.size == 1:
             self.row[c.offset] = value
         else:
-            self.row[c.offset:c.offset + c.size] = np.ravel(value)
+            self.row[c.offset : c.offset + c.size] = np.ravel(value)
 
     def commit(self) -> None:
         """Append the current row to the ring (the writer thread takes it from there)."""
@@ -212,7 +223,7 @@ def _read_header(buf: bytes, path: Path) -> tuple[dict[str, Any], int]:
     (h,) = struct.unpack("<I", buf[8:12])
     if len(buf) < 12 + h:
         raise ValueError(f"{path}: header truncated")
-    return json.loads(buf[12:12 + h].decode()), 12 + h
+    return json.loads(buf[12 : 12 + h].decode()), 12 + h
 
 
 def read_log(path: str | os.PathLike[str]) -> Any:
@@ -255,7 +266,7 @@ def read_log(path: str | os.PathLike[str]) -> Any:
     for c in header["columns"]:
         shape = tuple(c["shape"])
         size = int(np.prod(shape)) if shape else 1
-        data[c["name"]] = rows[:, c["offset"]:c["offset"] + size].reshape(n, 1, *shape).copy()
+        data[c["name"]] = rows[:, c["offset"] : c["offset"] + size].reshape(n, 1, *shape).copy()
     ticks = data["tick"][:, 0] if "tick" in data else np.arange(n, dtype=float)
     meta = dict(header)
     meta.update(rows=n, torn_bytes=body - n * 8 * width, path=str(p))

@@ -96,8 +96,10 @@ def _from_array(b: CBlock) -> None:
     o = b.output
     o.append(f"const double t = {b.time};")
     if b.block.extrapolation == "error":
-        o.append(f"if (t < {t0} - 1e-12 || t > {t_last} + 1e-12) "
-                 + b.fail("time %g s is outside the table (%g..%g s)", "t", t0, t_last))
+        o.append(
+            f"if (t < {t0} - 1e-12 || t > {t_last} + 1e-12) "
+            + b.fail("time %g s is outside the table (%g..%g s)", "t", t0, t_last)
+        )
     o.append(f"const double tc = sb_npmin(sb_npmax(t, {t0}), {t_last});")
     o.append(f"const double eps = 1e-12 * sb_npmax(1.0, fabs({t_last}));")
     o.append(f"int64_t i = sb_search_right({times.ptr()}, {T}, tc + eps) - 1;")
@@ -126,8 +128,11 @@ def noise_key(b: CBlock) -> str:
     key = b.const(kind="u64")
     with np.errstate(over="ignore"):  # wrapping uint64 arithmetic, as in rng.stream_key
         path_key = int(mix64(np.asarray(fnv1a64(b.path), dtype=np.uint64)))
-    b.require(f"{seed[0]} >= 0.0 && {seed[0]} == floor({seed[0]}) && {seed[0]} < 9007199254740992.0",
-              "parameter 'seed' must be a whole number in [0, 2**53), got %.17g", seed[0])
+    b.require(
+        f"{seed[0]} >= 0.0 && {seed[0]} == floor({seed[0]}) && {seed[0]} < 9007199254740992.0",
+        "parameter 'seed' must be a whole number in [0, 2**53), got %.17g",
+        seed[0],
+    )
     b.setup.append(f"{key[0]} = sb_mix64((uint64_t){seed[0]} ^ UINT64_C({path_key}));")
     return key[0]
 

@@ -123,7 +123,7 @@ def cstr(text: str, fmt: bool = False) -> str:
     """
     out = []
     for ch in text:
-        if ch in "\\\"":
+        if ch in '\\"':
             out.append("\\" + ch)
         elif ch == "%" and fmt:
             out.append("%%")
@@ -393,9 +393,23 @@ class CBlock:
         Index of its run constants in ``ctx.consts`` (compiled runs).
     """
 
-    def __init__(self, builder: ModelBuilder, path: str, block: Block, *, inputs: list[Slot],
-                 outputs: list[Slot], state: Slot | None, consts: Any, params: dict[str, Any],
-                 dt: float, period: int, source: bool, runtime: bool = False, const_index: int = -1) -> None:
+    def __init__(
+        self,
+        builder: ModelBuilder,
+        path: str,
+        block: Block,
+        *,
+        inputs: list[Slot],
+        outputs: list[Slot],
+        state: Slot | None,
+        consts: Any,
+        params: dict[str, Any],
+        dt: float,
+        period: int,
+        source: bool,
+        runtime: bool = False,
+        const_index: int = -1,
+    ) -> None:
         self._builder = builder
         self.path = path
         #: the leaf block (typed Any: an emitter reads the attributes of its exact class)
@@ -431,8 +445,15 @@ class CBlock:
         self.update: list[str] = []
 
     # -- resources -------------------------------------------------------------------
-    def param(self, name: str, *, variability: str | None = None, scalar: bool = False,
-              description: str = "", runtime_shape: tuple[int, ...] | None = None) -> Slot:
+    def param(
+        self,
+        name: str,
+        *,
+        variability: str | None = None,
+        scalar: bool = False,
+        description: str = "",
+        runtime_shape: tuple[int, ...] | None = None,
+    ) -> Slot:
         """Expose parameter ``name`` as a model parameter; return its slot in ``m->P``.
 
         ``variability`` defaults to ``"tunable"`` (``"fixed"`` for parameters
@@ -451,8 +472,12 @@ class CBlock:
         elif self.runtime and runtime_shape is not None and value.size == 1:
             value = np.full(runtime_shape, float(value.reshape(-1)[0]))
         var = variability or ("tunable" if spec.tunable else "fixed")
-        off = self._builder.alloc_param(f"{self.path}.{name}", value, var, description or spec.doc
-                                        or f"{type(self.block).__name__} parameter {name}")
+        off = self._builder.alloc_param(
+            f"{self.path}.{name}",
+            value,
+            var,
+            description or spec.doc or f"{type(self.block).__name__} parameter {name}",
+        )
         return Slot("m->P", off, value.shape)
 
     def const(self, shape: tuple[int, ...] = (), kind: str = "double") -> Slot:

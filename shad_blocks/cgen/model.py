@@ -228,8 +228,19 @@ class ModelBuilder:
             raise CodegenError(f"parameter {name!r} exposed twice")
         off = len(self.p0)
         self.p0.extend(float(v) for v in np.asarray(value, dtype=float).ravel())
-        self.params.append(Variable(name, "parameter", variability, K_TUNABLE if variability == "tunable" else K_FIXED,
-                                    off, tuple(np.shape(value)), np.asarray(value, dtype=float), "", description))
+        self.params.append(
+            Variable(
+                name,
+                "parameter",
+                variability,
+                K_TUNABLE if variability == "tunable" else K_FIXED,
+                off,
+                tuple(np.shape(value)),
+                np.asarray(value, dtype=float),
+                "",
+                description,
+            )
+        )
         return off
 
     def alloc_const(self, n: int, kind: str) -> int:
@@ -243,9 +254,10 @@ class ModelBuilder:
 
     def add_data(self, ctype: str, items: list[str]) -> str:
         name = f"sb_data{len(self.data)}"
-        rows = [", ".join(items[i:i + 6]) for i in range(0, len(items), 6)]
-        self.data.append(f"static const {ctype} {name}[{max(len(items), 1)}] = {{\n    "
-                         + ",\n    ".join(rows) + "\n};")
+        rows = [", ".join(items[i : i + 6]) for i in range(0, len(items), 6)]
+        self.data.append(
+            f"static const {ctype} {name}[{max(len(items), 1)}] = {{\n    " + ",\n    ".join(rows) + "\n};"
+        )
         return name
 
     def add_helper(self, name: str, code: str) -> None:
@@ -259,8 +271,9 @@ def c_identifier(name: str) -> str:
     return ident if not ident[0].isdigit() else "_" + ident
 
 
-def unsupported_message(cd: CompiledDiagram, bad: list[tuple[str, Block]], purpose: str = "generate C for",
-                        hint: str = "") -> str:
+def unsupported_message(
+    cd: CompiledDiagram, bad: list[tuple[str, Block]], purpose: str = "generate C for", hint: str = ""
+) -> str:
     """The message naming every block without an emitter; ``hint`` names the caller's fallback."""
     listed = "; ".join(f"block {p!r} ({type(b).__name__})" for p, b in bad)
     types = sorted({type(b).__name__ for _, b in bad})
@@ -270,7 +283,8 @@ def unsupported_message(cd: CompiledDiagram, bad: list[tuple[str, Block]], purpo
         f"{', '.join(supported_types())}. Replace the block"
         + (", register" if hint else " or register")
         + f" an emitter for {' / '.join(types)} with shad_blocks.cgen.register(...)"
-        + (f", {hint}" if hint else "") + "."
+        + (f", {hint}" if hint else "")
+        + "."
     )
 
 
@@ -315,9 +329,15 @@ def _lines(lines: list[str], indent: str) -> str:
     return "".join(f"{indent}{ln}\n" for ln in lines)
 
 
-def generate_model(diagram: Diagram, params: Mapping[str, Any] | None = None, *,
-                   expose_signals: bool = False, model_identifier: str | None = None,
-                   purpose: str = "generate C for", unsupported_hint: str = "") -> GeneratedModel:
+def generate_model(
+    diagram: Diagram,
+    params: Mapping[str, Any] | None = None,
+    *,
+    expose_signals: bool = False,
+    model_identifier: str | None = None,
+    purpose: str = "generate C for",
+    unsupported_hint: str = "",
+) -> GeneratedModel:
     """Generate the C model of ``diagram`` with parameter overrides ``params``.
 
     ``expose_signals`` also exposes every internal signal ``"path.port"`` as a
@@ -368,8 +388,7 @@ def _uniform(value: Any, n: int) -> bool:
     elif not (isinstance(value, (np.ndarray, list)) and n > 1 and len(value) == n):
         return True
     if isinstance(value, np.ndarray) and value.dtype != object:
-        return bool(np.array_equal(value, np.broadcast_to(value[:1], value.shape),
-                                   equal_nan=value.dtype.kind in "fc"))
+        return bool(np.array_equal(value, np.broadcast_to(value[:1], value.shape), equal_nan=value.dtype.kind in "fc"))
     first = value[0]
     return all(v is first or _same(v, first) for v in value[1:])
 
@@ -381,8 +400,14 @@ def _same(a: Any, b: Any) -> bool:
         return False
 
 
-def build_model(cd: CompiledDiagram, ctx: Any, *, expose_signals: bool = False,
-                model_identifier: str | None = None, runtime: bool = False) -> GeneratedModel:
+def build_model(
+    cd: CompiledDiagram,
+    ctx: Any,
+    *,
+    expose_signals: bool = False,
+    model_identifier: str | None = None,
+    runtime: bool = False,
+) -> GeneratedModel:
     """The C model of compiled diagram ``cd`` for the context ``ctx`` (made by ``cd.create_context``).
 
     ``runtime=False`` (an FMU): one unbatched member; parameter start values
@@ -439,8 +464,7 @@ def build_model(cd: CompiledDiagram, ctx: Any, *, expose_signals: bool = False,
             pre = []
             if src_period is not None:
                 held = "k" if src_period == 1 else f"(k / {src_period}) * {src_period}"
-                pre = [f"const int64_t kh = {held};", "const double th = (double)kh * SB_DT;",
-                       "(void)kh; (void)th;"]
+                pre = [f"const int64_t kh = {held};", "const double th = (double)kh * SB_DT;", "(void)kh; (void)th;"]
             if guard:
                 sections["output"].append(f"    if ({guard}) {{ {title}\n{_lines(pre + b.output, '        ')}    }}\n")
             else:
@@ -458,9 +482,21 @@ def build_model(cd: CompiledDiagram, ctx: Any, *, expose_signals: bool = False,
         block = cd.leaves[path]
         per = cd.periods[path]
         outs = [sig(cd.sig_index[(path, p)]) for p in block.outputs]
-        b = CBlock(builder, path, block, inputs=[], outputs=outs, state=None, consts=ctx.consts[nsched + si],
-                   params=leaf_params(path), dt=cd.dt, period=per, source=True, runtime=runtime,
-                   const_index=nsched + si)
+        b = CBlock(
+            builder,
+            path,
+            block,
+            inputs=[],
+            outputs=outs,
+            state=None,
+            consts=ctx.consts[nsched + si],
+            params=leaf_params(path),
+            dt=cd.dt,
+            period=per,
+            source=True,
+            runtime=runtime,
+            const_index=nsched + si,
+        )
         emit(path, block, b, f"{path} ({type(block).__name__}, source, every {per} tick(s))", None, per)
 
     for e in cd.entries:
@@ -471,12 +507,32 @@ def build_model(cd: CompiledDiagram, ctx: Any, *, expose_signals: bool = False,
             nx += e.block.num_states
         else:
             x_off.append(-1)
-        b = CBlock(builder, e.path, e.block, inputs=[sig(j) for j in e.in_idx], outputs=[sig(j) for j in e.out_idx],
-                   state=state, consts=ctx.consts[e.index], params=leaf_params(e.path), dt=cd.dt,
-                   period=e.period, source=False, runtime=runtime, const_index=e.index)
+        b = CBlock(
+            builder,
+            e.path,
+            e.block,
+            inputs=[sig(j) for j in e.in_idx],
+            outputs=[sig(j) for j in e.out_idx],
+            state=state,
+            consts=ctx.consts[e.index],
+            params=leaf_params(e.path),
+            dt=cd.dt,
+            period=e.period,
+            source=False,
+            runtime=runtime,
+            const_index=e.index,
+        )
         guard = f"k % {e.period} == 0" if e.period > 1 else None
-        emit(e.path, e.block, b, f"[{e.index}] {e.path} ({type(e.block).__name__}"
-             + (f", every {e.period} ticks" if e.period > 1 else "") + ")", guard, None)
+        emit(
+            e.path,
+            e.block,
+            b,
+            f"[{e.index}] {e.path} ({type(e.block).__name__}"
+            + (f", every {e.period} ticks" if e.period > 1 else "")
+            + ")",
+            guard,
+            None,
+        )
 
     # -- interface ----------------------------------------------------------------------
     diagram = cd.diagram
@@ -484,21 +540,46 @@ def build_model(cd: CompiledDiagram, ctx: Any, *, expose_signals: bool = False,
     variables: list[Variable] = []
     for name, j in cd.ext_sig.items():
         port = cd.flat.ext_input_ports[name]
-        variables.append(Variable(name, "input", "discrete", K_INPUT, sig_off[j], port.shape,
-                                  np.zeros(port.shape), port.unit, port.description or f"exported input {name}"))
+        variables.append(
+            Variable(
+                name,
+                "input",
+                "discrete",
+                K_INPUT,
+                sig_off[j],
+                port.shape,
+                np.zeros(port.shape),
+                port.unit,
+                port.description or f"exported input {name}",
+            )
+        )
     for name, (leaf, pname) in cd.flat.ext_outputs.items():
         j = cd.sig_index[(leaf, pname)]
         oport = diagram.outputs[name]
         deps = tuple(n for n in cd.ext_sig if n in ft[j])
-        variables.append(Variable(name, "output", "discrete", K_OUTPUT, sig_off[j], oport.shape, None,
-                                  oport.unit, oport.description or f"exported output {name} ({leaf}.{pname})",
-                                  deps))
+        variables.append(
+            Variable(
+                name,
+                "output",
+                "discrete",
+                K_OUTPUT,
+                sig_off[j],
+                oport.shape,
+                None,
+                oport.unit,
+                oport.description or f"exported output {name} ({leaf}.{pname})",
+                deps,
+            )
+        )
     if expose_signals:
         ext = set(cd.ext_sig.values())
         for j, s in enumerate(cd.signals):
             if j not in ext:
-                variables.append(Variable(s.name, "local", "discrete", K_OUTPUT, sig_off[j], s.shape, None,
-                                          s.unit, f"signal {s.name}"))
+                variables.append(
+                    Variable(
+                        s.name, "local", "discrete", K_OUTPUT, sig_off[j], s.shape, None, s.unit, f"signal {s.name}"
+                    )
+                )
     variables.extend(builder.params)
     names = [v.name for v in variables]
     dup = sorted({n for n in names if names.count(n) > 1})
@@ -521,10 +602,22 @@ def build_model(cd: CompiledDiagram, ctx: Any, *, expose_signals: bool = False,
     h = digest.hexdigest()
     guid = "{" + f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}" + "}"
     header = _model_h(cd, ns, nx, np_, builder, guid)
-    return GeneratedModel(diagram.name, ident, cd.dt, guid, variables, time_name,
-                          {"model.h": header, "model.c": body}, nx, ns,
-                          f"shad-blocks diagram {diagram.name!r} (dt = {cd.dt!r} s)", runtime,
-                          list(builder.run_consts), sig_off, x_off)
+    return GeneratedModel(
+        diagram.name,
+        ident,
+        cd.dt,
+        guid,
+        variables,
+        time_name,
+        {"model.h": header, "model.c": body},
+        nx,
+        ns,
+        f"shad-blocks diagram {diagram.name!r} (dt = {cd.dt!r} s)",
+        runtime,
+        list(builder.run_consts),
+        sig_off,
+        x_off,
+    )
 
 
 def _check_uniform(b: CBlock, resolved: Mapping[str, Any], n: int) -> None:
@@ -534,14 +627,14 @@ def _check_uniform(b: CBlock, resolved: Mapping[str, Any], n: int) -> None:
             raise CodegenError(
                 f"block {b.path!r} ({type(b.block).__name__}): parameter {name!r} differs between the batch "
                 "members, but its C emitter builds it into the code; run the members with different "
-                f"{name!r} as separate runs or interpreted (mode=\"interpreted\")"
+                f'{name!r} as separate runs or interpreted (mode="interpreted")'
             )
     for name in sorted(b.const_reads):
         if not _uniform(getattr(b._consts, name), n):
             raise CodegenError(
                 f"block {b.path!r} ({type(b.block).__name__}): run constant {name!r} (from Block.setup) differs "
                 "between the batch members, but its C emitter builds it into the code; run those members "
-                "separately or interpreted (mode=\"interpreted\")"
+                'separately or interpreted (mode="interpreted")'
             )
 
 
@@ -657,34 +750,65 @@ def _function(signature: str, comment: str, head: str, blocks: list[str], fails:
     out, calls = [], []
     for i, group in enumerate(groups, start=1):
         part = f"{name}_part{i}"
-        out.append(f"/* {name}, part {i} of {len(groups)} */\n__attribute__((noinline)) static {rtype} "
-                   f"{part}(sb_model *m) {{\n{local}{''.join(group)}{ret}}}\n")
+        out.append(
+            f"/* {name}, part {i} of {len(groups)} */\n__attribute__((noinline)) static {rtype} "
+            f"{part}(sb_model *m) {{\n{local}{''.join(group)}{ret}}}\n"
+        )
         calls.append(f"    if ({part}(m)) return 1;\n" if fails else f"    {part}(m);\n")
     out.append(f"{comment}\nstatic {signature} {{\n{head}{''.join(calls)}{ret}}}\n")
     return "\n".join(out)
 
 
-def _model_c(cd: CompiledDiagram, ns: int, nx: int, np_: int, builder: ModelBuilder,
-             sections: dict[str, list[str]], embed_p0: bool = True) -> str:
+def _model_c(
+    cd: CompiledDiagram,
+    ns: int,
+    nx: int,
+    np_: int,
+    builder: ModelBuilder,
+    sections: dict[str, list[str]],
+    embed_p0: bool = True,
+) -> str:
     # a compiled run fills the parameters per member: no value in its source
     p0 = (", ".join(cfloat(v) for v in builder.p0) if embed_p0 else "") or "0.0"
     data = "\n".join(builder.data)
     helpers = "".join(f"\n/* helper: {name} */\n{code.strip()}\n" for name, code in builder.helpers.items())
     order = " -> ".join(e.path for e in cd.entries)
     tick = "    const int64_t k = m->tick;\n    (void)k;\n"
-    setup = _function("int sb_setup(sb_model *m)", "/* run constants from the parameters; 0 or 1 (error in m->msg) */",
-                      "    (void)m;\n", sections["setup"], True)
-    init = _function("void sb_reset_states(sb_model *m)", "/* initial state from the parameters */",
-                     "    memset(m->X, 0, sizeof m->X);\n", sections["init"], False)
-    outputs = _function("int sb_outputs(sb_model *m)", "/* outputs at the current tick; 0 or 1 (error in m->msg) */",
-                        "", sections["output"], True, tick)
-    updates = _function("void sb_updates(sb_model *m)", "/* every state from the old state and the current signals */",
-                        "", sections["update"], False, tick)
+    setup = _function(
+        "int sb_setup(sb_model *m)",
+        "/* run constants from the parameters; 0 or 1 (error in m->msg) */",
+        "    (void)m;\n",
+        sections["setup"],
+        True,
+    )
+    init = _function(
+        "void sb_reset_states(sb_model *m)",
+        "/* initial state from the parameters */",
+        "    memset(m->X, 0, sizeof m->X);\n",
+        sections["init"],
+        False,
+    )
+    outputs = _function(
+        "int sb_outputs(sb_model *m)",
+        "/* outputs at the current tick; 0 or 1 (error in m->msg) */",
+        "",
+        sections["output"],
+        True,
+        tick,
+    )
+    updates = _function(
+        "void sb_updates(sb_model *m)",
+        "/* every state from the old state and the current signals */",
+        "",
+        sections["update"],
+        False,
+        tick,
+    )
     return f"""/* Generated by shad_blocks.cgen from the shad-blocks diagram "{cd.diagram.name}". Do not edit.
  *
  * Semantics of shad_blocks.core.codegen: time = tick * dt; each tick computes the
  * outputs of the sources (at their held tick) and of the blocks in schedule order
- * ({order or 'none'}); multi-rate blocks run when tick % period == 0 and hold their
+ * ({order or "none"}); multi-rate blocks run when tick % period == 0 and hold their
  * outputs otherwise; then every state is updated from the old state.
  */
 #include <math.h>

@@ -92,7 +92,7 @@ def host_cflags() -> tuple[str, ...]:
 
 
 #: How the refusal of ``mode="compiled"`` names the way out.
-FALLBACK_HINT = "or pass fallback=True (or mode=\"auto\") to run it interpreted"
+FALLBACK_HINT = 'or pass fallback=True (or mode="auto") to run it interpreted'
 
 #: Input tables are evaluated in chunks of at most this many doubles.
 _INPUT_CHUNK_DOUBLES = 1 << 22
@@ -253,6 +253,7 @@ def _host_flags() -> tuple[str, ...]:  # looked up once per process
         _HOST.append(host_cflags())
     return _HOST[0]
 
+
 _LOCK = threading.Lock()
 _COMPILER_IDS: dict[str, str] = {}
 
@@ -361,8 +362,7 @@ def check_compilable(cd: CompiledDiagram) -> None:
     """Raise :class:`UnsupportedBlockError` naming every block (path and type) without a C emitter."""
     bad = [(p, b) for p, b in cd.leaves.items() if emitter_for(b) is None]
     if bad:
-        raise UnsupportedBlockError(unsupported_message(cd, bad, "run compiled (mode=\"compiled\") the",
-                                                        FALLBACK_HINT))
+        raise UnsupportedBlockError(unsupported_message(cd, bad, 'run compiled (mode="compiled") the', FALLBACK_HINT))
 
 
 def unsupported_blocks(cd: CompiledDiagram) -> list[tuple[str, str]]:
@@ -387,8 +387,14 @@ def _value_key(v: Any) -> Any:
 
 
 def _params_key(resolved: Mapping[str, Mapping[str, Any]], n_batch: int) -> tuple[Any, ...]:
-    return (n_batch, tuple((path, name, _value_key(resolved[path][name]))
-                           for path in sorted(resolved) for name in sorted(resolved[path])))
+    return (
+        n_batch,
+        tuple(
+            (path, name, _value_key(resolved[path][name]))
+            for path in sorted(resolved)
+            for name in sorted(resolved[path])
+        ),
+    )
 
 
 _MEMO_LOCK = threading.Lock()
@@ -451,9 +457,11 @@ def _fill_params(gm: GeneratedModel, ctx: Context, P: np.ndarray) -> None:
         else:
             arr = np.asarray(value, dtype=float).reshape(1, -1)
         if arr.shape[1] not in (1, v.size) or arr.shape[0] not in (1, n):  # one value: broadcast (runtime_shape)
-            raise CodegenError(f"parameter {v.name!r}: {arr.shape[1]} values per member for a slot of {v.size} "
-                               f"(batch rows {arr.shape[0]}, N = {n})")
-        P[:, v.offset:v.offset + v.size] = arr
+            raise CodegenError(
+                f"parameter {v.name!r}: {arr.shape[1]} values per member for a slot of {v.size} "
+                f"(batch rows {arr.shape[0]}, N = {n})"
+            )
+        P[:, v.offset : v.offset + v.size] = arr
 
 
 def _fill_run_consts(gm: GeneratedModel, ctx: Context, K: np.ndarray, U: np.ndarray) -> None:
@@ -463,15 +471,17 @@ def _fill_run_consts(gm: GeneratedModel, ctx: Context, K: np.ndarray, U: np.ndar
         arr = raw.reshape(raw.shape[0], -1) if raw.ndim else raw.reshape(1, 1)
         size = rc.slot.size
         if arr.shape[1] != size or arr.shape[0] not in (1, n):
-            raise CodegenError(f"block {rc.path!r}: run constant of {arr.shape[1]} values per member "
-                               f"({arr.shape[0]} rows) for a slot of {size} (N = {n})")
+            raise CodegenError(
+                f"block {rc.path!r}: run constant of {arr.shape[1]} values per member "
+                f"({arr.shape[0]} rows) for a slot of {size} (N = {n})"
+            )
         dst = K if rc.kind == "double" else U
-        dst[:, rc.slot.offset:rc.slot.offset + size] = arr.astype(np.float64 if rc.kind == "double" else np.uint64)
+        dst[:, rc.slot.offset : rc.slot.offset + size] = arr.astype(np.float64 if rc.kind == "double" else np.uint64)
 
 
 def _message(buf: np.ndarray, lay: dict[str, int], member: int) -> str:
     start = member * lay["size"] + lay["msg"]
-    raw = bytes(buf[start:start + lay["msg_len"]])
+    raw = bytes(buf[start : start + lay["msg_len"]])
     return raw.split(b"\0", 1)[0].decode("utf-8", "replace")
 
 
@@ -506,8 +516,16 @@ class CompiledRun:
         """Every member's state vector, shape (N, n_states) (a copy)."""
         return self.view("X", max(self.lib.layout["nx"], 1))[:, : self.gm.n_states].copy()
 
-    def ticks(self, k0: int, k1: int, kup: int, dec: int, li: int,
-              inputs: Sequence[tuple[int, int, np.ndarray]], logs: Sequence[tuple[int, int, np.ndarray]]) -> int:
+    def ticks(
+        self,
+        k0: int,
+        k1: int,
+        kup: int,
+        dec: int,
+        li: int,
+        inputs: Sequence[tuple[int, int, np.ndarray]],
+        logs: Sequence[tuple[int, int, np.ndarray]],
+    ) -> int:
         """Run ticks k0..k1-1 and return the next log row.
 
         ``inputs``: (S offset, size, table (k1-k0, B, size)); ``logs``: (S offset, size, buffer (N, rows, size)).
@@ -522,8 +540,20 @@ class CompiledRun:
         row = 8 * sum(size for _, size, _ in inputs)
         blk = max(16, int(_BLOCK_BYTES / (row * n))) if n > 1 and row else k1 - k0
         fn = self.lib.fn["sb_run_ticks"]
-        args = (k0, k1, kup, dec, li, len(inputs), in_desc.ctypes.data, in_ptr.ctypes.data,
-                len(logs), log_desc.ctypes.data, log_ptr.ctypes.data, blk)
+        args = (
+            k0,
+            k1,
+            kup,
+            dec,
+            li,
+            len(inputs),
+            in_desc.ctypes.data,
+            in_ptr.ctypes.data,
+            len(logs),
+            log_desc.ctypes.data,
+            log_ptr.ctypes.data,
+            blk,
+        )
         n_threads = _threads(n, k1 - k0)
         # more parts than threads: a thread on a busier core takes fewer of them
         n_parts = 1 if n_threads == 1 else min(n, 4 * n_threads)
@@ -631,8 +661,7 @@ def simulate_compiled(
         li, k = 0, 0
         while k < k_stop:
             k1 = min(k + chunk, k_stop)
-            tables = [(gm.signal_offsets[j], *_input_table(cd, name, j, providers[name], k, k1, N))
-                      for name, j in ext]
+            tables = [(gm.signal_offsets[j], *_input_table(cd, name, j, providers[name], k, k1, N)) for name, j in ext]
             if writer is None:
                 li = run.ticks(k, k1, n, decimation, li, tables, logs)
             else:
@@ -670,8 +699,9 @@ def _size(shape: tuple[int, ...]) -> int:
     return int(np.prod(shape)) if shape else 1
 
 
-def _input_table(cd: CompiledDiagram, name: str, j: int, provider: Callable[[np.ndarray], np.ndarray],
-                 k0: int, k1: int, N: int) -> tuple[int, np.ndarray]:
+def _input_table(
+    cd: CompiledDiagram, name: str, j: int, provider: Callable[[np.ndarray], np.ndarray], k0: int, k1: int, N: int
+) -> tuple[int, np.ndarray]:
     """The values of exported input ``name`` over ticks k0..k1-1: (size, table (k1-k0, B, size))."""
     from ..core.block import shape_str
     from ..core.errors import DiagramError
@@ -681,8 +711,12 @@ def _input_table(cd: CompiledDiagram, name: str, j: int, provider: Callable[[np.
     arr = np.asarray(provider(ticks), dtype=float)
     if arr.shape == (len(ticks), *sig.shape):
         arr = arr[:, None]
-    if (arr.ndim != len(sig.shape) + 2 or arr.shape[0] != len(ticks) or arr.shape[2:] != sig.shape
-            or arr.shape[1] not in (1, N)):
+    if (
+        arr.ndim != len(sig.shape) + 2
+        or arr.shape[0] != len(ticks)
+        or arr.shape[2:] != sig.shape
+        or arr.shape[1] not in (1, N)
+    ):
         raise DiagramError(
             f"signal {sig.name!r}: got values of shape {arr.shape} for {len(ticks)} ticks; declared "
             f"{shape_str(sig.shape)}, so expected {(len(ticks), N, *sig.shape)} or {(len(ticks), 1, *sig.shape)}"

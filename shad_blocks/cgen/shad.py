@@ -349,8 +349,9 @@ def _admittance(b: CBlock) -> None:
     else:  # the discretised coefficients Python computed: of another method than "zoh", embedded (M and B
         # fixed at export) in an FMU; runtime data of a compiled run (also for "zoh": scipy's expm exactly)
         def coef(name: str) -> Callable[[Any], np.ndarray]:  # (B, 3) per member
-            return lambda c: np.broadcast_to(np.asarray(getattr(c, name), dtype=float).reshape(
-                len(getattr(c, name)), -1), (len(getattr(c, name)), 3))
+            return lambda c: np.broadcast_to(
+                np.asarray(getattr(c, name), dtype=float).reshape(len(getattr(c, name)), -1), (len(getattr(c, name)), 3)
+            )
 
         a_, b_, c_, dd = ([k[i] for i in range(3)] for k in (b.run_const(coef(n)) for n in "abcd"))
         d_ = dd if b.c.has_d else None
@@ -383,40 +384,55 @@ def _velocity_command(b: CBlock) -> None:
     mode, form, pinv = (b.params[n] for n in ("mode", "subtask_form", "pinv_method"))
     _, Kp = _vec(b, "Kp", 3)
     _, U = _vec(b, "U", 3)
-    scal = {n: b.param(n, scalar=True)[0] for n in ("avoidance", "gamma", "kg", "radius", "link_width", "beta",
-                                                      "damping", "min_manipulability")}
+    scal = {
+        n: b.param(n, scalar=True)[0]
+        for n in ("avoidance", "gamma", "kg", "radius", "link_width", "beta", "damping", "min_manipulability")
+    }
     center = b.param("center")
     if center.size != 2:
         raise b.error(f"parameter 'center' must have shape (2,), got shape {center.shape}")
     a = _links(b)
     _require_all(b, "Kp", Kp, "{v} > 0.0", "(diagonal of K_p) must be > 0 in every entry")
     _require_all(b, "U", U, "{v} >= 0.0 && isfinite({v})", "(link weights) must be >= 0")
-    b.require(f"{scal['avoidance']} == 0.0 || {scal['avoidance']} == 1.0",
-              "parameter 'avoidance' must be True/False (0 or 1), got %.17g", scal["avoidance"])
-    for name, cond, what in (("gamma", "{v} > 0.0", "must be > 0"), ("kg", "{v} >= 0.0", "must be >= 0"),
-                             ("radius", "{v} > 0.0", "(obstacle radius) must be > 0"),
-                             ("link_width", "{v} >= 0.0", "must be >= 0"),
-                             ("beta", "{v} > 0.0", "must be > 0"), ("damping", "{v} > 0.0", "must be > 0"),
-                             ("min_manipulability", "{v} >= 0.0", "must be >= 0")):
+    b.require(
+        f"{scal['avoidance']} == 0.0 || {scal['avoidance']} == 1.0",
+        "parameter 'avoidance' must be True/False (0 or 1), got %.17g",
+        scal["avoidance"],
+    )
+    for name, cond, what in (
+        ("gamma", "{v} > 0.0", "must be > 0"),
+        ("kg", "{v} >= 0.0", "must be >= 0"),
+        ("radius", "{v} > 0.0", "(obstacle radius) must be > 0"),
+        ("link_width", "{v} >= 0.0", "must be >= 0"),
+        ("beta", "{v} > 0.0", "must be > 0"),
+        ("damping", "{v} > 0.0", "must be > 0"),
+        ("min_manipulability", "{v} >= 0.0", "must be >= 0"),
+    ):
         v = scal[name]
         b.require(cond.format(v=v) + f" && isfinite({v})", f"parameter '{name}' {what}, got %.17g", v)
     b.require(f"isfinite({center[0]}) && isfinite({center[1]})", "parameter 'center' must be finite")
     kp3, u3 = _const_vector(b, Kp), _const_vector(b, U)
     x_d, v_d, q = b.u
     w_cmd, f, D, ya, e = b.y
-    par = (f"{{ {kp3.ptr()}, {u3.ptr()}, {center.ptr()}, {a.ptr()}, {scal['avoidance']}, {scal['gamma']}, "
-           f"{scal['kg']}, {scal['radius']}, {scal['link_width']}, {scal['beta']}, {scal['damping']}, "
-           f"{scal['min_manipulability']}, {int(mode == 'paper')}, {int(form == 'softmin')}, "
-           f"{int(pinv == 'damped')} }}")
+    par = (
+        f"{{ {kp3.ptr()}, {u3.ptr()}, {center.ptr()}, {a.ptr()}, {scal['avoidance']}, {scal['gamma']}, "
+        f"{scal['kg']}, {scal['radius']}, {scal['link_width']}, {scal['beta']}, {scal['damping']}, "
+        f"{scal['min_manipulability']}, {int(mode == 'paper')}, {int(form == 'softmin')}, "
+        f"{int(pinv == 'damped')} }}"
+    )
     b.output += [
         f"const sb_shad_vc_par par = {par};",
         "double wbad = 0.0;",
         f"const int rc = {fn}(&par, {x_d.ptr()}, {v_d.ptr()}, {q.ptr()}, {w_cmd.ptr()}, {f.ptr()}, {D.ptr()}, "
         f"{ya.ptr()}, {e.ptr()}, &wbad);",
         "if (rc == SB_VC_SINGULAR) "
-        + b.fail("J is singular: manipulability sqrt(det(J J^T)) = %.3e m^2 is below min_manipulability = %.3e "
-                 "m^2 (arm stretched or folded); use pinv_method=\"damped\" to regularise the pseudo-inverse",
-                 "wbad", scal["min_manipulability"], at_tick=True),
+        + b.fail(
+            "J is singular: manipulability sqrt(det(J J^T)) = %.3e m^2 is below min_manipulability = %.3e "
+            'm^2 (arm stretched or folded); use pinv_method="damped" to regularise the pseudo-inverse',
+            "wbad",
+            scal["min_manipulability"],
+            at_tick=True,
+        ),
     ]
     for code, msg in _VC_ERRORS.items():
         b.output.append(f"if (rc == {code}) " + b.fail(msg, at_tick=True))
@@ -441,8 +457,10 @@ def _p_compensation(b: CBlock) -> None:
 def _drive_plant(b: CBlock) -> None:
     assert b.x is not None
     _, q0 = _vec(b, "q0", 4, variability="fixed")
-    v = {n: _vec(b, n, 4)[1] for n in ("tau", "transmission", "rated_speed", "volts_at_rated", "v_limit",
-                                        "q_min", "q_max")}
+    v = {
+        n: _vec(b, n, 4)[1]
+        for n in ("tau", "transmission", "rated_speed", "volts_at_rated", "v_limit", "q_min", "q_max")
+    }
     for n in ("tau", "transmission", "rated_speed", "volts_at_rated", "v_limit"):
         _require_all(b, n, v[n], "{v} > 0.0 && isfinite({v})", "must be > 0")
     dt = cfloat(b.dt_block)
@@ -452,10 +470,14 @@ def _drive_plant(b: CBlock) -> None:
         ka, kt, kv = b.const((4,)), b.const((4,)), b.const((4,))
     for j in range(4):
         lo, hi = v["q_min"][j], v["q_max"][j]
-        b.setup.append(f"if (!({lo} < {hi})) " + b.fail(
-            f"parameters 'q_min' < 'q_max' required in every joint; joint {j} has [%.6g, %.6g]", lo, hi))
-        b.setup.append(f"if (!m->started && !({q0[j]} >= {lo} && {q0[j]} <= {hi})) " + b.fail(
-            f"parameter 'q0' puts joint {j} at %.6g, outside its range [%.6g, %.6g]", q0[j], lo, hi))
+        b.setup.append(
+            f"if (!({lo} < {hi})) "
+            + b.fail(f"parameters 'q_min' < 'q_max' required in every joint; joint {j} has [%.6g, %.6g]", lo, hi)
+        )
+        b.setup.append(
+            f"if (!m->started && !({q0[j]} >= {lo} && {q0[j]} <= {hi})) "
+            + b.fail(f"parameter 'q0' puts joint {j} at %.6g, outside its range [%.6g, %.6g]", q0[j], lo, hi)
+        )
         if not b.runtime:
             b.setup += [
                 f"{ka[j]} = exp(-{dt} / {v['tau'][j]});",
@@ -540,8 +562,9 @@ def _ft_sensor(b: CBlock) -> None:
         alpha = b.run_const(lambda c: np.asarray(c.alpha, dtype=float).reshape(len(c.alpha), -1)[:, :1])
     else:
         alpha = b.const()
-        b.setup.append(f"{alpha[0]} = ({cutoff} > 0.0) ? -expm1({cfloat(-2.0 * math.pi)} * {cutoff} * "
-                       f"{cfloat(b.dt_block)}) : 1.0;")
+        b.setup.append(
+            f"{alpha[0]} = ({cutoff} > 0.0) ? -expm1({cfloat(-2.0 * math.pi)} * {cutoff} * {cfloat(b.dt_block)}) : 1.0;"
+        )
     f_s, sat = b.y
     u = b.u[0]
     x = b.x
@@ -580,10 +603,10 @@ def _speed_command_noise(b: CBlock) -> None:
     for j in range(4):
         # the hum of joints with the same phase is one sin()
         b.output.append(f"const double a{j} = {omega[0]} * t + {phase[j]};")
-        b.output.append(f"const double s{j} = " + "".join(f"(a{j} == a{i}) ? s{i} : " for i in range(j))
-                        + f"sin(a{j});")
-        b.output.append(f"{y[j]} = {mean[j]} + {std[j]} * sb_normal({key}, idx + UINT64_C({j})) + "
-                        f"{amp[j]} * s{j};")
+        b.output.append(
+            f"const double s{j} = " + "".join(f"(a{j} == a{i}) ? s{i} : " for i in range(j)) + f"sin(a{j});"
+        )
+        b.output.append(f"{y[j]} = {mean[j]} + {std[j]} * sb_normal({key}, idx + UINT64_C({j})) + {amp[j]} * s{j};")
 
 
 # -- trajectory ----------------------------------------------------------------------
@@ -653,8 +676,11 @@ def _simulated_operator(b: CBlock) -> None:
         if not 1 <= delay <= n_buf - 1:
             raise b.error(f"reaction delay of {delay} ticks does not fit the delay line of {n_buf}")
     d = one("delay")
-    b.require(f"{d} >= 1.0 && {d} <= {n_buf - 1}.0",
-              f"reaction delay of %.17g ticks does not fit the delay line of {n_buf}", d)
+    b.require(
+        f"{d} >= 1.0 && {d} <= {n_buf - 1}.0",
+        f"reaction delay of %.17g ticks does not fit the delay line of {n_buf}",
+        d,
+    )
     key = b.run_const(lambda c: np.asarray(c.key).reshape(-1), kind="u64")[0]
     proc = b.block.procedure
     h, mv, dist = float(proc.hold), float(proc.move), float(proc.distance)

@@ -441,7 +441,15 @@ class CompiledDiagram:
             else:
                 try:
                     return crun.simulate_compiled(
-                        self, params, n_batch, n, inputs or {}, log, decimation, progress, max_log_bytes,
+                        self,
+                        params,
+                        n_batch,
+                        n,
+                        inputs or {},
+                        log,
+                        decimation,
+                        progress,
+                        max_log_bytes,
                         log_to=log_to,
                     )
                 except CodegenError as exc:  # no C emitter, a batch differing in a built-in value, no compiler
@@ -449,8 +457,7 @@ class CompiledDiagram:
                         raise
                     fallback_reason = str(exc)
                     how = "mode='compiled', fallback=True" if mode == "compiled" else "mode='auto'"
-                    warnings.warn(f"simulate({how}): running interpreted: {exc}", CompiledFallbackWarning,
-                                  stacklevel=3)
+                    warnings.warn(f"simulate({how}): running interpreted: {exc}", CompiledFallbackWarning, stacklevel=3)
         ctx = self.create_context(params, n_batch)
         providers = self._input_providers(inputs or {}, n, ctx.n_batch)
         log_sig = self._log_selection(log)
@@ -474,14 +481,23 @@ class CompiledDiagram:
         data = {self.signals[j].name: buf for j, buf in zip(log_sig, buffers)}
         return Results(t, data, ctx.batched, self.aliases, self.single_output, meta)
 
-    def log_writer(self, path: str | os.PathLike[str], log_sig: Sequence[int], n_log: int, n_batch: int,
-                   decimation: int) -> LogWriter:
+    def log_writer(
+        self, path: str | os.PathLike[str], log_sig: Sequence[int], n_log: int, n_batch: int, decimation: int
+    ) -> LogWriter:
         """The :class:`~shad_blocks.core.results.LogWriter` of a run streaming ``log_sig`` to ``path``."""
         signals = [(self.signals[j].name, self.signals[j].shape) for j in log_sig]
         return LogWriter(path, signals, n_log, n_batch, (decimation, self.dt))
 
-    def _advance_streamed(self, ctx: Context, n: int, providers: Mapping[str, Callable[[np.ndarray], np.ndarray]],
-                          log_sig: list[int], dec: int, writer: LogWriter, progress: bool | None) -> None:
+    def _advance_streamed(
+        self,
+        ctx: Context,
+        n: int,
+        providers: Mapping[str, Callable[[np.ndarray], np.ndarray]],
+        log_sig: list[int],
+        dec: int,
+        writer: LogWriter,
+        progress: bool | None,
+    ) -> None:
         """Run ticks 0..n in pieces whose log rows fit the writer's chunk, writing each piece's rows."""
         rows = writer.chunk_rows()
         buffers = [np.empty((rows + 1, ctx.n_batch, *self.signals[j].shape)) for j in log_sig]
@@ -491,8 +507,9 @@ class CompiledDiagram:
         while True:
             step = min(piece, n - done)
             last = done + step == n
-            li = self.advance(ctx, step, providers=providers, log=(log_sig, buffers, dec), progress=False,
-                              final_outputs=last)
+            li = self.advance(
+                ctx, step, providers=providers, log=(log_sig, buffers, dec), progress=False, final_outputs=last
+            )
             k_end = done + step + (1 if last else 0)
             logged = -(-k_end // dec) - (-(-done // dec))  # ticks k in [done, k_end) with k % dec == 0
             assert li == logged or not log_sig, (li, logged)

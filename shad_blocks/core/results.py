@@ -210,8 +210,14 @@ class LogWriter:
     buffers: the resident memory is the chunk, not the log.
     """
 
-    def __init__(self, path: str | os.PathLike[str], signals: Sequence[tuple[str, tuple[int, ...]]],
-                 n_rows: int, n_batch: int, t_step: tuple[int, float]) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        signals: Sequence[tuple[str, tuple[int, ...]]],
+        n_rows: int,
+        n_batch: int,
+        t_step: tuple[int, float],
+    ) -> None:
         self.path = Path(path)
         self.n_rows = n_rows
         self.n_batch = n_batch
@@ -262,8 +268,11 @@ class LogWriter:
             raise _path_error(p, f"the folder {str(parent)!r} is not writable")
         free = shutil.disk_usage(parent).free
         if nbytes > free:
-            raise _path_error(p, f"the log takes {nbytes / 2**30:.2f} GiB but only {free / 2**30:.2f} GiB are free "
-                                 "there: decimate (decimation=...), log fewer signals or choose another disk")
+            raise _path_error(
+                p,
+                f"the log takes {nbytes / 2**30:.2f} GiB but only {free / 2**30:.2f} GiB are free "
+                "there: decimate (decimation=...), log fewer signals or choose another disk",
+            )
 
     def chunk_rows(self) -> int:
         """Rows per chunk buffer so that the buffers of every signal take about :data:`LOG_CHUNK_BYTES`."""
@@ -283,12 +292,14 @@ class LogWriter:
                 fh.seek(offset + self.rows * row_bytes)
                 fh.write(block.data.cast("B"))
             except OSError as exc:
-                raise OSError(exc.errno, f"log_to {str(self.path)!r}: writing {fh.name!r} failed: "
-                                         f"{exc.strerror}") from exc
+                raise OSError(
+                    exc.errno, f"log_to {str(self.path)!r}: writing {fh.name!r} failed: {exc.strerror}"
+                ) from exc
         self.rows += rows
 
-    def commit(self, batched: bool, aliases: dict[str, str], single_output: dict[str, str],
-               meta: dict[str, Any]) -> Results:
+    def commit(
+        self, batched: bool, aliases: dict[str, str], single_output: dict[str, str], meta: dict[str, Any]
+    ) -> Results:
         """Finish: check every row was written, rename the folder to ``path``, return memory-mapped Results."""
         try:
             if self.rows != self.n_rows:
@@ -298,9 +309,16 @@ class LogWriter:
                 os.fsync(fh.fileno())
                 fh.close()
             meta = {**meta, "log_to": str(self.path)}
-            index = {"format": "shad-blocks streamed log 1", "layout": "(T, N, *shape) per signal",
-                     "t": "t.npy", "signals": self.files, "batched": batched, "aliases": aliases,
-                     "single_output": single_output, "meta": _jsonable(meta)}
+            index = {
+                "format": "shad-blocks streamed log 1",
+                "layout": "(T, N, *shape) per signal",
+                "t": "t.npy",
+                "signals": self.files,
+                "batched": batched,
+                "aliases": aliases,
+                "single_output": single_output,
+                "meta": _jsonable(meta),
+            }
             (self.tmp / LOG_INDEX).write_text(json.dumps(index, indent=1))
             if self.path.is_dir():
                 self.path.rmdir()  # empty (checked at the start); rename cannot replace a folder on every OS

@@ -620,8 +620,25 @@ class _VCSettings:
     same-shape loops are fastest. Build it with :func:`_prepare_velocity_command`.
     """
 
-    __slots__ = ("a", "paper", "softmin", "damped", "avoid", "mask", "ngamma", "kgg", "nbeta", "beta", "center",
-                 "rw", "lam2", "inv1", "kthr", "kappa", "logU")
+    __slots__ = (
+        "a",
+        "paper",
+        "softmin",
+        "damped",
+        "avoid",
+        "mask",
+        "ngamma",
+        "kgg",
+        "nbeta",
+        "beta",
+        "center",
+        "rw",
+        "lam2",
+        "inv1",
+        "kthr",
+        "kappa",
+        "logU",
+    )
     a: NDArray[np.float64]  # link lengths, (1, 2, 3)
     paper: bool  # mode == "paper"
     softmin: bool  # subtask_form == "softmin"
@@ -843,7 +860,10 @@ def _velocity_command_unchecked(
 
 
 def _damped_projection(
-    x: NDArray[np.float64], r: NDArray[np.float64], Sd: NDArray[np.float64], sxy: NDArray[np.float64],
+    x: NDArray[np.float64],
+    r: NDArray[np.float64],
+    Sd: NDArray[np.float64],
+    sxy: NDArray[np.float64],
     det: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """``(I - Jp^T (Jp Jp^T + lambda^2 I)^-1 Jp) x`` over the planar joints (damped pseudo-inverse)."""
@@ -867,9 +887,26 @@ def _scalar_velocity_settings(s: _VCSettings, weights: NDArray[np.float64]) -> t
     a = s.a[0, 0].tolist()
     cx, cy = float(s.center[0, 0, 0]), float(s.center[0, 1, 0])
     logU = None if s.logU is None else s.logU[0].tolist()
-    return (a, cx, cy, s.rw[0].tolist(), s.paper, s.softmin, s.damped, s.avoid, float(s.ngamma[0]),
-            float(s.kgg[0]), float(s.beta[0]), float(s.nbeta[0, 0]), float(s.lam2[0, 0]), float(s.inv1[0]),
-            float(s.kthr[0]), float(s.kappa[0]), np.asarray(weights, dtype=float)[0].tolist(), logU)
+    return (
+        a,
+        cx,
+        cy,
+        s.rw[0].tolist(),
+        s.paper,
+        s.softmin,
+        s.damped,
+        s.avoid,
+        float(s.ngamma[0]),
+        float(s.kgg[0]),
+        float(s.beta[0]),
+        float(s.nbeta[0, 0]),
+        float(s.lam2[0, 0]),
+        float(s.inv1[0]),
+        float(s.kthr[0]),
+        float(s.kappa[0]),
+        np.asarray(weights, dtype=float)[0].tolist(),
+        logU,
+    )
 
 
 #: numpy's own exp, log and hypot (the math module's differ from them in the last bit for some arguments)
@@ -948,8 +985,11 @@ def _velocity_command_scalar(
     vy0, vy1, vy2 = cy - (0.0 + t0 * dy0), cy - (y0 + t1 * dy1), cy - (y1 + t2 * dy2)
     dist0, dist1, dist2 = _hypot([vx0, vx1, vx2], [vy0, vy1, vy2]).tolist()
     if paper:
-        D = [abs(dx0 * tcy0 - dy0 * tcx0) / l0 - rw[0], abs(dx1 * tcy1 - dy1 * tcx1) / l1 - rw[1],
-             abs(dx2 * tcy2 - dy2 * tcx2) / l2 - rw[2]]
+        D = [
+            abs(dx0 * tcy0 - dy0 * tcx0) / l0 - rw[0],
+            abs(dx1 * tcy1 - dy1 * tcx1) / l1 - rw[1],
+            abs(dx2 * tcy2 - dy2 * tcx2) / l2 - rw[2],
+        ]
     else:
         D = [dist0 - rw[0], dist1 - rw[1], dist2 - rw[2]]
     # Subtask value.

@@ -190,14 +190,19 @@ class Admittance(Block):
         # Discretise each distinct (M, B) once: a batch of 8 experiments costs 8 calls, not 24.
         pairs = np.column_stack((M.ravel(), B.ravel()))
         uniq, inv = np.unique(pairs, axis=0, return_inverse=True)
-        mats = np.array([[m[0, 0] for m in _discretise(_as_ss(control.tf([1.0], [mi, bi]), who), dt,
-                                                        self.method, who)] for mi, bi in uniq])
+        mats = np.array(
+            [
+                [m[0, 0] for m in _discretise(_as_ss(control.tf([1.0], [mi, bi]), who), dt, self.method, who)]
+                for mi, bi in uniq
+            ]
+        )
         abcd = mats[inv.reshape(-1)].reshape(M.shape + (4,))
         a, b, cc, d = (abcd[..., i] for i in range(4))
         # The run constants of a batch of one as Python floats, for the scalar step (None for a batch).
         scalar = tuple(v[0].tolist() for v in (a, b, cc, d)) if len(a) == 1 else None
-        return SimpleNamespace(a=a, b=b, c=cc, d=d, has_d=bool(np.any(d != 0)), dt=dt,
-                               x_d0=member_vector(p, "x_d0", 3), scalar=scalar)
+        return SimpleNamespace(
+            a=a, b=b, c=cc, d=d, has_d=bool(np.any(d != 0)), dt=dt, x_d0=member_vector(p, "x_d0", 3), scalar=scalar
+        )
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         x_d0 = c.x_d0
@@ -245,8 +250,14 @@ class Admittance(Block):
         if c.has_d:
             v0, v1, v2 = v0 + d[0] * dF0, v1 + d[1] * dF1, v2 + d[2] * dF2
         dt = c.dt
-        return [a[0] * x[0] + b[0] * dF0, a[1] * x[1] + b[1] * dF1, a[2] * x[2] + b[2] * dF2,
-                x[3] + dt * v0, x[4] + dt * v1, x[5] + dt * v2]
+        return [
+            a[0] * x[0] + b[0] * dF0,
+            a[1] * x[1] + b[1] * dF1,
+            a[2] * x[2] + b[2] * dF2,
+            x[3] + dt * v0,
+            x[4] + dt * v1,
+            x[5] + dt * v2,
+        ]
 
 
 @dataclass(frozen=True)
@@ -377,11 +388,18 @@ class VelocityCommand(Block):
         self.declare_parameter("link_width", link_width, check=non_negative, doc="link width R_A, m")
         self.declare_parameter("beta", beta, check=positive, doc="soft-min sharpness, 1/m")
         self.declare_parameter("damping", damping, check=positive, doc="damped pseudo-inverse factor, m")
-        self.declare_parameter("min_manipulability", min_manipulability, check=non_negative,
-                               doc="singularity threshold of the exact pseudo-inverse, m^2")
+        self.declare_parameter(
+            "min_manipulability",
+            min_manipulability,
+            check=non_negative,
+            doc="singularity threshold of the exact pseudo-inverse, m^2",
+        )
         self.declare_parameter("a", a, check=positive, doc="link lengths (a2, a3, a4), m")
-        for name, value, allowed in (("mode", mode, _MODES), ("subtask_form", subtask_form, _FORMS),
-                                     ("pinv_method", pinv_method, _PINV)):
+        for name, value, allowed in (
+            ("mode", mode, _MODES),
+            ("subtask_form", subtask_form, _FORMS),
+            ("pinv_method", pinv_method, _PINV),
+        ):
             self.declare_parameter(name, check_choice(who, name, value, allowed), numeric=False)
         self.declare_input("x_d", 3, "m", "desired task position")
         self.declare_input("v_d", 3, "m/s", "desired task velocity")
@@ -413,23 +431,42 @@ class VelocityCommand(Block):
         settings = []
         for row in uniq.tolist():
             v = dict(zip((*_GROUPED, "cx", "cy"), row))
-            settings.append(_Settings(
-                avoid=bool(v["avoidance"]), gamma=v["gamma"], kg=v["kg"], beta=v["beta"],
-                obstacle=av.Obstacle(center=(v["cx"], v["cy"]), radius=v["radius"], link_width=v["link_width"]),
-                damping=v["damping"], min_manipulability=v["min_manipulability"],
-            ))
+            settings.append(
+                _Settings(
+                    avoid=bool(v["avoidance"]),
+                    gamma=v["gamma"],
+                    kg=v["kg"],
+                    beta=v["beta"],
+                    obstacle=av.Obstacle(center=(v["cx"], v["cy"]), radius=v["radius"], link_width=v["link_width"]),
+                    damping=v["damping"],
+                    min_manipulability=v["min_manipulability"],
+                )
+            )
         c.single = settings[0] if len(settings) == 1 else None
         inv = inv.reshape(-1)
         c.groups = [] if c.single else [(np.flatnonzero(inv == g), s) for g, s in enumerate(settings)]
         return c
 
     @staticmethod
-    def _command(q: np.ndarray, x_d: np.ndarray, v_d: np.ndarray, Kp: np.ndarray, U: np.ndarray,
-                 s: _Settings, c: Any) -> tuple:
+    def _command(
+        q: np.ndarray, x_d: np.ndarray, v_d: np.ndarray, Kp: np.ndarray, U: np.ndarray, s: _Settings, c: Any
+    ) -> tuple:
         w, f = av.velocity_command(
-            q, x_d, v_d, Kp, obstacle=s.obstacle if s.avoid else None, gamma=s.gamma, kg=s.kg, weights=U,
-            mode=c.mode, subtask_form=c.form, beta=s.beta, pinv_method=c.pinv, damping=s.damping,
-            min_manipulability=s.min_manipulability, a=c.a,
+            q,
+            x_d,
+            v_d,
+            Kp,
+            obstacle=s.obstacle if s.avoid else None,
+            gamma=s.gamma,
+            kg=s.kg,
+            weights=U,
+            mode=c.mode,
+            subtask_form=c.form,
+            beta=s.beta,
+            pinv_method=c.pinv,
+            damping=s.damping,
+            min_manipulability=s.min_manipulability,
+            a=c.a,
         )
         # velocity_command does not return D and y_a: recompute them (the cheap way for eq. 7b).
         D = av.link_clearances(q, s.obstacle, mode=c.mode, a=c.a)
@@ -500,8 +537,9 @@ class VelocityCommand(Block):
             merged.append(full)
         return tuple(merged)
 
-    def _checked(self, x_d: np.ndarray, v_d: np.ndarray, q: np.ndarray, c: Any,
-                 members: np.ndarray | None = None) -> tuple:
+    def _checked(
+        self, x_d: np.ndarray, v_d: np.ndarray, q: np.ndarray, c: Any, members: np.ndarray | None = None
+    ) -> tuple:
         """The checked path: the public functions, group by group of float settings.
 
         With ``members`` only those rows of the (n, ...) results are computed
@@ -524,11 +562,20 @@ class VelocityCommand(Block):
 
 def _fast_settings(c: Any) -> av._VCSettings | None:
     """VelocityCommand's run constants as per-member settings of the vectorised fast path."""
+
     def values(s: _Settings) -> dict[str, Any]:
         ob = s.obstacle
-        return {"avoid": s.avoid, "gamma": s.gamma, "kg": s.kg, "beta": s.beta, "radius": ob.radius,
-                "link_width": ob.link_width, "damping": s.damping, "min_manipulability": s.min_manipulability,
-                "center": ob.center}
+        return {
+            "avoid": s.avoid,
+            "gamma": s.gamma,
+            "kg": s.kg,
+            "beta": s.beta,
+            "radius": ob.radius,
+            "link_width": ob.link_width,
+            "damping": s.damping,
+            "min_manipulability": s.min_manipulability,
+            "center": ob.center,
+        }
 
     if c.single is not None:
         v: dict[str, Any] = values(c.single)
@@ -584,8 +631,9 @@ class PCompensation(Block):
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
         Kq = member_vector(p, "Kq", 4)
         # Kq of a batch of one as Python floats, for the scalar step (None for a batch).
-        return SimpleNamespace(th_i=member_vector(p, "th_i", 4), Kq=Kq, dt=dt,
-                               Kq_scalar=Kq[0].tolist() if len(Kq) == 1 else None)
+        return SimpleNamespace(
+            th_i=member_vector(p, "th_i", 4), Kq=Kq, dt=dt, Kq_scalar=Kq[0].tolist() if len(Kq) == 1 else None
+        )
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         return c.th_i
@@ -605,8 +653,14 @@ class PCompensation(Block):
         """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
         w, q = u
         k = c.Kq_scalar
-        return ([w[0] + k[0] * (x[0] - q[0]), w[1] + k[1] * (x[1] - q[1]), w[2] + k[2] * (x[2] - q[2]),
-                 w[3] + k[3] * (x[3] - q[3])],)
+        return (
+            [
+                w[0] + k[0] * (x[0] - q[0]),
+                w[1] + k[1] * (x[1] - q[1]),
+                w[2] + k[2] * (x[2] - q[2]),
+                w[3] + k[3] * (x[3] - q[3]),
+            ],
+        )
 
     def scalar_update(self, t: float, x: list[float], u: tuple, c: Any) -> list[float]:
         """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""

@@ -125,8 +125,16 @@ class DrivePlant(Block):
     ) -> None:
         super().__init__()
         who = type(self).__name__
-        vectors = {"q0": q0, "tau": tau, "transmission": transmission, "rated_speed": rated_speed,
-                   "volts_at_rated": volts_at_rated, "v_limit": v_limit, "q_min": q_min, "q_max": q_max}
+        vectors = {
+            "q0": q0,
+            "tau": tau,
+            "transmission": transmission,
+            "rated_speed": rated_speed,
+            "volts_at_rated": volts_at_rated,
+            "v_limit": v_limit,
+            "q_min": q_min,
+            "q_max": q_max,
+        }
         for name, value in vectors.items():
             check_vector(who, name, value, 4)
             self.declare_parameter(name, value, check=None if name in ("q0", "q_min", "q_max") else positive)
@@ -145,7 +153,12 @@ class DrivePlant(Block):
         _check_start(v["q0"], v["q_min"], v["q_max"])
         a = np.exp(-dt / v["tau"])
         c = SimpleNamespace(
-            q0=v["q0"], q_min=v["q_min"], q_max=v["q_max"], v_limit=v["v_limit"], dt=dt, a=a,
+            q0=v["q0"],
+            q_min=v["q_min"],
+            q_max=v["q_max"],
+            v_limit=v["v_limit"],
+            dt=dt,
+            a=a,
             tau_1ma=v["tau"] * (1.0 - a),
             volts_per_unit=v["volts_at_rated"] * v["transmission"] / v["rated_speed"],
         )
@@ -166,8 +179,12 @@ class DrivePlant(Block):
         """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
         lo, hi = c.scalar[5], c.scalar[6]
         q = x[4:8]
-        limit = [1.0 if q[0] <= lo[0] or q[0] >= hi[0] else 0.0, 1.0 if q[1] <= lo[1] or q[1] >= hi[1] else 0.0,
-                 1.0 if q[2] <= lo[2] or q[2] >= hi[2] else 0.0, 1.0 if q[3] <= lo[3] or q[3] >= hi[3] else 0.0]
+        limit = [
+            1.0 if q[0] <= lo[0] or q[0] >= hi[0] else 0.0,
+            1.0 if q[1] <= lo[1] or q[1] >= hi[1] else 0.0,
+            1.0 if q[2] <= lo[2] or q[2] >= hi[2] else 0.0,
+            1.0 if q[3] <= lo[3] or q[3] >= hi[3] else 0.0,
+        ]
         return (q, x[:4], limit, x[8:])
 
     def scalar_update(self, t: float, x: list[float], u: tuple, c: Any) -> list[float]:

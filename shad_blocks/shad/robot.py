@@ -148,8 +148,12 @@ def simulated_robot(
         )
     d = Diagram(name, dt=dt)
     if plant == "drive":
-        d.add("plant", DrivePlant(q0=th_i, noise_input=noisy,
-                                  **_options("drive", DrivePlant, drive, reserved=("q0", "noise_input"))))
+        d.add(
+            "plant",
+            DrivePlant(
+                q0=th_i, noise_input=noisy, **_options("drive", DrivePlant, drive, reserved=("q0", "noise_input"))
+            ),
+        )
         if noisy:
             noise_opts = command_noise if isinstance(command_noise, Mapping) else {}
             d.add("cmd_noise", SpeedCommandNoise(**_options("command_noise", SpeedCommandNoise, noise_opts)))

@@ -60,8 +60,9 @@ class Encoder(Block):
     #: a pure function of the input: may be evaluated over a chunk of ticks
     time_invariant = True
 
-    def __init__(self, th_i: Any = P.TH_I, counts_per_rev: Any = P.ENCODER_COUNTS_PER_REV,
-                 transmission: Any = P.TRANSMISSION) -> None:
+    def __init__(
+        self, th_i: Any = P.TH_I, counts_per_rev: Any = P.ENCODER_COUNTS_PER_REV, transmission: Any = P.TRANSMISSION
+    ) -> None:
         super().__init__()
         who = type(self).__name__
         for name, value in (("th_i", th_i), ("counts_per_rev", counts_per_rev), ("transmission", transmission)):
@@ -96,8 +97,12 @@ class Encoder(Block):
     @staticmethod
     def _scalar_counts(q: list[float], c: Any) -> list[float] | None:
         th, k = c.scalar
-        v0, v1, v2, v3 = ((q[0] - th[0]) * k[0] + 0.5, (q[1] - th[1]) * k[1] + 0.5, (q[2] - th[2]) * k[2] + 0.5,
-                          (q[3] - th[3]) * k[3] + 0.5)
+        v0, v1, v2, v3 = (
+            (q[0] - th[0]) * k[0] + 0.5,
+            (q[1] - th[1]) * k[1] + 0.5,
+            (q[2] - th[2]) * k[2] + 0.5,
+            (q[3] - th[3]) * k[3] + 0.5,
+        )
         if not math.isfinite(v0 + v1 + v2 + v3):  # math.floor refuses NaN and inf: numpy handles those
             return None
         floor = math.floor
@@ -210,8 +215,15 @@ class FTSensor(Block):
     =========  =======  ====  ====================================================
     """
 
-    def __init__(self, ranges: Any = P.FT_RANGES, sign: Any = P.FT_SIGN, bias: Any = 0.0,
-                 noise_std: Any = P.FT_NOISE_STD, cutoff: Any = 0.0, seed: Any = 0) -> None:
+    def __init__(
+        self,
+        ranges: Any = P.FT_RANGES,
+        sign: Any = P.FT_SIGN,
+        bias: Any = 0.0,
+        noise_std: Any = P.FT_NOISE_STD,
+        cutoff: Any = 0.0,
+        seed: Any = 0,
+    ) -> None:
         super().__init__()
         who = type(self).__name__
         for name, value in (("ranges", ranges), ("bias", bias), ("noise_std", noise_std)):
@@ -233,18 +245,28 @@ class FTSensor(Block):
         bias = member_vector(p, "bias", 3)
         alpha = np.where(cutoff > 0, -np.expm1(-2.0 * math.pi * cutoff * dt), 1.0)
         c = SimpleNamespace(
-            ranges=ranges, bias=bias, std=member_vector(p, "noise_std", 3),
+            ranges=ranges,
+            bias=bias,
+            std=member_vector(p, "noise_std", 3),
             sign=member_scalar(p, "sign")[:, None],
-            alpha=alpha, filtered=bool(np.any(alpha != 1.0)),
-            key=stream_key(p.seed.reshape(-1), p.path)[:, None], el=np.arange(3, dtype=np.uint64),
-            dt=dt, y0=np.clip(bias, -ranges, ranges),
+            alpha=alpha,
+            filtered=bool(np.any(alpha != 1.0)),
+            key=stream_key(p.seed.reshape(-1), p.path)[:, None],
+            el=np.arange(3, dtype=np.uint64),
+            dt=dt,
+            y0=np.clip(bias, -ranges, ranges),
         )
         # The run constants of a batch of one as Python floats, for the scalar step (None for a batch).
         consts = (c.std, c.sign, c.bias, c.ranges, c.alpha, c.key)
         c.scalar = None
         if all(len(v) == 1 for v in consts):
-            c.scalar = (c.std[0].tolist(), float(c.sign[0, 0]), c.bias[0].tolist(), c.ranges[0].tolist(),
-                        float(c.alpha[0, 0]))
+            c.scalar = (
+                c.std[0].tolist(),
+                float(c.sign[0, 0]),
+                c.bias[0].tolist(),
+                c.ranges[0].tolist(),
+                float(c.alpha[0, 0]),
+            )
         return c
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
@@ -289,8 +311,11 @@ class FTSensor(Block):
         v0 = raw0 if raw0 > -r0 or raw0 != raw0 else -r0
         v1 = raw1 if raw1 > -r1 or raw1 != raw1 else -r1
         v2 = raw2 if raw2 > -r2 or raw2 != raw2 else -r2
-        clipped = [v0 if v0 < r0 or v0 != v0 else r0, v1 if v1 < r1 or v1 != v1 else r1,
-                   v2 if v2 < r2 or v2 != v2 else r2]
+        clipped = [
+            v0 if v0 < r0 or v0 != v0 else r0,
+            v1 if v1 < r1 or v1 != v1 else r1,
+            v2 if v2 < r2 or v2 != v2 else r2,
+        ]
         sat = [1.0 if abs(raw0) > r0 else 0.0, 1.0 if abs(raw1) > r1 else 0.0, 1.0 if abs(raw2) > r2 else 0.0]
         return clipped, sat
 
@@ -378,12 +403,17 @@ class SpeedCommandNoise(WhiteNoise):
     ======  =======  ====  ===============================
     """
 
-    def __init__(self, std: Any = P.CMD_NOISE_STD, hum_amplitude: Any = P.CMD_HUM_AMPLITUDE,
-                 hum_frequency: Any = P.CMD_HUM_FREQUENCY, hum_phase: Any = 0.0, mean: Any = P.CMD_OFFSET,
-                 seed: Any = 0) -> None:
+    def __init__(
+        self,
+        std: Any = P.CMD_NOISE_STD,
+        hum_amplitude: Any = P.CMD_HUM_AMPLITUDE,
+        hum_frequency: Any = P.CMD_HUM_FREQUENCY,
+        hum_phase: Any = 0.0,
+        mean: Any = P.CMD_OFFSET,
+        seed: Any = 0,
+    ) -> None:
         who = type(self).__name__
-        for name, value in (("std", std), ("hum_amplitude", hum_amplitude), ("hum_phase", hum_phase),
-                            ("mean", mean)):
+        for name, value in (("std", std), ("hum_amplitude", hum_amplitude), ("hum_phase", hum_phase), ("mean", mean)):
             check_vector(who, name, value, 4)
         # The white part and the offset are WhiteNoise's std and mean: same stream, same keys.
         super().__init__(std=std, mean=mean, seed=seed, shape=(4,), unit="V")

@@ -91,9 +91,16 @@ class ScheduledAdmittance(Block):
         return out
 
 
-def station_controller(th_i: Any = P.TH_I, avoidance: bool = True, compensation: bool = True, Kq: Any = P.KQ,
-                       links: Any = P.LINKS, dt: float = 1e-3, export_clearance: bool = True,
-                       name: str = "station_admittance") -> sb.Diagram:
+def station_controller(
+    th_i: Any = P.TH_I,
+    avoidance: bool = True,
+    compensation: bool = True,
+    Kq: Any = P.KQ,
+    links: Any = P.LINKS,
+    dt: float = 1e-3,
+    export_clearance: bool = True,
+    name: str = "station_admittance",
+) -> sb.Diagram:
     """The live admittance controller of :func:`shad_diagrams.factories.admittance_controller`, M and B as inputs.
 
     Same blocks and paths (``adm``, ``vc``, ``q_abs``, ``pcomp``), with

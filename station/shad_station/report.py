@@ -67,8 +67,9 @@ def trial_metrics(folder: str | Path) -> list[dict[str, Any]]:
     folder = Path(folder)
     info = session_info(folder)
     p = info["procedure"]
-    proc = TrialProcedure(hold=p["hold_s"], move=p["move_s"], distance=p["distance_m"],
-                          target_diameter=p["target_diameter_m"])
+    proc = TrialProcedure(
+        hold=p["hold_s"], move=p["move_s"], distance=p["distance_m"], target_diameter=p["target_diameter_m"]
+    )
     th_i = np.asarray(info["th_i"], dtype=float)
     logs: dict[int, Any] = {}
     out = []
@@ -87,17 +88,32 @@ def trial_metrics(folder: str | Path) -> list[dict[str, Any]]:
         start, n = int(tr["start_tick"]), int(tr["n_ticks"])
         sel = (ticks >= start) & (ticks < start + n)
         if sel.sum() != n:
-            raise ValueError(f"{folder}: trial {tr['position']} (experiment {tr['experiment']}) needs {n} rows "
-                             f"from tick {start} in {seg_dir.name}, the log has {int(sel.sum())}")
+            raise ValueError(
+                f"{folder}: trial {tr['position']} (experiment {tr['experiment']}) needs {n} rows "
+                f"from tick {start} in {seg_dir.name}, the log has {int(sel.sum())}"
+            )
         q = log["q_enc"][sel]
         x = forward_kinematics(th_i + q)[..., 0]
         target = proc.target_x((ticks[sel] - start) * dt, info["x_lower_m"])
         mse = float(trial_mse(x, target))
         effort, effort_sum = trial_effort(log["f_meas"][sel][:, 0], dt)
-        out.append({"subject": info["subject"], "kind": info["kind"], "position": tr["position"],
-                    "experiment": tr["experiment"], "M": tr["M"], "B": tr["B"], "attempt": tr["attempt"],
-                    "mse": mse, "effort": float(effort), "effort_sample_sum": float(effort_sum),
-                    "segment": seg, "start_tick": start, "n_ticks": n})
+        out.append(
+            {
+                "subject": info["subject"],
+                "kind": info["kind"],
+                "position": tr["position"],
+                "experiment": tr["experiment"],
+                "M": tr["M"],
+                "B": tr["B"],
+                "attempt": tr["attempt"],
+                "mse": mse,
+                "effort": float(effort),
+                "effort_sample_sum": float(effort_sum),
+                "segment": seg,
+                "start_tick": start,
+                "n_ticks": n,
+            }
+        )
     return out
 
 
@@ -164,9 +180,14 @@ def report(folders: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
     assert table is not None
     if not trials:
         raise ValueError("study report: the sessions hold no completed trial")
-    terms = term_records(table, [t["experiment"] for t in trials], [t["subject"] for t in trials],
-                         [t["mse"] for t in trials], [t["effort"] for t in trials],
-                         [t["effort_sample_sum"] for t in trials])
+    terms = term_records(
+        table,
+        [t["experiment"] for t in trials],
+        [t["subject"] for t in trials],
+        [t["mse"] for t in trials],
+        [t["effort"] for t in trials],
+        [t["effort_sample_sum"] for t in trials],
+    )
     for rec in terms:
         rec["n"] = len(rec["subjects"])
         kinds = {(t["subject"]): t["kind"] for t in trials}
@@ -174,19 +195,46 @@ def report(folders: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
             s["kind"] = kinds[s["subject"]]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    keys = ["experiment", "M", "B", "corner_frequency", "n", "mse_mean", "mse_std", "effort_mean", "effort_std",
-            "effort_sample_sum_mean"]
+    keys = [
+        "experiment",
+        "M",
+        "B",
+        "corner_frequency",
+        "n",
+        "mse_mean",
+        "mse_std",
+        "effort_mean",
+        "effort_std",
+        "effort_sample_sum_mean",
+    ]
     _atomic_bytes(out / "study_table.csv", _csv(terms, keys))
-    trial_keys = ["subject", "kind", "position", "experiment", "M", "B", "attempt", "mse", "effort",
-                  "effort_sample_sum", "segment", "start_tick", "n_ticks"]
+    trial_keys = [
+        "subject",
+        "kind",
+        "position",
+        "experiment",
+        "M",
+        "B",
+        "attempt",
+        "mse",
+        "effort",
+        "effort_sample_sum",
+        "segment",
+        "start_tick",
+        "n_ticks",
+    ]
     _atomic_bytes(out / "study_trials.csv", _csv(trials, trial_keys))
-    lines = ["| exp | M kg | B Ns/m | w_c rad/s | n | MSE cm^2 (mean ± sd) | effort N s (mean ± sd) |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| exp | M kg | B Ns/m | w_c rad/s | n | MSE cm^2 (mean ± sd) | effort N s (mean ± sd) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in terms:
         sd_m = f" ± {_fmt(r['mse_std'], 1e4)}" if r["mse_std"] is not None else ""
         sd_e = f" ± {_fmt(r['effort_std'])}" if r["effort_std"] is not None else ""
-        lines.append(f"| {r['experiment']} | {r['M']:.0f} | {r['B']:.0f} | {r['corner_frequency']:.2f} | {r['n']} | "
-                     f"{_fmt(r['mse_mean'], 1e4)}{sd_m} | {_fmt(r['effort_mean'])}{sd_e} |")
+        lines.append(
+            f"| {r['experiment']} | {r['M']:.0f} | {r['B']:.0f} | {r['corner_frequency']:.2f} | {r['n']} | "
+            f"{_fmt(r['mse_mean'], 1e4)}{sd_m} | {_fmt(r['effort_mean'])}{sd_e} |"
+        )
     subjects = ", ".join(f"{s} ({next(t['kind'] for t in trials if t['subject'] == s)})" for s in seen)
     md = "\n".join(["# Admittance study: MSE and effort per term", "", f"Subjects: {subjects}.", "", *lines, ""])
     _atomic_bytes(out / "study_table.md", md.encode())
@@ -205,8 +253,10 @@ def _figure(path: Path, terms: list[dict[str, Any]]) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     markers = {"live": ("o", "tab:green"), "simulated": ("x", "tab:gray")}
-    for ax, key, scale, label in ((axes[0], "mse", 1e4, "MSE [cm^2]"),
-                                  (axes[1], "effort", 1.0, "total effort, integral |F| dt [N s]")):
+    for ax, key, scale, label in (
+        (axes[0], "mse", 1e4, "MSE [cm^2]"),
+        (axes[1], "effort", 1.0, "total effort, integral |F| dt [N s]"),
+    ):
         shown = set()
         for r in terms:
             e = r["experiment"]
@@ -216,13 +266,22 @@ def _figure(path: Path, terms: list[dict[str, Any]]) -> None:
                 ax.plot(e + jitter, s[key] * scale, m, color=col, label=None if s["kind"] in shown else s["kind"])
                 shown.add(s["kind"])
             if r[f"{key}_mean"] is not None:
-                ax.hlines(r[f"{key}_mean"] * scale, e - 0.3, e + 0.3, color="k", lw=2,
-                          label=None if "mean" in shown else "mean")
+                ax.hlines(
+                    r[f"{key}_mean"] * scale,
+                    e - 0.3,
+                    e + 0.3,
+                    color="k",
+                    lw=2,
+                    label=None if "mean" in shown else "mean",
+                )
                 shown.add("mean")
         ax.set_ylabel(label)
         ax.set_xlabel("experiment (Table III)")
-        ax.set_xticks([r["experiment"] for r in terms],
-                      [f"{r['experiment']}\nM{r['M']:.0f}\nB{r['B']:.0f}" for r in terms], fontsize="small")
+        ax.set_xticks(
+            [r["experiment"] for r in terms],
+            [f"{r['experiment']}\nM{r['M']:.0f}\nB{r['B']:.0f}" for r in terms],
+            fontsize="small",
+        )
         ax.grid(axis="y", alpha=0.3)
         ax.legend(fontsize="small")
     fig.suptitle("Fig. 10-style: per admittance term, subjects as points, mean as bar")

@@ -163,8 +163,9 @@ class StudyConfig:
             if not (np.isfinite(m) and np.isfinite(b) and m > 0 and b > 0):
                 raise ValueError(f"StudyConfig.table: term {i} has M = {m!r}, B = {b!r}; both must be > 0")
         if len(self.table) % 2:
-            raise ValueError(f"StudyConfig.table needs an even number of terms for the balanced Latin square, "
-                             f"got {len(self.table)}")
+            raise ValueError(
+                f"StudyConfig.table needs an even number of terms for the balanced Latin square, got {len(self.table)}"
+            )
 
     @property
     def procedure(self) -> TrialProcedure:
@@ -203,9 +204,17 @@ def simulated_operator_spec(config: StudyConfig, seed: int) -> dict[str, Any]:
     subject = {k: float(v[member]) for k, v in pop.items()}
     subject["move_time"] *= config.trial_scale  # the movement shrinks with the task, so it still fits its window
     proc = config.procedure
-    return {"x_lower": config.x_lower, "member": member, "subject": subject,
-            "procedure": {"hold": proc.hold, "move": proc.move, "distance": proc.distance,
-                          "target_diameter": proc.target_diameter}}
+    return {
+        "x_lower": config.x_lower,
+        "member": member,
+        "subject": subject,
+        "procedure": {
+            "hold": proc.hold,
+            "move": proc.move,
+            "distance": proc.distance,
+            "target_diameter": proc.target_diameter,
+        },
+    }
 
 
 @dataclass
@@ -253,10 +262,18 @@ class Sequencer:
         in each trial it starts or ends.
     """
 
-    def __init__(self, queue: list[TrialRecord], config: StudyConfig, dt: float, M0: float, B0: float,
-                 on_trial_start: Callable[[TrialRecord, int], None] | None = None,
-                 on_trial_end: Callable[[TrialRecord], None] | None = None,
-                 event: Callable[..., None] | None = None, segment: int = 1) -> None:
+    def __init__(
+        self,
+        queue: list[TrialRecord],
+        config: StudyConfig,
+        dt: float,
+        M0: float,
+        B0: float,
+        on_trial_start: Callable[[TrialRecord, int], None] | None = None,
+        on_trial_end: Callable[[TrialRecord], None] | None = None,
+        event: Callable[..., None] | None = None,
+        segment: int = 1,
+    ) -> None:
         self.queue = queue
         self.cfg = config
         self.proc = config.procedure
@@ -359,7 +376,8 @@ class Sequencer:
                 self._enter_rest()
             else:
                 self.target_x = self.x_lower + self.proc.distance * (
-                    self.proc.hold <= i * self.dt < 2 * self.proc.hold + self.proc.move)
+                    self.proc.hold <= i * self.dt < 2 * self.proc.hold + self.proc.move
+                )
         return self.M, self.B
 
     def _arm(self, k: int) -> None:
@@ -384,8 +402,16 @@ class Sequencer:
         if rec is None:
             return None
         running = rec.status == "running"
-        done = TrialRecord(**{**asdict(rec), "status": "aborted", "reason": reason, "end_tick": k,
-                              "end_unix": time.time(), "segment": self.segment})
+        done = TrialRecord(
+            **{
+                **asdict(rec),
+                "status": "aborted",
+                "reason": reason,
+                "end_tick": k,
+                "end_unix": time.time(),
+                "segment": self.segment,
+            }
+        )
         if running:
             done.n_ticks = k - rec.start_tick
             self.aborted.append(done)
@@ -409,8 +435,15 @@ def _public(rec: TrialRecord) -> dict[str, Any]:
 
 
 STUDY_CHANNELS: dict[str, tuple[int, ...]] = {
-    "study.phase": (), "study.position": (), "study.experiment": (), "study.attempt": (), "study.M": (),
-    "study.B": (), "study.target_x": (), "study.x": (), "study.speed": (),
+    "study.phase": (),
+    "study.position": (),
+    "study.experiment": (),
+    "study.attempt": (),
+    "study.M": (),
+    "study.B": (),
+    "study.target_x": (),
+    "study.x": (),
+    "study.speed": (),
 }
 
 
@@ -480,36 +513,65 @@ class StudyBackend(Backend):
         q = self.seq
         rec = q.current
         out = dict(self.inner.telemetry())
-        out.update({
-            "study.phase": PHASES[q.phase], "study.position": q.trial_position,
-            "study.experiment": rec.experiment if rec is not None and q.phase == "trial" else -1,
-            "study.attempt": rec.attempt if rec is not None and q.phase == "trial" else -1,
-            "study.M": q.M, "study.B": q.B, "study.target_x": q.target_x, "study.x": q.x,
-            "study.speed": q.speed if np.isfinite(q.speed) else -1.0,
-        })
+        out.update(
+            {
+                "study.phase": PHASES[q.phase],
+                "study.position": q.trial_position,
+                "study.experiment": rec.experiment if rec is not None and q.phase == "trial" else -1,
+                "study.attempt": rec.attempt if rec is not None and q.phase == "trial" else -1,
+                "study.M": q.M,
+                "study.B": q.B,
+                "study.target_x": q.target_x,
+                "study.x": q.x,
+                "study.speed": q.speed if np.isfinite(q.speed) else -1.0,
+            }
+        )
         return out
 
 
-def session_document(kind: str, subject: str, row: int, order: list[int], c: StudyConfig, backend: str,
-                     simulated_operator: dict[str, Any] | None, status: str, segments: list[dict[str, Any]],
-                     trials: list[TrialRecord]) -> dict[str, Any]:
+def session_document(
+    kind: str,
+    subject: str,
+    row: int,
+    order: list[int],
+    c: StudyConfig,
+    backend: str,
+    simulated_operator: dict[str, Any] | None,
+    status: str,
+    segments: list[dict[str, Any]],
+    trials: list[TrialRecord],
+) -> dict[str, Any]:
     """The content of ``session.json`` (the same keys for live and simulated subjects)."""
     proc = c.procedure
     return {
-        "format": "shad-station study session", "version": 1, "kind": kind,
-        "subject": subject, "latin_square_row": row, "order": order,
+        "format": "shad-station study session",
+        "version": 1,
+        "kind": kind,
+        "subject": subject,
+        "latin_square_row": row,
+        "order": order,
         "table": [{"experiment": i + 1, "M": float(m), "B": float(b)} for i, (m, b) in enumerate(c.table)],
-        "procedure": {"hold_s": proc.hold, "move_s": proc.move, "distance_m": proc.distance,
-                      "target_diameter_m": proc.target_diameter, "duration_s": proc.duration,
-                      "trial_scale": c.trial_scale},
-        "x_lower_m": c.x_lower, "th_i": [float(v) for v in c.th_i], "dt_s": 1e-3,
-        "rest_s": c.rest_s, "ramp_s": c.ramp_s, "rest_speed_m_s": c.rest_speed,
+        "procedure": {
+            "hold_s": proc.hold,
+            "move_s": proc.move,
+            "distance_m": proc.distance,
+            "target_diameter_m": proc.target_diameter,
+            "duration_s": proc.duration,
+            "trial_scale": c.trial_scale,
+        },
+        "x_lower_m": c.x_lower,
+        "th_i": [float(v) for v in c.th_i],
+        "dt_s": 1e-3,
+        "rest_s": c.rest_s,
+        "ramp_s": c.ramp_s,
+        "rest_speed_m_s": c.rest_speed,
         "rest_window_s": c.rest_window_s,
         "backend": backend,
-        "simulated_operator": None if simulated_operator is None else {
-            "population_member": simulated_operator["member"],
-            "subject_parameters": simulated_operator["subject"]},
-        "status": status, "segments": segments,
+        "simulated_operator": None
+        if simulated_operator is None
+        else {"population_member": simulated_operator["member"], "subject_parameters": simulated_operator["subject"]},
+        "status": status,
+        "segments": segments,
         "trials": [asdict(t) for t in trials],
     }
 
@@ -558,8 +620,10 @@ class Session:
         if (self.out_dir / SESSION_FILE).exists():
             raise ValueError(f"{self.out_dir}: holds a session already (session.json); choose a new --out folder")
         self.row, self.order = term_order(self.subject, len(self.config.table))
-        self.queue = [TrialRecord(i + 1, e, float(self.config.table[e - 1][0]), float(self.config.table[e - 1][1]), 1)
-                      for i, e in enumerate(self.order)]
+        self.queue = [
+            TrialRecord(i + 1, e, float(self.config.table[e - 1][0]), float(self.config.table[e - 1][1]), 1)
+            for i, e in enumerate(self.order)
+        ]
         self.trials: list[TrialRecord] = []
         self.segments: list[dict[str, Any]] = []
         self._abort: str | None = None
@@ -582,8 +646,18 @@ class Session:
     # -- storage ----------------------------------------------------------------------------------
     def info(self) -> dict[str, Any]:
         """What ``session.json`` holds."""
-        return session_document("live", self.subject, self.row, self.order, self.config, self.backend_name,
-                                self.simulated_operator, self.status, self.segments, self.trials)
+        return session_document(
+            "live",
+            self.subject,
+            self.row,
+            self.order,
+            self.config,
+            self.backend_name,
+            self.simulated_operator,
+            self.status,
+            self.segments,
+            self.trials,
+        )
 
     def save(self) -> None:
         """Write ``session.json`` atomically."""
@@ -663,10 +737,17 @@ class Session:
         # an upper bound on the duration: the run normally ends earlier, when the sequencer is done
         n = len(self.queue)
         bound = n * (c.procedure.duration + c.rest_s + c.ramp_s + c.lead_s) + c.rest_s + c.rest_timeout_s + 5
-        meta = {"study": {"subject": self.subject, "segment": seg, "latin_square_row": self.row,
-                          "order": self.order}}
-        run = LiveRun(station_controller(th_i=c.th_i), StudyBackend(backend, seq), bound, folder,
-                      safety=self.safety, realtime=realtime, on_tick=tick, meta=meta)
+        meta = {"study": {"subject": self.subject, "segment": seg, "latin_square_row": self.row, "order": self.order}}
+        run = LiveRun(
+            station_controller(th_i=c.th_i),
+            StudyBackend(backend, seq),
+            bound,
+            folder,
+            safety=self.safety,
+            realtime=realtime,
+            on_tick=tick,
+            meta=meta,
+        )
         holder["run"] = run
         if self.feed is not None:
             self.feed.attach(run.writer)
@@ -675,9 +756,18 @@ class Session:
         if seq.phase not in ("stopped", "done"):  # the loop ended before on_tick saw the stop
             seq.abort(result.trip_tick, f"{result.trigger.name}: {result.detail}")
         self.trials += sorted(seq.completed + seq.aborted, key=lambda t: t.start_tick)
-        self.segments.append({"segment": seg, "folder": folder.name, "start_unix": t0, "end_unix": time.time(),
-                              "trigger": result.trigger.name, "detail": result.detail,
-                              "outputs_safe": result.outputs_safe, "ticks": result.ticks})
+        self.segments.append(
+            {
+                "segment": seg,
+                "folder": folder.name,
+                "start_unix": t0,
+                "end_unix": time.time(),
+                "trigger": result.trigger.name,
+                "detail": result.detail,
+                "outputs_safe": result.outputs_safe,
+                "ticks": result.ticks,
+            }
+        )
         return result
 
 
@@ -734,17 +824,22 @@ def simulate_subject(subject: str, out_dir: str | Path, seed: int = 0, config: S
     Bs = [float(c.table[e - 1][1]) for e in order]
     sub = spec["subject"]
     member = spec["member"]
-    operator = SimulatedOperator(B_felt=sb.Batch(Bs), M_felt=sb.Batch(Ms), x_lower=c.x_lower, procedure=proc,
-                                 **{k: v for k, v in sub.items()})
-    robot = simulated_robot(th_i=c.th_i, plant="drive", command_noise={"seed": member + 1},
-                            sensor={"seed": member + 101})
+    operator = SimulatedOperator(
+        B_felt=sb.Batch(Bs), M_felt=sb.Batch(Ms), x_lower=c.x_lower, procedure=proc, **{k: v for k, v in sub.items()}
+    )
+    robot = simulated_robot(
+        th_i=c.th_i, plant="drive", command_noise={"seed": member + 1}, sensor={"seed": member + 101}
+    )
     d = admittance_loop(robot, M=sb.Batch(Ms), B=sb.Batch(Bs), th_i=c.th_i, operator=operator)
-    res = d.simulate(proc.duration, log=["robot.q_enc", "robot.f_meas", "robot.x_handle"], progress=False,
-                     mode="auto")
+    res = d.simulate(proc.duration, log=["robot.q_enc", "robot.f_meas", "robot.x_handle"], progress=False, mode="auto")
     n = round(proc.duration / 1e-3)
     n_terms = len(order)
-    cols = [Column("tick"), Column("q_enc", (4,), "m,rad"), Column("f_meas", (3,), "N"),
-            Column("backend.x_handle", (3,), "m")] + [Column(f"backend.{k}", s) for k, s in STUDY_CHANNELS.items()]
+    cols = [
+        Column("tick"),
+        Column("q_enc", (4,), "m,rad"),
+        Column("f_meas", (3,), "N"),
+        Column("backend.x_handle", (3,), "m"),
+    ] + [Column(f"backend.{k}", s) for k, s in STUDY_CHANNELS.items()]
     rows = np.zeros((n * n_terms, sum(int(np.prod(col.shape)) if col.shape else 1 for col in cols)))
     trials = []
     parent = out.parent
@@ -752,14 +847,17 @@ def simulate_subject(subject: str, out_dir: str | Path, seed: int = 0, config: S
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
     try:
         seg = tmp / "segment_01"
-        meta = {"study": {"subject": subject, "segment": 1, "latin_square_row": row, "order": order},
-                "diagram": d.name, "backend": "simulation"}
+        meta = {
+            "study": {"subject": subject, "segment": 1, "latin_square_row": row, "order": order},
+            "diagram": d.name,
+            "backend": "simulation",
+        }
         wr = TelemetryWriter(seg, cols, 1e-3, meta, capacity=len(rows))
         by = wr.by_name
 
         def put(name: str, block: slice, value: Any) -> None:
             col = by[name]
-            rows[block, col.offset:col.offset + col.size] = np.reshape(value, (block.stop - block.start, col.size))
+            rows[block, col.offset : col.offset + col.size] = np.reshape(value, (block.stop - block.start, col.size))
 
         t = np.arange(n) * 1e-3
         for i in range(n_terms):
@@ -775,14 +873,25 @@ def simulate_subject(subject: str, out_dir: str | Path, seed: int = 0, config: S
             put("backend.study.M", block, np.full(n, Ms[i]))
             put("backend.study.B", block, np.full(n, Bs[i]))
             put("backend.study.target_x", block, proc.target_x(t, c.x_lower))
-            trials.append(asdict(TrialRecord(i + 1, order[i], Ms[i], Bs[i], 1, "completed", "", 1, i * n,
-                                             (i + 1) * n, n)))
+            trials.append(
+                asdict(TrialRecord(i + 1, order[i], Ms[i], Bs[i], 1, "completed", "", 1, i * n, (i + 1) * n, n))
+            )
         wr.ring[:] = rows  # the writer's own format and close(): header, rows, fsync
         wr.head = len(rows)
         wr.close()
         segments = [{"segment": 1, "folder": "segment_01", "trigger": "END", "detail": "simulated"}]
-        info = session_document("simulated", subject, row, order, c, "simulation", spec, "completed", segments,
-                                [TrialRecord(**t) for t in trials])
+        info = session_document(
+            "simulated",
+            subject,
+            row,
+            order,
+            c,
+            "simulation",
+            spec,
+            "completed",
+            segments,
+            [TrialRecord(**t) for t in trials],
+        )
         write_json_atomic(tmp / SESSION_FILE, info)
         if out.exists():
             out.rmdir()
@@ -805,4 +914,3 @@ def session_info(folder: str | Path) -> dict[str, Any]:
     if info.get("format") != "shad-station study session":
         raise ValueError(f"{p}: not a study session file (format {info.get('format')!r})")
     return info
-

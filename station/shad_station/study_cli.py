@@ -55,20 +55,32 @@ def build_study_parser(prog: str = "shad-blocks study") -> argparse.ArgumentPars
     r.add_argument("--subject", required=True, help="subject ID (the only thing stored about the person)")
     r.add_argument("--backend", choices=["fake", "emulator", "quanser", "canopen"], required=True)
     r.add_argument("--out", required=True, help="session folder (must not hold a session)")
-    r.add_argument("--simulated-operator", action="store_true",
-                   help="emulator only: a simulated operator (population member --seed mod 10) pushes the handle")
+    r.add_argument(
+        "--simulated-operator",
+        action="store_true",
+        help="emulator only: a simulated operator (population member --seed mod 10) pushes the handle",
+    )
     r.add_argument("--rest", type=_positive, default=5.0, help="rest between trials, s (default 5)")
     r.add_argument("--ramp", type=_positive, default=1.0, help="M, B ramp duration at rest, s (default 1)")
     r.add_argument("--seed", type=int, default=0, help="simulated operator: population member (mod 10)")
-    r.add_argument("--trial-scale", type=_positive, default=1.0,
-                   help="scale the procedure's times and distances (default 1: the paper's 24 s; tests only)")
+    r.add_argument(
+        "--trial-scale",
+        type=_positive,
+        default=1.0,
+        help="scale the procedure's times and distances (default 1: the paper's 24 s; tests only)",
+    )
     r.add_argument("--yes", action="store_true", help="reset after an abort without asking")
     r.add_argument("--cal", help="quanser: the F/T sensor's ATI calibration file (.cal)")
     r.add_argument("--can-interface", default="socketcan", help="canopen: python-can interface")
     r.add_argument("--can-channel", default="can0", help="canopen: CAN channel")
     r.add_argument("--netft", metavar="HOST", help="canopen: ATI Net F/T address for f_meas")
-    r.add_argument("--disable", action="append", default=[], metavar="TRIGGER",
-                   help="ignore a safety trigger (e.g. OVERRUN on a VM), repeatable")
+    r.add_argument(
+        "--disable",
+        action="append",
+        default=[],
+        metavar="TRIGGER",
+        help="ignore a safety trigger (e.g. OVERRUN on a VM), repeatable",
+    )
     r.add_argument("--display", action="store_true", help="serve the operator display on 127.0.0.1")
     r.add_argument("--port", type=int, default=8765, help="display port (with --display)")
     s = sub.add_parser("simulate", help="write a simulated subject's session (offline, no live loop)")
@@ -145,8 +157,17 @@ def _run(args: argparse.Namespace) -> int:
         return answer.strip().lower() != "q"
 
     extras: list[Any] = []  # helpers of a backend (simulated drives, a fake Net F/T), closed at the end
-    session = Session(args.subject, Path(args.out), lambda seg: _robot(args, spec, extras), cfg, safety=safety,
-                      backend_name=args.backend, simulated_operator=spec, confirm_reset=confirm, feed=feed)
+    session = Session(
+        args.subject,
+        Path(args.out),
+        lambda seg: _robot(args, spec, extras),
+        cfg,
+        safety=safety,
+        backend_name=args.backend,
+        simulated_operator=spec,
+        confirm_reset=confirm,
+        feed=feed,
+    )
     if sys.stdin is not None and sys.stdin.isatty() and not args.yes:
         threading.Thread(target=_keys, args=(session,), daemon=True).start()
     print(f"subject {args.subject}: Latin-square row {session.row}, order {session.order}")
@@ -179,8 +200,10 @@ def _report(args: argparse.Namespace) -> int:
     from .report import report
 
     summary = report(args.sessions, args.out)
-    print(f"{len(summary['trials'])} trials of {len(args.sessions)} sessions -> "
-          + ", ".join(str(Path(args.out) / f) for f in summary["files"]))
+    print(
+        f"{len(summary['trials'])} trials of {len(args.sessions)} sessions -> "
+        + ", ".join(str(Path(args.out) / f) for f in summary["files"])
+    )
     return 0
 
 

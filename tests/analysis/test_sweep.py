@@ -69,8 +69,7 @@ def assert_same_table(a: pd.DataFrame, b: pd.DataFrame) -> None:
 @pytest.fixture(scope="module")
 def reference() -> pd.DataFrame:
     """The single batched run of the 3 x 3 grid crossed with 2 seeds (N = 18)."""
-    return sweep(noisy, GRID, seeds={"noise.seed": [1, 2]}, t_end=T_END, metrics=final_position,
-                 log=["pos", "vel"])
+    return sweep(noisy, GRID, seeds={"noise.seed": [1, 2]}, t_end=T_END, metrics=final_position, log=["pos", "vel"])
 
 
 # -- what a sweep computes ---------------------------------------------------------------------------------
@@ -85,9 +84,11 @@ def test_grid_is_a_full_factorial_matching_the_closed_form() -> None:
     assert table["damping.k"].tolist() == [50.0, 100.0, 200.0] * 3
     expected = analytic(table["mass.value"].to_numpy(), table["damping.k"].to_numpy())
     np.testing.assert_allclose(table["x_end"], expected, rtol=2e-3)
-    np.testing.assert_allclose(table["v_max"], F0 / table["damping.k"] * (1 - np.exp(-table["damping.k"] * T_END
-                                                                                      / table["mass.value"])),
-                               rtol=2e-3)
+    np.testing.assert_allclose(
+        table["v_max"],
+        F0 / table["damping.k"] * (1 - np.exp(-table["damping.k"] * T_END / table["mass.value"])),
+        rtol=2e-3,
+    )
     # each row is exactly the single (unbatched) run with those parameters
     d = admittance_1d()
     for _, row in table.iterrows():
@@ -96,8 +97,11 @@ def test_grid_is_a_full_factorial_matching_the_closed_form() -> None:
 
 
 def test_cases_are_an_explicit_list_in_the_given_order() -> None:
-    cases = [{"mass.value": 200.0, "damping.k": 50.0}, {"mass.value": 50.0, "damping.k": 200.0},
-             {"mass.value": 100.0, "damping.k": 100.0}]
+    cases = [
+        {"mass.value": 200.0, "damping.k": 50.0},
+        {"mass.value": 50.0, "damping.k": 200.0},
+        {"mass.value": 100.0, "damping.k": 100.0},
+    ]
     table = sweep(admittance_1d, cases=cases, t_end=T_END, metrics=final_position, log=["pos", "vel"])
     grid = sweep(admittance_1d, GRID, t_end=T_END, metrics=final_position, log=["pos", "vel"])
     assert table[["mass.value", "damping.k"]].to_dict("records") == cases
@@ -116,8 +120,9 @@ def test_seeds_are_crossed_with_every_grid_point(reference: pd.DataFrame) -> Non
     pairs = reference.groupby(["mass.value", "damping.k"])["x_end"]
     assert (pairs.nunique() == 2).all()  # the seed changes the noise
     # member (M=100, B=200, seed=2) is the single run with that seed
-    row = reference[(reference["mass.value"] == 100.0) & (reference["damping.k"] == 200.0)
-                    & (reference["noise.seed"] == 2)]
+    row = reference[
+        (reference["mass.value"] == 100.0) & (reference["damping.k"] == 200.0) & (reference["noise.seed"] == 2)
+    ]
     res = noisy().simulate(T_END, params={"mass.value": 100.0, "damping.k": 200.0, "noise.seed": 2})
     assert res["pos"][-1] == row["x_end"].item()
 
@@ -126,8 +131,7 @@ def test_several_seed_lists_are_zipped_into_replicates() -> None:
     def ends(res: sb.Results) -> dict[str, np.ndarray]:
         return {"x_end": res["pos"][:, -1]}
 
-    table = sweep(noisy, seeds={"noise.seed": [3, 4, 5], "step.t_step": [0.0, 0.5, 1.0]}, t_end=T_END,
-                  metrics=ends)
+    table = sweep(noisy, seeds={"noise.seed": [3, 4, 5], "step.t_step": [0.0, 0.5, 1.0]}, t_end=T_END, metrics=ends)
     assert table[["noise.seed", "step.t_step"]].values.tolist() == [[3, 0.0], [4, 0.5], [5, 1.0]]
 
 
@@ -142,8 +146,7 @@ def test_array_values_and_a_dataframe_of_metrics() -> None:
     def metrics(res: sb.Results) -> pd.DataFrame:
         return pd.DataFrame({"y0": res["i"][:, -1, 0], "y1": res["i"][:, -1, 1]})
 
-    table = sweep(build, cases=[{"k.value": np.array([1.0, 2.0])}, {"k.value": [3.0, 4.0]}], t_end=1.0,
-                  metrics=metrics)
+    table = sweep(build, cases=[{"k.value": np.array([1.0, 2.0])}, {"k.value": [3.0, 4.0]}], t_end=1.0, metrics=metrics)
     assert table["k.value"].tolist() == [(1.0, 2.0), (3.0, 4.0)]
     np.testing.assert_allclose(table[["y0", "y1"]].to_numpy(), [[1.0, 2.0], [3.0, 4.0]])
 
@@ -153,27 +156,45 @@ def test_array_values_and_a_dataframe_of_metrics() -> None:
 
 @pytest.mark.parametrize("chunk_size", [1, 4, 5, 17, 100])
 def test_chunked_runs_give_the_same_table(reference: pd.DataFrame, chunk_size: int) -> None:
-    table = sweep(noisy, GRID, seeds={"noise.seed": [1, 2]}, t_end=T_END, metrics=final_position,
-                  log=["pos", "vel"], chunk_size=chunk_size, progress=False)
+    table = sweep(
+        noisy,
+        GRID,
+        seeds={"noise.seed": [1, 2]},
+        t_end=T_END,
+        metrics=final_position,
+        log=["pos", "vel"],
+        chunk_size=chunk_size,
+        progress=False,
+    )
     assert_same_table(table, reference)
 
 
 def test_a_diagram_object_works_as_build(reference: pd.DataFrame) -> None:
     d = noisy()
     d.simulate(0.01)  # compiled: its generated code is not pickled, workers recompile
-    table = sweep(d, GRID, seeds={"noise.seed": [1, 2]}, t_end=T_END, metrics=final_position, log=["pos", "vel"],
-                  chunk_size=7)
+    table = sweep(
+        d, GRID, seeds={"noise.seed": [1, 2]}, t_end=T_END, metrics=final_position, log=["pos", "vel"], chunk_size=7
+    )
     assert_same_table(table, reference)
 
 
 @pytest.mark.slow
 def test_two_worker_processes_give_the_same_table(reference: pd.DataFrame) -> None:
-    table = sweep(noisy, GRID, seeds={"noise.seed": [1, 2]}, t_end=T_END, metrics=final_position,
-                  log=["pos", "vel"], processes=2)
+    table = sweep(
+        noisy, GRID, seeds={"noise.seed": [1, 2]}, t_end=T_END, metrics=final_position, log=["pos", "vel"], processes=2
+    )
     assert_same_table(table, reference)
     # a Diagram object (pickled without its compiled code), more chunks than workers
-    table = sweep(noisy(), GRID, seeds={"noise.seed": [1, 2]}, t_end=T_END, metrics=final_position,
-                  log=["pos", "vel"], processes=2, chunk_size=5)
+    table = sweep(
+        noisy(),
+        GRID,
+        seeds={"noise.seed": [1, 2]},
+        t_end=T_END,
+        metrics=final_position,
+        log=["pos", "vel"],
+        processes=2,
+        chunk_size=5,
+    )
     assert_same_table(table, reference)
 
 
@@ -192,14 +213,29 @@ def test_a_dask_cluster_gives_the_same_table(reference: pd.DataFrame) -> None:
     cluster_kw = dict(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None)
     with distributed.LocalCluster(**cluster_kw) as cluster:
         with distributed.Client(cluster) as client:
-            table = sweep(noisy, GRID, seeds={"noise.seed": [1, 2]}, t_end=T_END, metrics=final_position,
-                          log=["pos", "vel"], scheduler=client)
+            table = sweep(
+                noisy,
+                GRID,
+                seeds={"noise.seed": [1, 2]},
+                t_end=T_END,
+                metrics=final_position,
+                log=["pos", "vel"],
+                scheduler=client,
+            )
             assert_same_table(table, reference)
             with pytest.raises(SweepError, match=r"chunk [12] of 2\): metric 'bad' has shape \(1,\)"):
                 sweep(admittance_1d, GRID, t_end=0.1, metrics=wrong_length, scheduler=client)
         # a scheduler address: sweep opens and closes its own client
-        table = sweep(noisy, GRID, seeds={"noise.seed": [1, 2]}, t_end=T_END, metrics=final_position,
-                      log=["pos", "vel"], scheduler=cluster.scheduler_address, chunk_size=3)
+        table = sweep(
+            noisy,
+            GRID,
+            seeds={"noise.seed": [1, 2]},
+            t_end=T_END,
+            metrics=final_position,
+            log=["pos", "vel"],
+            scheduler=cluster.scheduler_address,
+            chunk_size=3,
+        )
         assert_same_table(table, reference)
 
 
@@ -225,16 +261,28 @@ def ends(res: sb.Results) -> dict[str, np.ndarray]:
 @pytest.mark.parametrize(
     ("kwargs", "error", "message"),
     [
-        ({"grid": {"dampng.k": [1.0]}}, sb.ParameterError,
-         r"sweep: grid\['dampng.k'\]: params: no block 'dampng' for 'dampng.k'\. Did you mean 'damping'\?"),
-        ({"grid": {"damping.gain": [1.0]}}, sb.ParameterError,
-         r"sweep: grid\['damping.gain'\]: params: block 'damping' \(Gain\) has no parameter 'gain'"),
+        (
+            {"grid": {"dampng.k": [1.0]}},
+            sb.ParameterError,
+            r"sweep: grid\['dampng.k'\]: params: no block 'dampng' for 'dampng.k'\. Did you mean 'damping'\?",
+        ),
+        (
+            {"grid": {"damping.gain": [1.0]}},
+            sb.ParameterError,
+            r"sweep: grid\['damping.gain'\]: params: block 'damping' \(Gain\) has no parameter 'gain'",
+        ),
         ({"cases": [{"pos.x00": 1.0}]}, sb.ParameterError, r"sweep: cases\['pos.x00'\]: .*no parameter 'x00'"),
         ({"seeds": {"nois.seed": [1]}}, sb.ParameterError, r"sweep: seeds\['nois.seed'\]: .*Did you mean 'noise'"),
-        ({"grid": {"noise.std": [1.0, -2.0]}}, sb.ParameterError,
-         r"sweep: grid\['noise.std'\] = -2.0: block 'noise': parameter 'std' must be >= 0"),
-        ({"seeds": {"noise.seed": [0, 1.5]}}, sb.ParameterError,
-         r"sweep: seeds\['noise.seed'\] = 1.5: block 'noise': parameter 'seed' must be a whole number"),
+        (
+            {"grid": {"noise.std": [1.0, -2.0]}},
+            sb.ParameterError,
+            r"sweep: grid\['noise.std'\] = -2.0: block 'noise': parameter 'std' must be >= 0",
+        ),
+        (
+            {"seeds": {"noise.seed": [0, 1.5]}},
+            sb.ParameterError,
+            r"sweep: seeds\['noise.seed'\] = 1.5: block 'noise': parameter 'seed' must be a whole number",
+        ),
         ({"grid": {}}, SweepError, "sweep: grid is empty"),
         ({"grid": {"damping.k": []}}, SweepError, r"sweep: grid\['damping.k'\] has no values"),
         ({"grid": {"damping.k": 3.0}}, TypeError, r"sweep: grid\['damping.k'\] must be a list of values, got float"),
@@ -244,15 +292,27 @@ def ends(res: sb.Results) -> dict[str, np.ndarray]:
         ({"cases": []}, SweepError, "cases is empty"),
         ({"cases": {"damping.k": 1.0}}, TypeError, "cases must be a list of dicts, got dict"),
         ({"cases": [{"damping.k": 1.0}, 2.0]}, TypeError, r"cases\[1\] must be a dict"),
-        ({"cases": [{"damping.k": 1.0}, {"mass.value": 2.0}]}, SweepError,
-         r"cases\[1\] sets other parameters than cases\[0\].*missing: \['damping.k'\], extra: \['mass.value'\]"),
-        ({"seeds": {"noise.seed": [1, 2], "step.t_step": [0.0]}}, SweepError,
-         r"need the same length; got \{'noise.seed': 2, 'step.t_step': 1\}"),
-        ({"grid": {"noise.seed": [1]}, "seeds": {"noise.seed": [1]}}, SweepError,
-         r"\['noise.seed'\] given both in seeds and in grid"),
+        (
+            {"cases": [{"damping.k": 1.0}, {"mass.value": 2.0}]},
+            SweepError,
+            r"cases\[1\] sets other parameters than cases\[0\].*missing: \['damping.k'\], extra: \['mass.value'\]",
+        ),
+        (
+            {"seeds": {"noise.seed": [1, 2], "step.t_step": [0.0]}},
+            SweepError,
+            r"need the same length; got \{'noise.seed': 2, 'step.t_step': 1\}",
+        ),
+        (
+            {"grid": {"noise.seed": [1]}, "seeds": {"noise.seed": [1]}},
+            SweepError,
+            r"\['noise.seed'\] given both in seeds and in grid",
+        ),
         ({"grid": GRID, "chunk_size": 0}, SweepError, "chunk_size must be a positive number of members, got 0"),
-        ({"grid": GRID, "processes": 2, "scheduler": "tcp://127.0.0.1:1"}, SweepError,
-         "give processes= .* or scheduler= .*, not both"),
+        (
+            {"grid": GRID, "processes": 2, "scheduler": "tcp://127.0.0.1:1"},
+            SweepError,
+            "give processes= .* or scheduler= .*, not both",
+        ),
         ({"grid": GRID, "t_end": 0.0005}, sb.ParameterError, r"sweep: t_end = 0.0005 s is not a multiple of dt"),
         ({"grid": GRID, "log": ["position"]}, sb.WiringError, r"sweep: log: no signal 'position'"),
     ],
@@ -272,8 +332,11 @@ def test_clear_errors(kwargs: dict, error: type, message: str) -> None:
         (lambda res: res["pos"][:, -1], TypeError, "metrics.results. must return a dict .* got ndarray"),
         (lambda res: pd.DataFrame({"x": [1.0]}), SweepError, "metrics returned a DataFrame of 1 rows, expected 9"),
         (lambda res: {}, SweepError, "metrics returned no metric"),
-        (lambda res: {"damping.k": res["pos"][:, -1]}, SweepError,
-         r"metric name\(s\) \['damping.k'\] are also swept parameters"),
+        (
+            lambda res: {"damping.k": res["pos"][:, -1]},
+            SweepError,
+            r"metric name\(s\) \['damping.k'\] are also swept parameters",
+        ),
         ("x_end", TypeError, "sweep: metrics must be a function of the results, got str"),
     ],
 )

@@ -79,8 +79,10 @@ def noisy_multirate() -> sb.Diagram:
     d.add("ramp", sb.Ramp(slope=0.3, t_start=0.25, initial=-0.1))
     d.add("sine", sb.Sine(amplitude=0.4, frequency=3.0, phase=0.3, bias=0.1))
     d.add("step", sb.Step(amplitude=1.5, t_step=0.37, initial=-0.5))
-    d.add("tab", sb.FromArray([0.0, 0.5, 1.2, 2.0], [[0.0, 1.0], [1.0, 0.0], [3.0, 2.0], [-1.0, -2.0]],
-                              interpolation="linear"))
+    d.add(
+        "tab",
+        sb.FromArray([0.0, 0.5, 1.2, 2.0], [[0.0, 1.0], [1.0, 0.0], [3.0, 2.0], [-1.0, -2.0]], interpolation="linear"),
+    )
     d.add("tabz", sb.FromArray([0.0, 0.3, 0.9], [1.0, -2.0, 0.5]))
     d.add("sum", sb.Sum("++++++"))
     d.add("zoh", sb.ZeroOrderHold(1e-2))
@@ -145,8 +147,7 @@ def admittance_drive(**opts) -> sb.Diagram:
 
     from shad_blocks.shad.robot import simulated_robot
 
-    robot = simulated_robot(plant="drive", command_noise={"std": 0.02, "seed": 3},
-                            sensor={"noise_std": 0.2, "seed": 4})
+    robot = simulated_robot(plant="drive", command_noise={"std": 0.02, "seed": 3}, sensor={"noise_std": 0.2, "seed": 4})
     return admittance_loop(robot, compensation=True, avoidance=True, **opts)
 
 
@@ -238,8 +239,9 @@ def test_batch_of_8_members() -> None:
     spread = np.ptp(got["adm.v_d"][:, -1, 0])
     assert spread > 1e-4  # the members differ
     # a member of the batch equals its own unbatched compiled run
-    single = d.simulate(1.0, mode="compiled", inputs={"f_human": fh[:, 5]},
-                        params={k: float(v.values[5]) for k, v in params.items()})
+    single = d.simulate(
+        1.0, mode="compiled", inputs={"f_human": fh[:, 5]}, params={k: float(v.values[5]) for k, v in params.items()}
+    )
     for name in ("adm.v_d", "vc.w_cmd", "robot/plant.q"):
         np.testing.assert_array_equal(single[name], got[name][5])
 
@@ -270,9 +272,19 @@ def test_parameters_never_recompile(_cache_dir: Path) -> None:
     d = admittance_drive()
     cd = d.compile()
     sources = set()
-    for params in ({}, {"vc.Kp": [4.0, 5.0, 6.0], "adm.M": 7.0, "adm.B": [9.0, 8.0, 7.0],
-                        "robot/ft.seed": 9.0, "pcomp.Kq": 3.0, "vc.gamma": 2.5, "robot/plant.tau": 0.02},
-                   {"vc.Kp": sb.Batch([3.0, 4.0]), "robot/cmd_noise.std": sb.Batch([0.0, 0.1])}):
+    for params in (
+        {},
+        {
+            "vc.Kp": [4.0, 5.0, 6.0],
+            "adm.M": 7.0,
+            "adm.B": [9.0, 8.0, 7.0],
+            "robot/ft.seed": 9.0,
+            "pcomp.Kq": 3.0,
+            "vc.gamma": 2.5,
+            "robot/plant.tau": 0.02,
+        },
+        {"vc.Kp": sb.Batch([3.0, 4.0]), "robot/cmd_noise.std": sb.Batch([0.0, 0.1])},
+    ):
         prep, _ = crun.prepared(cd, params, None)
         sources.add(prep.source)
     assert len(sources) == 1
@@ -406,11 +418,17 @@ def _vc_inputs(n: int, stretched_from: int, batch: int | None = None, member: in
 def test_singular_configuration_names_block_and_tick() -> None:
     d = _vc_on_inputs()
     inputs = _vc_inputs(100, 57)
-    with pytest.raises(sb.SimulationError, match=r"block 'vc' \(VelocityCommand\).*J is singular.*at tick 57 "
-                                                 r"\(t = 0\.057 s\)"):
+    with pytest.raises(
+        sb.SimulationError,
+        match=r"block 'vc' \(VelocityCommand\).*J is singular.*at tick 57 "
+        r"\(t = 0\.057 s\)",
+    ):
         d.simulate(0.1, inputs=inputs)
-    with pytest.raises(sb.SimulationError, match=r"block 'vc' \(VelocityCommand\): J is singular.*at tick 57 "
-                                                 r"\(t = 0\.057 s\)$"):
+    with pytest.raises(
+        sb.SimulationError,
+        match=r"block 'vc' \(VelocityCommand\): J is singular.*at tick 57 "
+        r"\(t = 0\.057 s\)$",
+    ):
         d.simulate(0.1, inputs=inputs, mode="compiled")
     # in a batch, the earliest failure over all members, with the member
     with pytest.raises(sb.SimulationError, match=r"J is singular.*at tick 31 .*\[batch member 2\]"):
@@ -422,15 +440,21 @@ def test_parameter_check_at_run_time_and_table_error() -> None:
     inputs = _vc_inputs(20, 100)
     with pytest.raises(sb.SimulationError, match=r"block 'vc' \(VelocityCommand\).*at least one entry > 0.*at tick 0"):
         d.simulate(0.02, inputs=inputs)
-    with pytest.raises(sb.SimulationError, match=r"block 'vc' \(VelocityCommand\): weights .*at least one entry > 0"
-                                                 r".* at tick 0 "):
+    with pytest.raises(
+        sb.SimulationError,
+        match=r"block 'vc' \(VelocityCommand\): weights .*at least one entry > 0"
+        r".* at tick 0 ",
+    ):
         d.simulate(0.02, inputs=inputs, mode="compiled")
     t = sb.Diagram("table_fail", dt=1e-3)
     t.add("tab", sb.FromArray([0.0, 0.05], [1.0, 2.0], extrapolation="error"))
     t.add("g", sb.Gain(2.0))
     t.connect("tab", "g")
-    with pytest.raises(sb.SimulationError, match=r"block 'tab' \(FromArray\): time 0\.051 s is outside the table "
-                                                 r"\(0\.\.0\.05 s\)"):
+    with pytest.raises(
+        sb.SimulationError,
+        match=r"block 'tab' \(FromArray\): time 0\.051 s is outside the table "
+        r"\(0\.\.0\.05 s\)",
+    ):
         t.simulate(0.1, mode="compiled")
 
 
@@ -521,8 +545,11 @@ def test_setup_check_in_c_names_block_and_member() -> None:
     d.add("g", _Checked(2.0))
     d.connect("s", "g")
     assert d.simulate(0.01, mode="compiled").meta["mode"] == "compiled"
-    with pytest.raises(sb.SimulationError, match=r"block 'g' \(_Checked\): parameter 'k' must be < 10, got 20 "
-                                                 r"\(setup, before tick 0\)"):
+    with pytest.raises(
+        sb.SimulationError,
+        match=r"block 'g' \(_Checked\): parameter 'k' must be < 10, got 20 "
+        r"\(setup, before tick 0\)",
+    ):
         d.simulate(0.01, mode="compiled", params={"g.k": 20.0})
     with pytest.raises(sb.SimulationError, match=r"got 12 \[batch member 2\]"):
         d.simulate(0.01, mode="compiled", params={"g.k": sb.Batch([1.0, 2.0, 12.0, 30.0])})
@@ -564,8 +591,9 @@ def test_sections_split_into_parts_give_the_same_run(monkeypatch: pytest.MonkeyP
 
     lb = loop_benchmark()
     assert "sb_outputs_part2" in cgen.generate_model(lb).files["model.c"]
-    fmu = shad_fmi.export_fmu(lb, tmp_path / "lb.fmu", 2, expose_signals=True,
-                              extra_cflags=("-Wall", "-Wextra", "-Werror"))
+    fmu = shad_fmi.export_fmu(
+        lb, tmp_path / "lb.fmu", 2, expose_signals=True, extra_cflags=("-Wall", "-Wextra", "-Werror")
+    )
     out = simulate_fmu(str(fmu), stop_time=2.0, step_size=1e-3, output_interval=1e-3, output=["x.y"])
     ref = lb.simulate(2.0, log=["x"])
     np.testing.assert_allclose(out["x.y"], ref["x"][: len(out)], rtol=0, atol=1e-12)

@@ -177,8 +177,11 @@ def test_bad_paths_name_the_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
         raise PermissionError(13, "Permission denied")
 
     monkeypatch.setattr(sb_results.tempfile, "mkdtemp", refuse)
-    with pytest.raises(sb.ParameterError, match=r"log_to: cannot use '.*locked/run': cannot create a folder in "
-                                                r"'.*locked': Permission denied"):
+    with pytest.raises(
+        sb.ParameterError,
+        match=r"log_to: cannot use '.*locked/run': cannot create a folder in "
+        r"'.*locked': Permission denied",
+    ):
         d.simulate(0.01, log_to=tmp_path / "locked" / "run", **kw)
 
 

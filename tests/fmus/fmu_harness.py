@@ -76,8 +76,10 @@ def noisy_multirate() -> sb.Diagram:
     d.add("wn", sb.WhiteNoise(std=[0.5, 2.0], mean=[0.0, 1.0], seed=3, shape=2, sample_period=2e-3))
     d.add("chirp", sb.Chirp(f0=0.5, f1=20.0, t1=2.0, amplitude=0.7))
     d.add("ramp", sb.Ramp(slope=0.3, t_start=0.25, initial=-0.1))
-    d.add("tab", sb.FromArray([0.0, 0.5, 1.2, 2.0], [[0.0, 1.0], [1.0, 0.0], [3.0, 2.0], [-1.0, -2.0]],
-                              interpolation="linear"))
+    d.add(
+        "tab",
+        sb.FromArray([0.0, 0.5, 1.2, 2.0], [[0.0, 1.0], [1.0, 0.0], [3.0, 2.0], [-1.0, -2.0]], interpolation="linear"),
+    )
     d.add("tabz", sb.FromArray([0.0, 0.3, 0.9], [1.0, -2.0, 0.5]))
     d.add("sum", sb.Sum("++++"))
     d.add("zoh", sb.ZeroOrderHold(1e-2))
@@ -195,8 +197,9 @@ def input_signals(d: sb.Diagram, n: int, seed: int = 0) -> dict[str, np.ndarray]
 class Fmu:
     """An fmpy co-simulation slave with name-based, shape-aware get/set."""
 
-    def __init__(self, path: Path, unzipdir: Path, logger: Callable[[int, str], None] | None = None,
-                 name: str = "inst") -> None:
+    def __init__(
+        self, path: Path, unzipdir: Path, logger: Callable[[int, str], None] | None = None, name: str = "inst"
+    ) -> None:
         from fmpy.fmi2 import FMU2Slave
         from fmpy.fmi3 import FMU3Slave
 
@@ -223,7 +226,8 @@ class Fmu:
 
                 callbacks = fmi2CallbackFunctions()
                 callbacks.logger = fmi2CallbackLoggerTYPE(
-                    lambda env, inst, status, cat, msg: logger(status, msg.decode()))
+                    lambda env, inst, status, cat, msg: logger(status, msg.decode())
+                )
                 callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
                 callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
                 addLoggerProxy(byref(callbacks))
@@ -232,8 +236,10 @@ class Fmu:
         else:
             cb = None
             if logger is not None:
+
                 def cb(env, status, category, message):  # noqa: ANN001
                     logger(status, message.decode())
+
             self.slave.instantiate(logMessage=cb)
 
     def init(self, params: Mapping[str, Any] | None = None, start_time: float = 0.0) -> None:
@@ -263,9 +269,11 @@ class Fmu:
         shapes = list(names.values())
         keys = list(names)
         if self.version == 2:
+
             def raw() -> list[float]:
                 return self.slave.getReal(vrs)
         else:
+
             def raw() -> list[float]:
                 return self.slave.getFloat64(vrs, nValues=total)
 
@@ -300,8 +308,15 @@ class Fmu:
         self.slave.freeInstance()
 
 
-def run_fmu(fmu: Fmu, inputs: Mapping[str, np.ndarray], read: Mapping[str, tuple[int, ...]], n: int, dt: float,
-            k0: int = 0, every: int = 1) -> dict[str, np.ndarray]:
+def run_fmu(
+    fmu: Fmu,
+    inputs: Mapping[str, np.ndarray],
+    read: Mapping[str, tuple[int, ...]],
+    n: int,
+    dt: float,
+    k0: int = 0,
+    every: int = 1,
+) -> dict[str, np.ndarray]:
     """Drive ``fmu`` from tick k0 to k0 + n: set inputs[k], read outputs, doStep(every * dt)."""
     get = fmu.getter(read)
     rows: dict[str, list[np.ndarray]] = {k: [] for k in read}
@@ -324,8 +339,9 @@ def misc_variants() -> sb.Diagram:
     d.add("s3", sb.Sum("-+-"))
     d.add("p2", sb.Product("/*"))
     d.add("sine", sb.Sine(amplitude=1.5, frequency=3.0, phase=0.3, bias=2.5))
-    d.add("tab", sb.FromArray([0.0, 0.4, 0.8, 2.0], [0.0, 1.0, -1.0, 0.5], interpolation="linear",
-                              extrapolation="error"))
+    d.add(
+        "tab", sb.FromArray([0.0, 0.4, 0.8, 2.0], [0.0, 1.0, -1.0, 0.5], interpolation="linear", extrapolation="error")
+    )
     d.add("wn", sb.WhiteNoise(std=0.2, seed=1))
     d.add("bip", sb.TransferFunction(control.tf([1.0, 2.0], [1.0, 5.0])))  # biproper: feedthrough (zoh keeps D)
     d.add("dss", sb.StateSpace(control.ss([[0.9, 0.1], [0.0, 0.8]], [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]], 1e-3)))

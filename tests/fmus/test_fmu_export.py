@@ -29,8 +29,13 @@ import shad_blocks as sb
 
 TOL = 1e-9
 #: ticks simulated per diagram (the loop benchmark runs its full 20 s)
-TICKS = {"loop_benchmark": 20000, "admittance": 3000, "noisy_multirate": 2500, "vector_mimo": 1500,
-         "misc_variants": 1900}
+TICKS = {
+    "loop_benchmark": 20000,
+    "admittance": 3000,
+    "noisy_multirate": 2500,
+    "vector_mimo": 1500,
+    "misc_variants": 1900,
+}
 MAX_DIFFS: dict[str, float] = {}
 
 
@@ -41,9 +46,13 @@ def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], Path
     root = tmp_path_factory.mktemp("fmus")
     for name, build in DIAGRAMS.items():
         for version in (2, 3):
-            out[(name, version)] = shad_fmi.export_fmu(build(), root / f"{name}_fmi{version}.fmu", version,
-                                                       expose_signals=True,
-                                                       extra_cflags=("-Wall", "-Wextra", "-Werror"))
+            out[(name, version)] = shad_fmi.export_fmu(
+                build(),
+                root / f"{name}_fmi{version}.fmu",
+                version,
+                expose_signals=True,
+                extra_cflags=("-Wall", "-Wextra", "-Werror"),
+            )
     return out
 
 
@@ -100,8 +109,14 @@ def test_model_structure_dependencies(fmus: dict) -> None:
     # an output depends on an input iff a direct-feedthrough path joins them
     md2 = read_model_description(str(fmus[("admittance", 2)]))
     deps2 = {u.variable.name: sorted(d.name for d in u.dependencies) for u in md2.outputs}
-    assert deps2 == {"velocity": [], "position": [], "position_q": [], "spring_force": ["stiffness"],
-                     "f_filtered": ["force"], "vel_limited": []}
+    assert deps2 == {
+        "velocity": [],
+        "position": [],
+        "position_q": [],
+        "spring_force": ["stiffness"],
+        "f_filtered": ["force"],
+        "vel_limited": [],
+    }
     md3 = read_model_description(str(fmus[("vector_mimo", 3)]))
     deps3 = {u.variable.name: sorted(d.name for d in u.dependencies) for u in md3.outputs}
     assert deps3 == {"y": ["f"], "x": [], "m": ["f"], "d2": [], "first": []}
@@ -328,8 +343,9 @@ def test_unsupported_block_is_refused(tmp_path: Path) -> None:
 def test_failed_build_leaves_no_file(tmp_path: Path) -> None:
     target = tmp_path / "broken.fmu"
     with pytest.raises(shad_fmi.ExportError, match="compiling the FMU failed"):
-        shad_fmi.export_fmu(DIAGRAMS["admittance"](), target, 2,
-                            extra_cflags=["-include", "/nonexistent/shad_fmi_missing.h"])
+        shad_fmi.export_fmu(
+            DIAGRAMS["admittance"](), target, 2, extra_cflags=["-include", "/nonexistent/shad_fmi_missing.h"]
+        )
     assert list(tmp_path.iterdir()) == []
 
 
@@ -343,7 +359,8 @@ def test_fmu_layout_and_binary(fmus: dict, tmp_path: Path) -> None:
         syms = subprocess.run(["nm", "-D", "--defined-only", str(tmp_path / so)], capture_output=True, text=True)
         exported = {ln.split()[-1] for ln in syms.stdout.splitlines() if ln.strip()}
         assert exported and all(s.startswith(f"fmi{version}") for s in exported), exported - {
-            s for s in exported if s.startswith(f"fmi{version}")}
+            s for s in exported if s.startswith(f"fmi{version}")
+        }
     md3 = zipfile.ZipFile(fmus[("admittance", 3)]).read("sources/buildDescription.xml").decode()
     assert 'modelIdentifier="admittance"' in md3
 
@@ -361,8 +378,10 @@ def _imports_shad_fmi(source: str) -> bool:
             return True
         if isinstance(node, ast.ImportFrom) and node.level == 0 and re.match(r"shad_fmi\b", node.module or ""):
             return True
-        if isinstance(node, ast.Call) and any(isinstance(a, ast.Constant) and isinstance(a.value, str)
-                                              and re.match(r"shad_fmi\b", a.value) for a in node.args):
+        if isinstance(node, ast.Call) and any(
+            isinstance(a, ast.Constant) and isinstance(a.value, str) and re.match(r"shad_fmi\b", a.value)
+            for a in node.args
+        ):
             return True  # importlib.import_module("shad_fmi...") and the like
     return False
 

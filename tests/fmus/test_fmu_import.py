@@ -118,8 +118,14 @@ def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], Path
     return out
 
 
-def rewrite(src: Path, dst: Path, *, drop: Callable[[str], bool] = lambda n: False,
-            md: Callable[[str], str] | None = None, add: tuple[tuple[zipfile.ZipInfo | str, bytes], ...] = ()) -> Path:
+def rewrite(
+    src: Path,
+    dst: Path,
+    *,
+    drop: Callable[[str], bool] = lambda n: False,
+    md: Callable[[str], str] | None = None,
+    add: tuple[tuple[zipfile.ZipInfo | str, bytes], ...] = (),
+) -> Path:
     """A copy of the FMU ``src`` with members dropped, the modelDescription edited, members added."""
     with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
         for info in zin.infolist():
@@ -229,10 +235,18 @@ def test_group_vectors_off_keeps_fmi2_scalars(fmus: dict) -> None:
 
 def test_name_mapping(fmus: dict, tmp_path: Path) -> None:
     assert [port_name(n) for n in ("kp.k", "plant/ss.x0", "der(x)", "2x", "ok_1")] == [
-        "kp_k", "plant_ss_x0", "der_x_", "_2x", "ok_1"]
+        "kp_k",
+        "plant_ss_x0",
+        "der_x_",
+        "_2x",
+        "ok_1",
+    ]
     # rename the FMU's outputs to names that are not port names, one of which then clashes
-    path = rewrite(fmus[("lb", 2)], tmp_path / "renamed.fmu",
-                   md=lambda s: s.replace('name="x"', 'name="pos.x"').replace('name="v"', 'name="pos_x"'))
+    path = rewrite(
+        fmus[("lb", 2)],
+        tmp_path / "renamed.fmu",
+        md=lambda s: s.replace('name="x"', 'name="pos.x"').replace('name="v"', 'name="pos_x"'),
+    )
     blk = sb.FMU(path)
     assert list(blk.outputs) == ["pos_x", "pos_x_2", "f_half"]
     assert blk.variables["output:pos_x"].fmi_name == "pos.x"
@@ -359,8 +373,11 @@ def test_snapshot_restore_replays(fmus: dict, version: int) -> None:
 
 
 def test_snapshot_refused_without_get_set_state(fmus: dict, tmp_path: Path) -> None:
-    path = rewrite(fmus[("lb", 2)], tmp_path / "nostate.fmu",
-                   md=lambda s: s.replace('canGetAndSetFMUstate="true"', 'canGetAndSetFMUstate="false"'))
+    path = rewrite(
+        fmus[("lb", 2)],
+        tmp_path / "nostate.fmu",
+        md=lambda s: s.replace('canGetAndSetFMUstate="true"', 'canGetAndSetFMUstate="false"'),
+    )
     cd = with_sources(sb.FMU(path)).compile()
     ctx = cd.create_context()
     cd.advance(ctx, 10, providers={})
@@ -418,20 +435,26 @@ def test_no_model_description(fmus: dict, tmp_path: Path, private_tmp: Path) -> 
 @pytest.mark.parametrize("version", VERSIONS)
 def test_no_binary_for_this_platform(fmus: dict, tmp_path: Path, private_tmp: Path, version: int) -> None:
     plat = "linux64" if version == 2 else "x86_64-linux"
-    p = rewrite(fmus[("lb", version)], tmp_path / "nobin.fmu",
-                drop=lambda n: n.startswith(f"binaries/{plat}/"),
-                add=(("binaries/darwin64/lb_inner.dylib" if version == 2 else "binaries/aarch64-darwin/x.dylib",
-                      b"\0"),))
-    with pytest.raises(FMUError, match=rf"nobin\.fmu' has no binary for this platform: expected binaries/{plat}/"
-                                       r"lb_inner\.so; platforms in the archive: \['(darwin64|aarch64-darwin)'\]"):
+    p = rewrite(
+        fmus[("lb", version)],
+        tmp_path / "nobin.fmu",
+        drop=lambda n: n.startswith(f"binaries/{plat}/"),
+        add=(("binaries/darwin64/lb_inner.dylib" if version == 2 else "binaries/aarch64-darwin/x.dylib", b"\0"),),
+    )
+    with pytest.raises(
+        FMUError,
+        match=rf"nobin\.fmu' has no binary for this platform: expected binaries/{plat}/"
+        r"lb_inner\.so; platforms in the archive: \['(darwin64|aarch64-darwin)'\]",
+    ):
         sb.FMU(p)
     assert leftovers(private_tmp) == []
 
 
 def test_model_exchange_only(fmus: dict, tmp_path: Path, private_tmp: Path) -> None:
     def to_me(s: str) -> str:
-        return re.sub(r"<CoSimulation .*?</CoSimulation>", '<ModelExchange modelIdentifier="lb_inner" />', s,
-                      flags=re.S)
+        return re.sub(
+            r"<CoSimulation .*?</CoSimulation>", '<ModelExchange modelIdentifier="lb_inner" />', s, flags=re.S
+        )
 
     p = rewrite(fmus[("lb", 2)], tmp_path / "me.fmu", md=to_me)
     with pytest.raises(FMUError, match=r"me\.fmu' offers only model exchange, no co-simulation interface"):
@@ -440,8 +463,7 @@ def test_model_exchange_only(fmus: dict, tmp_path: Path, private_tmp: Path) -> N
 
 
 @pytest.mark.parametrize("member", ["../evil.txt", "binaries/../../evil.txt", "/tmp/evil_abs.txt", "link"])
-def test_path_traversal_refused_before_extracting(fmus: dict, tmp_path: Path, private_tmp: Path,
-                                                  member: str) -> None:
+def test_path_traversal_refused_before_extracting(fmus: dict, tmp_path: Path, private_tmp: Path, member: str) -> None:
     info = zipfile.ZipInfo(member)
     if member == "link":  # a symbolic link member pointing outside
         info.external_attr = (stat.S_IFLNK | 0o777) << 16
@@ -462,9 +484,13 @@ def test_failing_do_step_names_fmu_call_and_time(fmus: dict, version: int, calls
     d.connect("u", "fmu.u")
     call = "fmi2DoStep" if version == 2 else "fmi3DoStep"
     # doStep(0.5, h) runs tick 500 and then computes the outputs of t = 0.501 s: past the table
-    with pytest.raises(FMUSimulationError, match=(
-        rf"FMU 'table_fail_fmi{version}\.fmu' \(block 'fmu'\): {call} returned Error at t = 0\.5 s, "
-        r"h = 0\.001 s\. FMU log: .*outside the table")):
+    with pytest.raises(
+        FMUSimulationError,
+        match=(
+            rf"FMU 'table_fail_fmi{version}\.fmu' \(block 'fmu'\): {call} returned Error at t = 0\.5 s, "
+            r"h = 0\.001 s\. FMU log: .*outside the table"
+        ),
+    ):
         d.simulate(1.0)
 
 
@@ -512,8 +538,16 @@ class Showcase:
 
 
 SHOWCASES = {
-    "core": Showcase(cosim.controller, cosim.plant, cosim.loop, cosim.FEEDTHROUGH_LINKS, cosim.FMU_LINKS,
-                     ("plant.x", "plant.v", "ctrl.v_cmd", "ctrl.x_ref"), 3.0, True),
+    "core": Showcase(
+        cosim.controller,
+        cosim.plant,
+        cosim.loop,
+        cosim.FEEDTHROUGH_LINKS,
+        cosim.FMU_LINKS,
+        ("plant.x", "plant.v", "ctrl.v_cmd", "ctrl.x_ref"),
+        3.0,
+        True,
+    ),
 }
 SHOWCASE = SHOWCASES[os.environ.get("SHAD_FMU_SHOWCASE", "core")]
 
@@ -540,8 +574,7 @@ def _diff(a: sb.Results, b: sb.Results, names: tuple[str, ...]) -> dict[str, flo
 
 
 @pytest.mark.parametrize("version", VERSIONS)
-def test_showcase_cosimulation_equals_monolithic_with_delay_on_feedthrough_links(pair: Callable,
-                                                                                  version: int) -> None:
+def test_showcase_cosimulation_equals_monolithic_with_delay_on_feedthrough_links(pair: Callable, version: int) -> None:
     sc = SHOWCASE
     c, p = pair(version)
     for path in (c, p):
@@ -585,10 +618,15 @@ def test_showcase_difference_to_monolithic_is_order_dt(pair: Callable) -> None:
         impulse = np.zeros(n + 1)
         impulse[0] = 1.0
         h = sc.loop(sc.controller(dt), sc.plant(dt), dt, disturbance=True).simulate(
-            sc.t_end, inputs={"d": impulse}, params={"push.amplitude": 0.0, "wobble.amplitude": 0.0})
+            sc.t_end, inputs={"d": impulse}, params={"push.amplitude": 0.0, "wobble.amplitude": 0.0}
+        )
         vmax = float(np.max(np.abs(co["plant.v"])))
-        for name, resp in [("plant.x", "plant.x"), ("plant.v", "plant.v"), ("ctrl.x_ref", "ctrl.x_ref"),
-                           ("ctrl.v_cmd", "dsum")]:  # the co-simulated v_cmd carries delta itself
+        for name, resp in [
+            ("plant.x", "plant.x"),
+            ("plant.v", "plant.v"),
+            ("ctrl.x_ref", "ctrl.x_ref"),
+            ("ctrl.v_cmd", "dsum"),
+        ]:  # the co-simulated v_cmd carries delta itself
             err = float(np.max(np.abs(co[name] - mono[name])))
             bound = float(np.sum(np.abs(h[resp]))) * cosim.KP * dt * vmax
             assert err <= bound * (1 + 1e-9), (name, dt, err, bound)

@@ -70,8 +70,15 @@ def input_arrays(name: str, n: int) -> dict[str, np.ndarray]:
         q_enc = np.stack([0.01 * np.sin(2 * np.pi * 0.5 * t + j) * (1.0 if j == 0 else 4.0) for j in range(4)], 1)
         return {"q_enc": q_enc, "f_meas": -force}
     if name == "plant":
-        w = np.stack([0.02 * np.sin(2 * np.pi * 0.3 * t), 0.1 * np.sin(2 * np.pi * 0.4 * t + 1.0),
-                      -0.1 * np.sin(2 * np.pi * 0.6 * t), 0.15 * np.cos(2 * np.pi * 0.5 * t)], 1)
+        w = np.stack(
+            [
+                0.02 * np.sin(2 * np.pi * 0.3 * t),
+                0.1 * np.sin(2 * np.pi * 0.4 * t + 1.0),
+                -0.1 * np.sin(2 * np.pi * 0.6 * t),
+                0.15 * np.cos(2 * np.pi * 0.5 * t),
+            ],
+            1,
+        )
         return {"w_cmd": w, "f_human": force}
     return {}
 
@@ -110,8 +117,14 @@ def variant_inputs(n: int) -> dict[str, np.ndarray]:
     """Irregular configurations away from the singular ones: clamped, interior and line-only closest points."""
     rng = np.random.default_rng(7)
     side = rng.choice([-1.0, 1.0], (n + 1, 2))
-    q = np.column_stack([rng.uniform(0.0, 2.0, n + 1), rng.uniform(-np.pi, np.pi, n + 1),
-                         side[:, 0] * rng.uniform(0.3, 2.8, n + 1), side[:, 1] * rng.uniform(0.3, 2.8, n + 1)])
+    q = np.column_stack(
+        [
+            rng.uniform(0.0, 2.0, n + 1),
+            rng.uniform(-np.pi, np.pi, n + 1),
+            side[:, 0] * rng.uniform(0.3, 2.8, n + 1),
+            side[:, 1] * rng.uniform(0.3, 2.8, n + 1),
+        ]
+    )
     return {"q": q, "x_d": rng.uniform(-1.0, 1.5, (n + 1, 3)), "v_d": rng.uniform(-0.2, 0.2, (n + 1, 3))}
 
 
@@ -120,11 +133,29 @@ def corner_cases() -> sb.Diagram:
     hum on the commands, tustin/euler admittances (feedthrough), link lengths, a multi-segment reference."""
     th = np.asarray(P.TH_I)
     d = sb.Diagram("shad_corners", dt=DT)
-    d.add("stops", DrivePlant(q0=th, q_min=th - [0.01, 0.05, 0.05, 0.05], q_max=th + [0.02, 0.1, 0.1, 0.1],
-                              v_limit=[2.0, 3.0, 4.0, 5.0], tau=[0.005, 0.01, 0.02, 0.004], noise_input=False))
+    d.add(
+        "stops",
+        DrivePlant(
+            q0=th,
+            q_min=th - [0.01, 0.05, 0.05, 0.05],
+            q_max=th + [0.02, 0.1, 0.1, 0.1],
+            v_limit=[2.0, 3.0, 4.0, 5.0],
+            tau=[0.005, 0.01, 0.02, 0.004],
+            noise_input=False,
+        ),
+    )
     d.add("noisy", DrivePlant(q0=th))
-    d.add("hum", SpeedCommandNoise(std=0.1, hum_amplitude=[0.5, 0.2, 0.1, 0.0], hum_frequency=7.0,
-                                   hum_phase=[0.0, 1.0, 2.0, 3.0], mean=0.05, seed=5))
+    d.add(
+        "hum",
+        SpeedCommandNoise(
+            std=0.1,
+            hum_amplitude=[0.5, 0.2, 0.1, 0.0],
+            hum_frequency=7.0,
+            hum_phase=[0.0, 1.0, 2.0, 3.0],
+            mean=0.05,
+            seed=5,
+        ),
+    )
     d.add("ft", FTSensor(ranges=[20.0, 30.0, 50.0], bias=[1.0, -2.0, 0.5], noise_std=0.5, cutoff=15.0, seed=2))
     d.add("zero", sb.Constant(np.zeros(3), unit="N"))
     d.add("adm_t", Admittance(M=[2.0, 3.0, 4.0], B=[10.0, 20.0, 5.0], method="tustin", x_d0=[0.1, 0.2, 0.3]))
@@ -133,8 +164,10 @@ def corner_cases() -> sb.Diagram:
     d.add("abs", EncoderToAbsolute(th_i=th))
     d.add("ideal", IdealKinematicPlant(q0=th))
     d.add("fk", ForwardKinematics(a=[0.5, 0.4, 0.3]))
-    d.add("traj", WaypointTrajectory([[1.3, 0.0, 1.0], [1.2, 0.1, 1.0], [1.2, 0.1, 1.0], [1.0, -0.2, 0.9]],
-                                     [0.4, 0.3, 0.5]))
+    d.add(
+        "traj",
+        WaypointTrajectory([[1.3, 0.0, 1.0], [1.2, 0.1, 1.0], [1.2, 0.1, 1.0], [1.0, -0.2, 0.9]], [0.4, 0.3, 0.5]),
+    )
     d.export_input("w", "stops.w_cmd", "noisy.w_cmd", "ideal.w_cmd")
     d.export_input("f", "ft.f_true")
     d.connect("hum", "noisy.v_noise")
@@ -149,14 +182,25 @@ def corner_cases() -> sb.Diagram:
 
 def corner_inputs(n: int) -> dict[str, np.ndarray]:
     t = np.arange(n + 1) * DT
-    w = np.stack([0.2 * np.sin(2 * np.pi * 1.1 * t), 1.0 * np.sin(2 * np.pi * 0.9 * t + 0.5),
-                  -1.5 * np.sin(2 * np.pi * 1.3 * t), 2.0 * np.cos(2 * np.pi * 0.7 * t)], 1)
+    w = np.stack(
+        [
+            0.2 * np.sin(2 * np.pi * 1.1 * t),
+            1.0 * np.sin(2 * np.pi * 0.9 * t + 0.5),
+            -1.5 * np.sin(2 * np.pi * 1.3 * t),
+            2.0 * np.cos(2 * np.pi * 0.7 * t),
+        ],
+        1,
+    )
     f = np.stack([chirp(t, 0.5, 8.0, 1.5, 40.0), 35.0 * np.sin(2 * np.pi * 2.0 * t), 10.0 * np.cos(5.0 * t)], 1)
     return {"w": w, "f": f}
 
 
-BUILDS = {**{(name, v): (lambda name=name: examples.example(name)) for name in examples.EXAMPLES for v in (2, 3)},
-          ("operator", 2): operator_loop, ("variants", 2): velocity_variants, ("corners", 2): corner_cases}
+BUILDS = {
+    **{(name, v): (lambda name=name: examples.example(name)) for name in examples.EXAMPLES for v in (2, 3)},
+    ("operator", 2): operator_loop,
+    ("variants", 2): velocity_variants,
+    ("corners", 2): corner_cases,
+}
 
 
 class _Builds(dict):
@@ -177,8 +221,9 @@ def fmus(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[tuple[str, i
 
     def build(key: tuple[str, int]) -> Path:
         name, version = key
-        return shad_fmi.export_fmu(BUILDS[key](), root / f"{name}_fmi{version}.fmu", version,
-                                   expose_signals=True, extra_cflags=CFLAGS)
+        return shad_fmi.export_fmu(
+            BUILDS[key](), root / f"{name}_fmi{version}.fmu", version, expose_signals=True, extra_cflags=CFLAGS
+        )
 
     with ThreadPoolExecutor(max_workers=2) as pool:
         yield _Builds({key: pool.submit(build, key) for key in BUILDS})
@@ -218,8 +263,9 @@ def _compare(got: dict[str, np.ndarray], res: sb.Results, key: str) -> float:
 
 @pytest.mark.parametrize("version", [2, 3])
 @pytest.mark.parametrize("name", list(SECONDS))
-def test_example_validates_and_matches_simulate(fmus: dict, references: dict, name: str, version: int,
-                                                tmp_path: Path) -> None:
+def test_example_validates_and_matches_simulate(
+    fmus: dict, references: dict, name: str, version: int, tmp_path: Path
+) -> None:
     d, inputs, res = references[name]
     path = fmus[(name, version)]
     assert validate_fmu(str(path)) == []
@@ -232,8 +278,9 @@ def test_example_validates_and_matches_simulate(fmus: dict, references: dict, na
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_controller_and_plant_cosimulate_the_admittance_loop(fmus: dict, references: dict, version: int,
-                                                             tmp_path: Path) -> None:
+def test_controller_and_plant_cosimulate_the_admittance_loop(
+    fmus: dict, references: dict, version: int, tmp_path: Path
+) -> None:
     # q_enc does not feed through from w_cmd: read the plant, feed the controller, feed the plant, step both
     d, inputs, res = references["admittance"]
     ctrl = Fmu(fmus[("controller-admittance", version)], tmp_path / "c", name="controller")
@@ -271,8 +318,14 @@ def test_model_structure_allows_exact_cosimulation(fmus: dict) -> None:
             for u in md.outputs:
                 base = u.variable.name.partition("[")[0]
                 deps.setdefault(base, set()).update(d.name.partition("[")[0] for d in u.dependencies)
-        assert deps == {"w_cmd": {"q_enc"}, "x_d": set(), "q_enc": set(), "f_meas": {"f_human"},
-                        "x_handle": set(), "limit": set()}
+        assert deps == {
+            "w_cmd": {"q_enc"},
+            "x_d": set(),
+            "q_enc": set(),
+            "f_meas": {"f_human"},
+            "x_handle": set(),
+            "limit": set(),
+        }
 
 
 def test_tunable_parameters(fmus: dict) -> None:
@@ -286,8 +339,14 @@ def test_tunable_parameters(fmus: dict) -> None:
 
 
 #: tunable values set through the FMU (the zoh of 1/(M s + B) is recomputed in C)
-TUNED = {"adm.M": 150.0, "adm.B": 60.0, "vc.Kp": [6.0, 8.0, 12.0], "pcomp.Kq": [2.5, 3.0, 3.0, 3.0],
-         "vc.gamma": 4.0, "vc.kg": 2.0}
+TUNED = {
+    "adm.M": 150.0,
+    "adm.B": 60.0,
+    "vc.Kp": [6.0, 8.0, 12.0],
+    "pcomp.Kq": [2.5, 3.0, 3.0, 3.0],
+    "vc.gamma": 4.0,
+    "vc.kg": 2.0,
+}
 
 
 @pytest.mark.parametrize("version", [2, 3])
@@ -333,8 +392,9 @@ def test_parameter_refused_in_c_names_block(fmus: dict, tmp_path: Path) -> None:
     fmu = Fmu(fmus[("admittance", 2)], tmp_path / "u", logger=lambda s, m: messages.append(m))
     with pytest.raises(FMICallException):
         fmu.init(params={"adm.M": -1.0})
-    assert any("block 'adm' (Admittance): parameter 'M' (virtual mass) must be > 0, got -1" in m
-               for m in messages), messages
+    assert any("block 'adm' (Admittance): parameter 'M' (virtual mass) must be > 0, got -1" in m for m in messages), (
+        messages
+    )
     fmu.slave.freeInstance()
 
 
@@ -361,8 +421,10 @@ def test_velocity_command_variants(fmus: dict, tmp_path: Path) -> None:
     fmu.close()
     _compare(got, res, "VelocityCommand variants FMI2")
     # relative to the size of the command: a few ulp
-    rel = max(float(np.max(np.abs(got[f"{v}.w_cmd"] - res[f"{v}.w_cmd"]))
-                    / np.max(np.abs(res[f"{v}.w_cmd"]))) for v in VARIANTS)
+    rel = max(
+        float(np.max(np.abs(got[f"{v}.w_cmd"] - res[f"{v}.w_cmd"])) / np.max(np.abs(res[f"{v}.w_cmd"])))
+        for v in VARIANTS
+    )
     assert rel < 1e-13
     MAX_DIFFS["VelocityCommand variants: max |dw| / max |w|"] = rel
 
@@ -393,9 +455,11 @@ def test_singular_configuration_is_an_error_naming_the_block(fmus: dict, tmp_pat
     fmu.set(stretched)
     with pytest.raises(FMICallException):
         fmu.get("seg_sum_exact.w_cmd", (4,))
-    singular = re.compile(r"block 'seg_sum_exact' \(VelocityCommand\): J is singular: manipulability "
-                          r"sqrt\(det\(J J\^T\)\) = \S+ m\^2 is below min_manipulability = 1\.000e-06 m\^2 .*"
-                          r"at tick 1 \(t = 0\.001 s\)")
+    singular = re.compile(
+        r"block 'seg_sum_exact' \(VelocityCommand\): J is singular: manipulability "
+        r"sqrt\(det\(J J\^T\)\) = \S+ m\^2 is below min_manipulability = 1\.000e-06 m\^2 .*"
+        r"at tick 1 \(t = 0\.001 s\)"
+    )
     assert any(s == 3 and singular.search(m) for s, m in messages), messages  # 3: fmi2Error
     with pytest.raises(FMICallException):
         fmu.step(DT, DT)
@@ -416,8 +480,15 @@ def test_one_generator_for_every_route() -> None:
     d = examples.example("controller-admittance")
     assert shad_fmi.generate_model(d).files == cgen.generate_model(d).files
     assert shad_fmi.C_EMITTERS is cgen.C_EMITTERS
-    assert {"VelocityCommand", "Admittance", "DrivePlant", "FTSensor", "SimulatedOperator",
-            "WaypointTrajectory", "SpeedCommandNoise"} <= set(cgen.supported_types())
+    assert {
+        "VelocityCommand",
+        "Admittance",
+        "DrivePlant",
+        "FTSensor",
+        "SimulatedOperator",
+        "WaypointTrajectory",
+        "SpeedCommandNoise",
+    } <= set(cgen.supported_types())
 
 
 def test_report_max_diffs() -> None:
@@ -430,8 +501,22 @@ def test_cli_exports(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     from shad_diagrams.cli import main
 
     out = tmp_path / "sub" / "ctrl.fmu"
-    rc = main(["export", "controller-admittance", "--fmi", "3", "-o", str(out), "--param", "adm.M=200",
-               "--param", "vc.Kp=5,6,7", "--param", "vc.mode=paper"])
+    rc = main(
+        [
+            "export",
+            "controller-admittance",
+            "--fmi",
+            "3",
+            "-o",
+            str(out),
+            "--param",
+            "adm.M=200",
+            "--param",
+            "vc.Kp=5,6,7",
+            "--param",
+            "vc.mode=paper",
+        ]
+    )
     assert rc == 0, capsys.readouterr().err
     assert f"wrote {out}" in capsys.readouterr().out
     assert validate_fmu(str(out)) == []
@@ -449,21 +534,29 @@ CLI_ERRORS = [
     (["plant", "--fmi", "2", "NO_OUTPUT"], "the following arguments are required: -o/--output"),
     (["plant", "--fmi", "2", "-o", "{tmp}/x.zip"], "the output file must end in .fmu"),
     (["plant", "--fmi", "2", "-o", "{tmp}/dir.fmu"], "is a directory"),
-    (["plant", "--fmi", "3", "--route", "python"], "--route python makes FMI 2.0 FMUs only (pythonfmu supports "
-                                                    "FMI 2.0 co-simulation, not FMI 3.0)"),
+    (
+        ["plant", "--fmi", "3", "--route", "python"],
+        "--route python makes FMI 2.0 FMUs only (pythonfmu supports FMI 2.0 co-simulation, not FMI 3.0)",
+    ),
     (["plant", "--fmi", "2", "--param", "tau"], "--param 'tau': expected NAME=VALUE"),
     (["plant", "--fmi", "2", "--param", "tau=1"], "NAME must be '<block path>.<parameter>'"),
     (["plant", "--fmi", "2", "--param", "a.b=1", "--param", "a.b=2"], "--param 'a.b' is given twice"),
     (["plant", "--fmi", "2", "--param", "adm.M=3"], "--param adm.M: diagram 'plant' has no block 'adm'"),
-    (["plant", "--fmi", "2", "--param", "robot/plant.taux=3"],
-     "block 'robot/plant' (DrivePlant) has no parameter 'taux'; did you mean 'tau'?"),
-    (["plant", "--fmi", "2", "--param", "robot/plant.tau=fast"],
-     "block 'robot/plant': parameter 'tau' must be numeric"),
+    (
+        ["plant", "--fmi", "2", "--param", "robot/plant.taux=3"],
+        "block 'robot/plant' (DrivePlant) has no parameter 'taux'; did you mean 'tau'?",
+    ),
+    (
+        ["plant", "--fmi", "2", "--param", "robot/plant.tau=fast"],
+        "block 'robot/plant': parameter 'tau' must be numeric",
+    ),
     (["plant", "--fmi", "2", "--param", "robot/plant.tau=[0.1,"], "is not a valid [...] list"),
     (["plant", "--fmi", "2", "--param", "robot/plant.tau=0.1,x"], "is not a comma-separated list of numbers"),
     (["admittance", "--fmi", "3", "--param", "adm.M=-1"], "block 'adm': parameter 'M' must be > 0"),
-    (["admittance", "--fmi", "3", "--param", "adm.M=1,2"],
-     "parameter 'M' must be a scalar or have shape (3,) per member, got shape (2,)"),
+    (
+        ["admittance", "--fmi", "3", "--param", "adm.M=1,2"],
+        "parameter 'M' must be a scalar or have shape (3,) per member, got shape (2,)",
+    ),
     (["tracking", "--fmi", "2", "--param", "vc.mode=bogus"], "parameter 'mode' must be one of ['segment', 'paper']"),
     (["plant", "--fmi", "2", "--dt", "0"], "--dt 0.0: the base step must be > 0"),
 ]
@@ -484,8 +577,9 @@ def test_cli_errors(argv: list[str], expected: str, tmp_path: Path, capsys: pyte
     assert [p.name for p in tmp_path.iterdir()] == ["dir.fmu"]  # nothing written
 
 
-def test_cli_build_failure_leaves_nothing(tmp_path: Path, capsys: pytest.CaptureFixture,
-                                          monkeypatch: pytest.MonkeyPatch) -> None:
+def test_cli_build_failure_leaves_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setenv("CC", str(tmp_path / "no-such-cc"))
     assert main_export(["plant", "--fmi", "2", "-o", str(tmp_path / "p.fmu")]) == 2
     err = capsys.readouterr().err

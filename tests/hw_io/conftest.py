@@ -34,5 +34,3 @@ def hil_target(request: Any) -> Any:
         import quanser.hardware as q  # type: ignore[import-not-found]
 
         yield q, os.environ.get("SHAD_HW_CARD", "q8_usb"), os.environ.get("SHAD_HW_CARD_ID", "0"), time.sleep
-
-

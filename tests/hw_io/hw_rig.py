@@ -87,7 +87,7 @@ def check_stop(res: Any, trigger: Any, inject: int, max_detect: int, card: FakeC
     kz = kt + ramp - 1
     assert res.zero_tick == kz
     assert zero[kz:].all(), "command not zero after the ramp"
-    mag = np.abs(w_out[max(kt - 1, 0):kz + 1])
+    mag = np.abs(w_out[max(kt - 1, 0) : kz + 1])
     assert np.all(np.diff(mag, axis=0) <= 1e-12), "the ramp grew"
     if kt > 0 and np.any(w_out[kt - 1] != 0):
         assert not zero[kz - 1], "reached zero before the end of the ramp"  # linear: exactly at kz

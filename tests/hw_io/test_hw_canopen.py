@@ -31,8 +31,13 @@ from shad_hw.safety import Trigger  # noqa: E402
 
 _channels = itertools.count()
 #: generous timeouts for a loaded test machine, except where the watchdog is the subject
-RELAXED = {"rpdo_timeout": 2.0, "heartbeat_timeout": 2.0, "heartbeat_period": 0.01, "tpdo_wait": 0.05,
-           "lost_after": 1.0}
+RELAXED = {
+    "rpdo_timeout": 2.0,
+    "heartbeat_timeout": 2.0,
+    "heartbeat_period": 0.01,
+    "tpdo_wait": 0.05,
+    "lost_after": 1.0,
+}
 
 
 @pytest.fixture
@@ -162,8 +167,9 @@ def test_drive_fault_trips_the_supervisor(bus: Any, tmp_path: Path) -> None:
         if k == K:
             drives[2].inject_fault()
 
-    res = run_live(controller, be, 0.4, tmp_path, safety=safety(disabled={"OVERRUN"}), on_tick=on_tick,
-                   handle_signals=False)
+    res = run_live(
+        controller, be, 0.4, tmp_path, safety=safety(disabled={"OVERRUN"}), on_tick=on_tick, handle_signals=False
+    )
     log = check_stop(res, Trigger.IO_ERROR, K, 3)
     assert "joint 2 (R3, node 3)" in res.detail and ("EMCY" in res.detail or "FAULT" in res.detail)
     assert f"0x{EMCY_OVERCURRENT:04X}" in res.detail or "statusword 0x0208" in res.detail
@@ -177,8 +183,11 @@ def test_drive_fault_trips_the_supervisor(bus: Any, tmp_path: Path) -> None:
 def test_silent_master_faults_the_drives(bus: Any, which: str, code: int) -> None:
     channel, drives = bus
     timeout = 0.2  # generous: a tick on a loaded CI machine can take tens of ms
-    kw = {"rpdo_timeout": timeout, "heartbeat_timeout": 2.0} if which == "rpdo" else \
-        {"rpdo_timeout": 2.0, "heartbeat_timeout": timeout}
+    kw = (
+        {"rpdo_timeout": timeout, "heartbeat_timeout": 2.0}
+        if which == "rpdo"
+        else {"rpdo_timeout": 2.0, "heartbeat_timeout": timeout}
+    )
     be = backend(channel, **kw)
     be.open()
     be.start()
@@ -229,8 +238,9 @@ def test_lost_bus_trips_and_the_drives_stop_themselves(bus: Any, tmp_path: Path)
         if k == K:
             cut_the_bus(be)  # interface gone (cable, bus off)
 
-    res = run_live(controller, be, 0.3, tmp_path, safety=safety(disabled={"OVERRUN"}), on_tick=on_tick,
-                   handle_signals=False)
+    res = run_live(
+        controller, be, 0.3, tmp_path, safety=safety(disabled={"OVERRUN"}), on_tick=on_tick, handle_signals=False
+    )
     assert res.trigger == Trigger.IO_ERROR and res.trip_tick == K and "sending failed" in res.detail
     assert res.outputs_safe is False and "OUTPUTS NOT CONFIRMED SAFE" in res.message()
     log = res.results()
@@ -241,14 +251,17 @@ def test_lost_bus_trips_and_the_drives_stop_themselves(bus: Any, tmp_path: Path)
     assert all(d.faults[0].code == EMCY_RPDO_TIMEOUT and d.velocity == 0 for d in drives.drives)
 
 
-@pytest.mark.parametrize(("kw", "match"), [
-    ({"node_ids": (1, 2, 3)}, "node_ids must be 4 distinct ids"),
-    ({"node_ids": (1, 2, 3, 3)}, "node_ids must be 4 distinct ids"),
-    ({"master_id": 2}, "master_id 2 must be in 1..127 and not a drive's node id"),
-    ({"abort_option": 5}, "abort_option must be 0, 1, 2 or 3"),
-    ({"heartbeat_period": 0.1, "heartbeat_timeout": 0.05}, "heartbeat_period .* shorter than heartbeat_timeout"),
-    ({"counts_per_rev": (1, 2)}, "counts_per_rev must be a number or 4 numbers"),
-])
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"node_ids": (1, 2, 3)}, "node_ids must be 4 distinct ids"),
+        ({"node_ids": (1, 2, 3, 3)}, "node_ids must be 4 distinct ids"),
+        ({"master_id": 2}, "master_id 2 must be in 1..127 and not a drive's node id"),
+        ({"abort_option": 5}, "abort_option must be 0, 1, 2 or 3"),
+        ({"heartbeat_period": 0.1, "heartbeat_timeout": 0.05}, "heartbeat_period .* shorter than heartbeat_timeout"),
+        ({"counts_per_rev": (1, 2)}, "counts_per_rev must be a number or 4 numbers"),
+    ],
+)
 def test_bad_parameters(kw: dict[str, Any], match: str) -> None:
     with pytest.raises(ValueError, match=match):
         CanopenBackend(interface="virtual", channel="unused", **kw)
@@ -278,11 +291,42 @@ def test_missing_extra_is_named(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def test_cli_end_to_end_with_simulated_drives(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     channel = f"shad-cli-{time.monotonic_ns()}"
-    code = main_live(["live", "admittance-noavoid", "--backend", "canopen", "--can-interface", "virtual",
-                      "--can-channel", channel, "--simulate-drives", "--node-ids", "5", "6", "7", "8",
-                      "--netft", "fake", "--force", "10", "0", "0", "--drive-watchdog", "2",
-                      "--duration", "0.2", "--ramp", "0.02", "--disable", "OVERRUN", "--disable", "STALE",
-                      "--out", str(tmp_path)])
+    code = main_live(
+        [
+            "live",
+            "admittance-noavoid",
+            "--backend",
+            "canopen",
+            "--can-interface",
+            "virtual",
+            "--can-channel",
+            channel,
+            "--simulate-drives",
+            "--node-ids",
+            "5",
+            "6",
+            "7",
+            "8",
+            "--netft",
+            "fake",
+            "--force",
+            "10",
+            "0",
+            "0",
+            "--drive-watchdog",
+            "2",
+            "--duration",
+            "0.2",
+            "--ramp",
+            "0.02",
+            "--disable",
+            "OVERRUN",
+            "--disable",
+            "STALE",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     out = capsys.readouterr().out
     assert code == 0, out
     assert "stopped: normal end after 200 ticks" in out and "outputs in the safe state" in out
@@ -294,7 +338,7 @@ def test_cli_end_to_end_with_simulated_drives(tmp_path: Path, capsys: pytest.Cap
 
 
 def test_cli_simulate_drives_needs_virtual(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code = main_live(["admittance", "--backend", "canopen", "--simulate-drives", "--duration", "0.1",
-                      "--out", str(tmp_path)])
+    code = main_live(
+        ["admittance", "--backend", "canopen", "--simulate-drives", "--duration", "0.1", "--out", str(tmp_path)]
+    )
     assert code == 2 and "use it with --can-interface virtual" in capsys.readouterr().err
-

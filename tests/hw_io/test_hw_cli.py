@@ -19,20 +19,34 @@ def test_normal_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_safety_stop_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code = main_live(["shad_hw.controllers:admittance_controller", *FAKE, "--out", str(tmp_path),
-                      "--ee-speed-max", "0.001", "--ramp", "0.02"])
+    code = main_live(
+        [
+            "shad_hw.controllers:admittance_controller",
+            *FAKE,
+            "--out",
+            str(tmp_path),
+            "--ee-speed-max",
+            "0.001",
+            "--ramp",
+            "0.02",
+        ]
+    )
     assert code == 3
     assert "safety trigger EE_SPEED" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize(("args", "match"), [
-    (["nosuch", *FAKE], "unknown diagram 'nosuch'"),
-    (["no.such.module:f", *FAKE], "cannot load 'f' from module 'no.such.module'"),
-    (["admittance", "--backend", "quanser", "--duration", "1"], "needs --cal FILE"),
-    (["admittance", *FAKE, "--disable", "SIGINT"], "cannot be disabled"),
-])
-def test_errors_are_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str],
-                                        match: str) -> None:
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["nosuch", *FAKE], "unknown diagram 'nosuch'"),
+        (["no.such.module:f", *FAKE], "cannot load 'f' from module 'no.such.module'"),
+        (["admittance", "--backend", "quanser", "--duration", "1"], "needs --cal FILE"),
+        (["admittance", *FAKE, "--disable", "SIGINT"], "cannot be disabled"),
+    ],
+)
+def test_errors_are_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], match: str
+) -> None:
     assert main_live([*args, "--out", str(tmp_path)]) == 2
     assert match in capsys.readouterr().err
 

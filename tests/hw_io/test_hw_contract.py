@@ -13,8 +13,9 @@ from array import array
 import pytest
 
 #: every contract test runs on the fake card and, marked ``hardware``, on the real one
-TARGETS = pytest.mark.parametrize("hil_target", ["fake", pytest.param("real", marks=pytest.mark.hardware)],
-                                  indirect=True)
+TARGETS = pytest.mark.parametrize(
+    "hil_target", ["fake", pytest.param("real", marks=pytest.mark.hardware)], indirect=True
+)
 CH4 = array("I", [0, 1, 2, 3])
 CH6 = array("I", [0, 1, 2, 3, 4, 5])
 

@@ -48,15 +48,18 @@ def test_units_from_the_file_are_applied() -> None:
     np.testing.assert_allclose(f.torque, np.array([4, 5, 6]) * 0.1129848290276167)
 
 
-@pytest.mark.parametrize(("text", "match"), [
-    (ROWS.format(fu="N", tu="N-m", tz=""), r"missing <UserAxis> rows \['Tz'\]"),
-    (ROWS.format(fu="furlong", tu="N-m", tz=TZ), "unknown ForceUnits 'furlong'"),
-    (ROWS.format(fu="N", tu="N-parsec", tz=TZ), "unknown TorqueUnits 'N-parsec'"),
-    (ROWS.format(fu="N", tu="N-m", tz='<UserAxis Name="Tz" values="0 0 0 0 6"/>'), "has 5 values, expected 6"),
-    (ROWS.format(fu="N", tu="N-m", tz='<UserAxis Name="Tz" values="0 0 0 0 x 6"/>'), "non-numeric"),
-    ("<FTSensor><Calibration>", "not a valid ATI calibration XML"),
-    ("<FTSensor/>", "no <Calibration> element"),
-])
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        (ROWS.format(fu="N", tu="N-m", tz=""), r"missing <UserAxis> rows \['Tz'\]"),
+        (ROWS.format(fu="furlong", tu="N-m", tz=TZ), "unknown ForceUnits 'furlong'"),
+        (ROWS.format(fu="N", tu="N-parsec", tz=TZ), "unknown TorqueUnits 'N-parsec'"),
+        (ROWS.format(fu="N", tu="N-m", tz='<UserAxis Name="Tz" values="0 0 0 0 6"/>'), "has 5 values, expected 6"),
+        (ROWS.format(fu="N", tu="N-m", tz='<UserAxis Name="Tz" values="0 0 0 0 x 6"/>'), "non-numeric"),
+        ("<FTSensor><Calibration>", "not a valid ATI calibration XML"),
+        ("<FTSensor/>", "no <Calibration> element"),
+    ],
+)
 def test_calibration_errors_name_the_problem(text: str, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         parse_calibration(text)

@@ -32,9 +32,18 @@ K = 150  # tick of the injected fault
 TH = np.array(P.TH_I)
 
 
-def live(tmp: Path, inject: Callable[[Rig, LiveRun], None] | None = None, *, force: Any = (20.0, 0.0, 0.0),
-         duration: float = 0.4, diagram: Any = controller, rig: Rig | None = None, at: int = K,
-         every: range | None = None, **safety_kw: Any) -> tuple[Rig, Any]:
+def live(
+    tmp: Path,
+    inject: Callable[[Rig, LiveRun], None] | None = None,
+    *,
+    force: Any = (20.0, 0.0, 0.0),
+    duration: float = 0.4,
+    diagram: Any = controller,
+    rig: Rig | None = None,
+    at: int = K,
+    every: range | None = None,
+    **safety_kw: Any,
+) -> tuple[Rig, Any]:
     r = rig if rig is not None else make_rig(force=force)
     ticks = set(every) if every is not None else {at}
 
@@ -60,8 +69,7 @@ def test_s1_limit(tmp_path: Path) -> None:
     def push(r: Rig, run: LiveRun) -> None:
         r.plant.force[:] = [0.0, 0.0, 80.0]
 
-    r, res = live(tmp_path, push, force=(0.0, 0.0, 0.0), q_min=(TH[0] - 1e-3, -7, -7, -7),
-                  limit_margin=0.0)
+    r, res = live(tmp_path, push, force=(0.0, 0.0, 0.0), q_min=(TH[0] - 1e-3, -7, -7, -7), limit_margin=0.0)
     check_stop(res, Trigger.S1_LIMIT, K, 100, r.card)
     assert "s1 = " in res.detail
 
@@ -70,8 +78,14 @@ def test_joint_limit(tmp_path: Path) -> None:
     def push(r: Rig, run: LiveRun) -> None:
         r.plant.force[:] = [0.0, -80.0, 0.0]
 
-    r, res = live(tmp_path, push, force=(0.0, 0.0, 0.0), q_min=(-1, *(TH[1:] - 5e-4)), q_max=(3, *(TH[1:] + 5e-4)),
-                  limit_margin=0.0)
+    r, res = live(
+        tmp_path,
+        push,
+        force=(0.0, 0.0, 0.0),
+        q_min=(-1, *(TH[1:] - 5e-4)),
+        q_max=(3, *(TH[1:] + 5e-4)),
+        limit_margin=0.0,
+    )
     check_stop(res, Trigger.JOINT_LIMIT, K, 100, r.card)
 
 
@@ -138,7 +152,7 @@ def test_overruns(tmp_path: Path) -> None:
 
     r, res = live(tmp_path, stall, every=range(K, K + 30), max_overruns=10)
     log = check_stop(res, Trigger.OVERRUN, K, 11, r.card)
-    assert res.trip_tick == K + 11 and log["overrun"][K:K + 11].all()  # the 11th overrun acts on the next tick
+    assert res.trip_tick == K + 11 and log["overrun"][K : K + 11].all()  # the 11th overrun acts on the next tick
     assert res.timing["overruns"] >= 11
 
 
@@ -213,7 +227,7 @@ def test_watchdog_expiry_mid_run(tmp_path: Path) -> None:
     assert r.card.effective_digital_levels()[0] == 1
     assert res.outputs_safe is True
     assert np.array_equal(log["tick"], np.arange(len(log.t)))
-    assert np.all(log["w_out"][res.zero_tick:] == 0) and not log["enable"][-1]
+    assert np.all(log["w_out"][res.zero_tick :] == 0) and not log["enable"][-1]
 
 
 def test_buffer_overflow_mid_run(tmp_path: Path) -> None:

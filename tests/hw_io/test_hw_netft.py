@@ -24,11 +24,7 @@ from shad_hw.netft import (
 
 # rdt_sequence 1, ft_sequence 0x0A0B0C0D, status 0, then Fx..Tz in counts:
 # 1500000, -2000000, 12345678, 1000, -1000, 250000 (two's complement written out by hand)
-HAND_BUILT = bytes.fromhex(
-    "00000001" "0A0B0C0D" "00000000"
-    "0016E360" "FFE17B80" "00BC614E"
-    "000003E8" "FFFFFC18" "0003D090"
-)
+HAND_BUILT = bytes.fromhex("000000010A0B0C0D000000000016E360FFE17B8000BC614E000003E8FFFFFC180003D090")
 
 
 class FakeClock:
@@ -133,8 +129,11 @@ def test_stale_sequence_and_timeout(box: FakeNetFT) -> None:
     clock.t += 0.049
     assert src.read().stale
     clock.t += 0.002
-    with pytest.raises(BackendError, match=r"Net F/T at 127\.0\.0\.1:\d+: no new RDT record for 51 ms "
-                                           r"\(timeout 50 ms\)"):
+    with pytest.raises(
+        BackendError,
+        match=r"Net F/T at 127\.0\.0\.1:\d+: no new RDT record for 51 ms "
+        r"\(timeout 50 ms\)",
+    ):
         src.read()
     src.close()
 
@@ -164,11 +163,14 @@ def test_bias_only_at_rest(box: FakeNetFT) -> None:
     src.close()
 
 
-@pytest.mark.parametrize(("kw", "match"), [
-    ({"counts_per_force": 0.0}, "counts_per_force and counts_per_torque must be > 0"),
-    ({"timeout": 0.0}, "timeout must be > 0 s"),
-    ({"stale_after": 0.1, "timeout": 0.05}, r"stale_after \(0.1\) must be >= 0 and below timeout"),
-])
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"counts_per_force": 0.0}, "counts_per_force and counts_per_torque must be > 0"),
+        ({"timeout": 0.0}, "timeout must be > 0 s"),
+        ({"stale_after": 0.1, "timeout": 0.05}, r"stale_after \(0.1\) must be >= 0 and below timeout"),
+    ],
+)
 def test_bad_parameters(kw: dict[str, float], match: str) -> None:
     with pytest.raises(ValueError, match=match):
         NetFTSource("127.0.0.1", **kw)  # type: ignore[arg-type]

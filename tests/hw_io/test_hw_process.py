@@ -16,9 +16,29 @@ from shad_hw.telemetry import read_log
 
 
 def _start(tmp: Path, card: Path | None = None, watchdog: float = 0.5) -> subprocess.Popen[str]:
-    cmd = [sys.executable, "-m", "shad_hw", "live", "admittance-noavoid", "--backend", "fake", "--duration", "30",
-           "--out", str(tmp / "run"), "--force", "20", "0", "0", "--disable", "OVERRUN", "--samples-in-buffer", "5000",
-           "--watchdog", str(watchdog)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "shad_hw",
+        "live",
+        "admittance-noavoid",
+        "--backend",
+        "fake",
+        "--duration",
+        "30",
+        "--out",
+        str(tmp / "run"),
+        "--force",
+        "20",
+        "0",
+        "0",
+        "--disable",
+        "OVERRUN",
+        "--samples-in-buffer",
+        "5000",
+        "--watchdog",
+        str(watchdog),
+    ]
     if card is not None:
         cmd += ["--fake-card", str(card)]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -78,5 +98,5 @@ def test_sigterm_runs_the_stop_sequence(tmp_path: Path) -> None:
     assert run["trigger"] == "SIGTERM" and run["outputs_safe"] is True
     r = read_log(log)
     k = run["trip_tick"]
-    assert np.all(r["w_out"][run["zero_tick"]:] == 0) and not r["enable"][-1]
+    assert np.all(r["w_out"][run["zero_tick"] :] == 0) and not r["enable"][-1]
     assert np.array_equal(r["tick"], np.arange(len(r.t))) and r["tick"][-1] >= k

@@ -14,8 +14,10 @@ from shad_blocks.core import SimulationError
 def _inputs(n: int) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(1)
     k = np.arange(n + 1)[:, None]
-    return {"q_enc": 1e-4 * np.sin(k / 50.0) * [1, 2, -1, 3] + 1e-6 * rng.standard_normal((n + 1, 4)),
-            "f_meas": 10.0 * np.cos(k / 80.0) * [1.0, -0.5, 0.2]}
+    return {
+        "q_enc": 1e-4 * np.sin(k / 50.0) * [1, 2, -1, 3] + 1e-6 * rng.standard_normal((n + 1, 4)),
+        "f_meas": 10.0 * np.cos(k / 80.0) * [1.0, -0.5, 0.2],
+    }
 
 
 @pytest.mark.parametrize("avoidance", [False, True])

@@ -66,10 +66,11 @@ def test_scalar_M_B_apply_to_every_axis() -> None:
 @pytest.mark.parametrize(
     "Mb, Bb",
     [
-        (np.array([[100.0, 200.0, 50.0], [300.0, 100.0, 100.0], [100.0, 100.0, 100.0]]),
-         np.array([100.0, 200.0, 50.0])),
-        (np.array([100.0, 400.0, 250.0]),
-         np.array([[100.0, 50.0, 200.0], [200.0, 200.0, 200.0], [75.0, 1.0, 9.0]])),
+        (
+            np.array([[100.0, 200.0, 50.0], [300.0, 100.0, 100.0], [100.0, 100.0, 100.0]]),
+            np.array([100.0, 200.0, 50.0]),
+        ),
+        (np.array([100.0, 400.0, 250.0]), np.array([[100.0, 50.0, 200.0], [200.0, 200.0, 200.0], [75.0, 1.0, 9.0]])),
     ],
     ids=["M(N,3)-B(N,)", "M(N,)-B(N,3)"],
 )
@@ -115,8 +116,10 @@ def test_v_d_is_strictly_proper_so_a_loop_needs_no_delay() -> None:
         ({"M": float("nan")}, r"Admittance: parameter 'M' contains NaN or inf"),
         ({"B": -5.0}, r"Admittance: parameter 'B' must be > 0"),
         ({"B": [1.0, float("nan"), 1.0]}, r"Admittance: parameter 'B' contains NaN or inf"),
-        ({"M": [1.0, 2.0]},
-         r"Admittance: parameter 'M' must be a scalar or have shape \(3,\) per member, got shape \(2,\)"),
+        (
+            {"M": [1.0, 2.0]},
+            r"Admittance: parameter 'M' must be a scalar or have shape \(3,\) per member, got shape \(2,\)",
+        ),
         ({"x_d0": [0.0, 0.0]}, r"parameter 'x_d0' must be a scalar or have shape \(3,\)"),
         ({"method": "rk4"}, r"Admittance: parameter 'method' must be one of \['zoh'"),
     ],

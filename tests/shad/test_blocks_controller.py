@@ -93,8 +93,16 @@ def test_softmin_and_paper_options_reach_the_avoidance_functions() -> None:
     ya, _ = av.soft_min_subtask(q, ob, gamma=params.GAMMA, beta=30.0, mode="paper")
     np.testing.assert_allclose(res["vc.ya"], ya, rtol=1e-14)
     np.testing.assert_allclose(res["vc.D"], av.link_clearances(q, ob, mode="paper"), atol=1e-15)
-    w, f = av.velocity_command(q, x_ref(res.t), np.broadcast_to(V, q[:, :3].shape), params.KP, obstacle=ob,
-                               subtask_form="softmin", mode="paper", beta=30.0)
+    w, f = av.velocity_command(
+        q,
+        x_ref(res.t),
+        np.broadcast_to(V, q[:, :3].shape),
+        params.KP,
+        obstacle=ob,
+        subtask_form="softmin",
+        mode="paper",
+        beta=30.0,
+    )
     np.testing.assert_allclose(res["vc.w_cmd"], w, rtol=1e-13, atol=1e-15)
 
 
@@ -102,9 +110,13 @@ def test_batched_settings_equal_single_runs_exactly() -> None:
     # Members 0 and 4 share the float settings (one vectorised group); the others run alone.
     d = tracking_loop(VelocityCommand(Kp=KP))
     c0, c1 = params.OBSTACLE_CENTER, (0.7, -0.1)
-    batch = {"vc.gamma": sb.Batch([2.0, 3.0, 2.0, 5.0, 2.0]), "vc.kg": sb.Batch([1.0, 1.0, 1.0, 0.0, 1.0]),
-             "vc.avoidance": sb.Batch([1, 1, 0, 1, 1]), "vc.Kp": sb.Batch([KP, KP, 2 * KP, KP, 3 * KP]),
-             "vc.center": sb.Batch([c0, c1, c0, c0, c0])}
+    batch = {
+        "vc.gamma": sb.Batch([2.0, 3.0, 2.0, 5.0, 2.0]),
+        "vc.kg": sb.Batch([1.0, 1.0, 1.0, 0.0, 1.0]),
+        "vc.avoidance": sb.Batch([1, 1, 0, 1, 1]),
+        "vc.Kp": sb.Batch([KP, KP, 2 * KP, KP, 3 * KP]),
+        "vc.center": sb.Batch([c0, c1, c0, c0, c0]),
+    }
     res = d.simulate(t_end=0.1, inputs={"x_d": x_ref}, params=batch)
     for m in range(5):
         single = d.simulate(t_end=0.1, inputs={"x_d": x_ref}, params={k: v.values[m] for k, v in batch.items()})

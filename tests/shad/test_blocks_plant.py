@@ -92,8 +92,10 @@ def test_lower_limit_and_revolute_limits() -> None:
     [
         ({"q0": [2.5, 0.0, 0.0, 0.0]}, r"parameter 'q0' puts joint 0 at 2\.5, outside its range \[0, 2\]"),
         ({"q0": [1.0, 0.0, 0.0, 7.0]}, r"parameter 'q0' puts joint 3 at 7, outside its range"),
-        ({"q_min": [0.0, 1.0, -1.0, -1.0], "q_max": [2.0, 0.5, 1.0, 1.0], "q0": [1.0, 0.7, 0.0, 0.0]},
-         r"parameters 'q_min' < 'q_max' required in every joint; joint 1 has \[1, 0\.5\]"),
+        (
+            {"q_min": [0.0, 1.0, -1.0, -1.0], "q_max": [2.0, 0.5, 1.0, 1.0], "q0": [1.0, 0.7, 0.0, 0.0]},
+            r"parameters 'q_min' < 'q_max' required in every joint; joint 1 has \[1, 0\.5\]",
+        ),
     ],
 )
 def test_inconsistent_start_or_limits_are_refused(kwargs: dict, match: str) -> None:

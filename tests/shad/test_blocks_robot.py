@@ -52,8 +52,13 @@ def test_constant_inputs_run(plant: str) -> None:
 
 
 def test_options_reach_the_blocks() -> None:
-    robot = simulated_robot(th_i=[0.0, 0.5, 0.5, 0.5], drive={"tau": 0.01}, command_noise={"std": 0.0, "seed": 4},
-                            sensor={"ranges": 50.0}, encoder={"counts_per_rev": 4000.0})
+    robot = simulated_robot(
+        th_i=[0.0, 0.5, 0.5, 0.5],
+        drive={"tau": 0.01},
+        command_noise={"std": 0.0, "seed": 4},
+        sensor={"ranges": 50.0},
+        encoder={"counts_per_rev": 4000.0},
+    )
     assert robot["plant"].get_param("tau") == 0.01
     assert robot["plant"].get_param("q0") == [0.0, 0.5, 0.5, 0.5]
     assert robot["encoder"].get_param("th_i") == [0.0, 0.5, 0.5, 0.5]

@@ -24,8 +24,9 @@ def test_saturation_clips_at_the_ranges_and_flags_it() -> None:
     d = sensor_diagram(FTSensor(noise_std=0.0))  # ranges (125, 125, 500) N, sign -1
     forces = np.array([[-130.0, 100.0, -600.0], [125.0, -125.0, 500.0], [10.0, -126.0, 499.0]])
     res = d.simulate(t_end=2 * DT, inputs={"f": forces})
-    np.testing.assert_array_equal(res["ft.f_s"], [[125.0, -100.0, 500.0], [-125.0, 125.0, -500.0],
-                                                  [-10.0, 125.0, -499.0]])
+    np.testing.assert_array_equal(
+        res["ft.f_s"], [[125.0, -100.0, 500.0], [-125.0, 125.0, -500.0], [-10.0, 125.0, -499.0]]
+    )
     np.testing.assert_array_equal(res["ft.saturated"], [[1, 0, 1], [0, 0, 0], [0, 1, 0]])  # at the range: not yet
 
 
@@ -39,8 +40,9 @@ def test_noise_statistics() -> None:
     std = np.array([0.5, 1.0, 2.0])
     bias = np.array([1.0, -2.0, 3.0])
     n = 20000
-    res = sensor_diagram(FTSensor(noise_std=std, bias=bias, seed=7)).simulate(t_end=(n - 1) * DT,
-                                                                              inputs={"f": np.zeros(3)})
+    res = sensor_diagram(FTSensor(noise_std=std, bias=bias, seed=7)).simulate(
+        t_end=(n - 1) * DT, inputs={"f": np.zeros(3)}
+    )
     f = res["ft.f_s"]
     assert f.shape == (n, 3)
     assert np.all(np.abs(f.mean(axis=0) - bias) < 4.0 * std / math.sqrt(n))

@@ -60,9 +60,20 @@ def test_unchecked_velocity_command_equals_the_checked_functions(mode: str, form
     n = 120
     v = random_inputs(rng, n)
     s = av._prepare_velocity_command(
-        v["U"], avoid=v["avoid"], gamma=v["gamma"], kg=v["kg"], beta=v["beta"], center=v["center"],
-        radius=v["radius"], link_width=v["link_width"], damping=v["damping"],
-        min_manipulability=v["min_manipulability"], mode=mode, subtask_form=form, pinv_method=pinv, a=A,
+        v["U"],
+        avoid=v["avoid"],
+        gamma=v["gamma"],
+        kg=v["kg"],
+        beta=v["beta"],
+        center=v["center"],
+        radius=v["radius"],
+        link_width=v["link_width"],
+        damping=v["damping"],
+        min_manipulability=v["min_manipulability"],
+        mode=mode,
+        subtask_form=form,
+        pinv_method=pinv,
+        a=A,
     )
     w, f, D, ya, e, bad = av._velocity_command_unchecked(v["q"], v["X_d"], v["V_d"], v["Kp"], v["U"], s)
     bad = np.zeros(n, bool) if bad is None else np.broadcast_to(bad, (n,))
@@ -79,9 +90,20 @@ def test_unchecked_velocity_command_equals_the_checked_functions(mode: str, form
         ob = av.Obstacle(center=tuple(v["center"][i]), radius=v["radius"][i], link_width=v["link_width"][i])
         kw = {"mode": mode, "a": A}
         w0, f0 = av.velocity_command(
-            v["q"][i], v["X_d"][i], v["V_d"][i], v["Kp"][i], obstacle=ob if v["avoid"][i] else None,
-            gamma=v["gamma"][i], kg=v["kg"][i], weights=v["U"][i], subtask_form=form, beta=v["beta"][i],
-            pinv_method=pinv, damping=v["damping"][i], min_manipulability=v["min_manipulability"][i], **kw,
+            v["q"][i],
+            v["X_d"][i],
+            v["V_d"][i],
+            v["Kp"][i],
+            obstacle=ob if v["avoid"][i] else None,
+            gamma=v["gamma"][i],
+            kg=v["kg"][i],
+            weights=v["U"][i],
+            subtask_form=form,
+            beta=v["beta"][i],
+            pinv_method=pinv,
+            damping=v["damping"][i],
+            min_manipulability=v["min_manipulability"][i],
+            **kw,
         )
         assert_close(w[i], w0, f"w_cmd of member {i}")
         assert_close(f[i], f0, f"f of member {i}")
@@ -89,8 +111,7 @@ def test_unchecked_velocity_command_equals_the_checked_functions(mode: str, form
         if form == "sum":
             ya0 = av.subtask(v["q"][i], ob, gamma=v["gamma"][i], weights=v["U"][i], **kw)[0]
         else:
-            ya0 = av.soft_min_subtask(v["q"][i], ob, gamma=v["gamma"][i], beta=v["beta"][i], weights=v["U"][i],
-                                      **kw)[0]
+            ya0 = av.soft_min_subtask(v["q"][i], ob, gamma=v["gamma"][i], beta=v["beta"][i], weights=v["U"][i], **kw)[0]
         assert ya[i] == ya0
         np.testing.assert_array_equal(e[i], v["X_d"][i] - kin.forward_kinematics(v["q"][i]))
 
@@ -112,8 +133,10 @@ def test_block_output_equals_its_checked_path(form: str, pinv: str) -> None:
     rng = np.random.default_rng(11)
     n = 60
     v = random_inputs(rng, n)
-    batch = {f"vc.{k}": sb.Batch(v[k]) for k in ("gamma", "kg", "beta", "radius", "link_width", "damping",
-                                                 "Kp", "U", "center")}
+    batch = {
+        f"vc.{k}": sb.Batch(v[k])
+        for k in ("gamma", "kg", "beta", "radius", "link_width", "damping", "Kp", "U", "center")
+    }
     batch["vc.avoidance"] = sb.Batch(v["avoid"].astype(float))
     vc, c = _block_and_consts(VelocityCommand(subtask_form=form, pinv_method=pinv, min_manipulability=1e-4), batch)
     assert len(c.groups) == n
@@ -128,12 +151,13 @@ def test_block_output_equals_its_checked_path(form: str, pinv: str) -> None:
             np.testing.assert_array_equal(a, b, err_msg=name)
     # Inputs with a batch axis of 1 against batched settings (e.g. a constant q at tick 0).
     for i in range(3):
-        u = (v["X_d"][i:i + 1], v["V_d"][i:i + 1], v["q"][i:i + 1])
+        u = (v["X_d"][i : i + 1], v["V_d"][i : i + 1], v["q"][i : i + 1])
         for name, a, b in zip(("w_cmd", "f", "D", "ya", "e"), vc.output(0.0, None, u, c), vc._checked(*u, c)):
             assert a.shape[1:] == b.shape[1:] and a.shape[0] in (1, n)
             assert_close(np.broadcast_to(a, b.shape), b, name)
-    vc, c = _block_and_consts(VelocityCommand(subtask_form=form, pinv_method=pinv),
-                              {"vc.Kp": sb.Batch(v["Kp"]), "vc.U": sb.Batch(v["U"])})
+    vc, c = _block_and_consts(
+        VelocityCommand(subtask_form=form, pinv_method=pinv), {"vc.Kp": sb.Batch(v["Kp"]), "vc.U": sb.Batch(v["U"])}
+    )
     assert c.single is not None
     u = (v["X_d"][:1], v["V_d"][:1], v["q"][:1])
     # (the checked path cannot take q (1, 4) against weights (n, 3): compare with q broadcast)
@@ -143,7 +167,7 @@ def test_block_output_equals_its_checked_path(form: str, pinv: str) -> None:
     # One set of float settings (c.single), inputs with a batch axis of 1.
     vc, c = _block_and_consts(VelocityCommand(subtask_form=form, pinv_method=pinv))
     for i in range(10):
-        u = (v["X_d"][i:i + 1], v["V_d"][i:i + 1], v["q"][i:i + 1])
+        u = (v["X_d"][i : i + 1], v["V_d"][i : i + 1], v["q"][i : i + 1])
         try:
             checked = vc._checked(*u, c)
         except kin.SingularConfigurationError as exc:
@@ -161,17 +185,20 @@ def test_block_errors_are_those_of_the_checked_path() -> None:
     x_d, v_d = kin.forward_kinematics(good), np.zeros((3, 3))
     singular = good.copy()
     singular[2, 2:] = 0.0  # stretched arm, in the second member of the gamma = 3 group
-    for args, exc in (((x_d, v_d, singular), kin.SingularConfigurationError),
-                      ((x_d, v_d, np.where(good == good[0, 1], np.nan, good)), ValueError),
-                      ((x_d, np.full((3, 3), np.inf), good), ValueError),
-                      ((np.full((1, 3), np.nan), v_d, good), ValueError)):
+    for args, exc in (
+        ((x_d, v_d, singular), kin.SingularConfigurationError),
+        ((x_d, v_d, np.where(good == good[0, 1], np.nan, good)), ValueError),
+        ((x_d, np.full((3, 3), np.inf), good), ValueError),
+        ((np.full((1, 3), np.nan), v_d, good), ValueError),
+    ):
         with pytest.raises(exc) as checked:
             vc._checked(*args, c)
         with pytest.raises(exc) as fast:
             vc.output(0.0, None, args, c)
         assert str(fast.value) == str(checked.value)
-    assert "at batch index (1,)" in str(pytest.raises(kin.SingularConfigurationError, vc.output, 0.0, None,
-                                                      (x_d, v_d, singular), c).value)
+    assert "at batch index (1,)" in str(
+        pytest.raises(kin.SingularConfigurationError, vc.output, 0.0, None, (x_d, v_d, singular), c).value
+    )
 
 
 def test_soft_min_without_weights_still_raises() -> None:
@@ -205,9 +232,13 @@ def test_vectorised_batch_members_equal_their_single_runs() -> None:
     d.connect("plant.q", "vc.q")
     d.connect("vc.w_cmd", "plant.w_cmd")
     d.export_input("x_d", "vc.x_d")
-    batch = {"vc.radius": sb.Batch([0.275, 0.3, 0.2]), "vc.link_width": sb.Batch([0.09, 0.0, 0.05]),
-             "vc.beta": sb.Batch([50.0, 20.0, 80.0]), "vc.damping": sb.Batch([1e-3, 1e-2, 5e-2]),
-             "vc.center": sb.Batch([(0.75, 0.0), (0.8, 0.1), (0.7, -0.1)])}
+    batch = {
+        "vc.radius": sb.Batch([0.275, 0.3, 0.2]),
+        "vc.link_width": sb.Batch([0.09, 0.0, 0.05]),
+        "vc.beta": sb.Batch([50.0, 20.0, 80.0]),
+        "vc.damping": sb.Batch([1e-3, 1e-2, 5e-2]),
+        "vc.center": sb.Batch([(0.75, 0.0), (0.8, 0.1), (0.7, -0.1)]),
+    }
     ref = {"x_d": lambda t: x0 + np.array([0.02, -0.01, 0.0]) * np.asarray(t)[..., None]}
     res = d.simulate(t_end=0.2, inputs=ref, params=batch)
     for m in range(3):

@@ -41,9 +41,16 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, A
         elif rec.position == 5:
             run.backend.inner.fault("encoder_jump", dq=[0.05, 0.0, 0.0, 0.0])  # s1 jumps 50 mm: ENCODER_JUMP
 
-    s = Session("S03", out, lambda seg: EmulatorBackend(operator=spec, max_runtime_s=300), CFG,
-                safety=SafetyConfig(disabled={"OVERRUN"}, stale_ticks=100), backend_name="emulator",
-                simulated_operator=spec, on_tick=inject)
+    s = Session(
+        "S03",
+        out,
+        lambda seg: EmulatorBackend(operator=spec, max_runtime_s=300),
+        CFG,
+        safety=SafetyConfig(disabled={"OVERRUN"}, stale_ticks=100),
+        backend_name="emulator",
+        simulated_operator=spec,
+        on_tick=inject,
+    )
     info = s.run()
     return out, info
 
@@ -53,9 +60,28 @@ def test_session_stores_eight_trials_in_the_counterbalanced_order(session: tuple
     assert info["status"] == "completed"
     stored = json.loads((out / "session.json").read_text())
     assert stored == json.loads(json.dumps(info))
-    assert set(stored) == {"format", "version", "kind", "subject", "latin_square_row", "order", "table", "procedure",
-                           "x_lower_m", "th_i", "dt_s", "rest_s", "ramp_s", "rest_speed_m_s", "rest_window_s",
-                           "backend", "simulated_operator", "status", "segments", "trials"}
+    assert set(stored) == {
+        "format",
+        "version",
+        "kind",
+        "subject",
+        "latin_square_row",
+        "order",
+        "table",
+        "procedure",
+        "x_lower_m",
+        "th_i",
+        "dt_s",
+        "rest_s",
+        "ramp_s",
+        "rest_speed_m_s",
+        "rest_window_s",
+        "backend",
+        "simulated_operator",
+        "status",
+        "segments",
+        "trials",
+    }
     assert stored["subject"] == "S03" and stored["latin_square_row"] == 2
     assert stored["order"] == [3, 4, 2, 5, 1, 6, 8, 7]  # row 2 of the square, independently: [0,1,7,2,6,3,5,4] + 2
     done = [t for t in stored["trials"] if t["status"] == "completed"]
@@ -70,8 +96,23 @@ def test_session_stores_eight_trials_in_the_counterbalanced_order(session: tuple
         meta = read_log(out / seg["folder"]).meta
         assert set(meta["study"]) == {"subject", "segment", "latin_square_row", "order"}
         assert set(meta) - {"rows", "torn_bytes", "path"} == {
-            "format", "version", "dt", "dtype", "row_values", "columns", "created_unix", "diagram", "backend",
-            "duration_s", "params", "safety", "ramp_ticks", "hold_ticks", "post_ticks", "study"}
+            "format",
+            "version",
+            "dt",
+            "dtype",
+            "row_values",
+            "columns",
+            "created_unix",
+            "diagram",
+            "backend",
+            "duration_s",
+            "params",
+            "safety",
+            "ramp_ticks",
+            "hold_ticks",
+            "post_ticks",
+            "study",
+        }
 
 
 def test_metrics_are_those_of_metrics_py_on_the_stored_log(session: tuple[Path, dict[str, Any]]) -> None:
