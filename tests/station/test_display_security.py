@@ -50,7 +50,7 @@ def still_running(station):
     run, feed, server = station
     head, seq = run.run.writer.head, server.hub.latest().seq
     deadline = time.monotonic() + 5.0  # a loaded machine can hold the loop back for a moment
-    while run.run.writer.head - head < 50 and time.monotonic() < deadline:
+    while (run.run.writer.head - head < 50 or server.hub.latest().seq <= seq) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert run.thread.is_alive() and run.error is None, "the live run stopped"
     assert run.run.writer.head - head >= 50, "the run's ticks stopped coming"
@@ -200,8 +200,10 @@ def test_a_client_that_never_reads_is_dropped_without_blocking_others(station) -
     s.connect(("127.0.0.1", server.port))
     try:
         s.sendall(b"GET /events HTTP/1.1\r\nHost: 127.0.0.1:%d\r\n\r\n" % server.port)
-        frames, took = read_events(server.port, 1.0)  # another client meanwhile gets its full rate
-        assert len(frames) / took >= 30
+        frames, took = read_events(server.port, 1.0)  # another client meanwhile keeps getting frames
+        # not blocked: a server stuck on the silent client would send ~0 frames/s; the 30 frames/s property is
+        # checked in test_display.py (here a 1 kHz live run shares the interpreter and slows every thread)
+        assert len(frames) / took >= 15
         deadline = time.monotonic() + 30
         while server.dropped_clients == dropped and time.monotonic() < deadline:
             time.sleep(0.1)
