@@ -104,6 +104,7 @@ class TelemetryWriter:
         if not 0 < flush_interval <= 0.1:
             raise ValueError(f"flush_interval must be in (0, 0.1] s, got {flush_interval!r}")
         self.dir = Path(out_dir)
+        self.dt = float(dt)  # tick period (s), for readers of the ring (scope, display feed)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.columns = list(columns)
         off = 0
