@@ -15,6 +15,7 @@ from .errors import (
 )
 from .linearize import linearize
 from .results import Results
+from .stepper import TickStepper
 
 __all__ = [
     "ALL_INPUTS",
@@ -35,6 +36,7 @@ __all__ = [
     "Results",
     "SampleTimeError",
     "SimulationError",
+    "TickStepper",
     "WiringError",
     "linearize",
 ]

@@ -32,6 +32,7 @@ from .errors import (
     suggest,
 )
 from .results import LogWriter, Results, iter_names
+from .stepper import TickStepper
 
 #: Default ceiling on the memory a run's log may take; raise it with ``max_log_bytes``.
 DEFAULT_MAX_LOG_BYTES = 4 * 2**30
@@ -530,6 +531,30 @@ class CompiledDiagram:
                 "log fewer signals (log=[...]), decimate (decimation=...), stream it to disk "
                 "(log_to=FOLDER: one .npy per signal, memory bounded by the chunk size), or raise max_log_bytes"
             )
+
+    def stepper(
+        self, params: Mapping[str, Any] | None = None, chunk: int = 1000, watch: Sequence[str] = ()
+    ) -> TickStepper:
+        """A :class:`~shad_blocks.core.stepper.TickStepper`: this diagram one tick at a time, inputs held.
+
+        The per-tick entry point for loops that get their inputs as they go
+        (the live runner, an emulated plant, a co-simulation master).
+
+        Parameters
+        ----------
+        params : mapping, optional
+            Parameter overrides (one member: batched values are refused).
+        chunk : int
+            Ticks of source values computed at once.
+        watch : sequence of str
+            Signals to keep current after every step besides the exported outputs.
+
+        Returns
+        -------
+        TickStepper
+            With a fresh context at tick 0.
+        """
+        return TickStepper(self, params, chunk=chunk, watch=watch)
 
     def advance(
         self,
