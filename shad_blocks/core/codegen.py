@@ -18,15 +18,20 @@ piece is at least :data:`MIN_SCALAR_TICKS` ticks long (the lists are
 converted from and back to the ``(1, *shape)`` arrays once per piece, and
 the logged rows are written once per piece). The methods::
 
-    scalar_ready(c) -> bool                     # the run constants allow it (a batch of one)
-    scalar_output(t, x, u, c) -> tuple[list]    # output(), one flat list per output port
-    scalar_update(t, x, u, c) -> list           # update() (stateful blocks)
+    scalar_ready(c) -> bool                       # the run constants allow it (a batch of one)
+    scalar_output(t, x, c, *u) -> tuple[list]     # output(), one flat list per output port
+    scalar_update(t, x, c, *u) -> list            # update() (stateful blocks)
 
-take ``x`` (a list, or None) and ``u`` (a tuple of lists) flattened in C
-order. They must return new lists (never mutate an argument or a returned
-list) holding exactly the floats ``output``/``update`` compute: the two
-loops give bit-identical runs, which the tests check by running both
+take ``x`` (a list, or None) and the inputs ``u`` as positional arguments,
+one list per input port (no tuple is built per call), flattened in C order.
+They must return new lists (never mutate an argument or a returned list)
+holding exactly the floats ``output``/``update`` compute: the two loops give
+bit-identical runs, which the tests check by running both
 (:data:`SCALAR_LOOP` switches the scalar loop off).
+
+Neither loop records which block it is calling: an exception names the block
+from the line of the generated source it left the loop through (each call
+line ends in ``# block i``).
 """
 
 from __future__ import annotations
@@ -73,7 +78,6 @@ def generate_source(
         emit(f"    T{ti} = T[{ti}]")
     for m in range(len(log_sig)):
         emit(f"    L{m} = L[{m}]")
-    emit("    b = -1")
     emit("    k = k0")
     emit("    try:")
     emit("        for k in range(k0, k1):")
@@ -92,10 +96,7 @@ def generate_source(
         outs = "".join(f"s{j}, " for j in e.out_idx)
         ins = "(" + "".join(f"s{j}, " for j in e.in_idx) + ")"
         x = f"x{e.index}" if e.stateful else "None"
-        emit(f"{ind}b = {e.index}")
-        emit(f"{ind}{outs}= O{e.index}(t, {x}, {ins}, c{e.index})")
-    if log_sig:
-        emit("            b = -1")
+        emit(f"{ind}{outs}= O{e.index}(t, {x}, {ins}, c{e.index})  # block {e.index}")
     if log_sig and decimated:
         emit("            if k % dec == 0:")
         for m, j in enumerate(log_sig):
@@ -114,10 +115,9 @@ def generate_source(
                 emit(f"{ind}if k % {e.period} == 0:")
                 ind += "    "
             ins = "(" + "".join(f"s{j}, " for j in e.in_idx) + ")"
-            emit(f"{ind}b = {e.index}")
-            emit(f"{ind}x{e.index} = U{e.index}(t, x{e.index}, {ins}, c{e.index})")
+            emit(f"{ind}x{e.index} = U{e.index}(t, x{e.index}, {ins}, c{e.index})  # block {e.index}")
     emit("    except Exception as exc:")
-    emit("        raise FAIL(b, k, dt, exc) from exc")
+    emit("        raise FAIL(exc.__traceback__.tb_lineno, k, dt, exc) from exc")
     for j in used:
         emit(f"    S[{j}] = s{j}")
     for e in stateful:
@@ -167,16 +167,17 @@ def generate_scalar_source(
         emit(f"    R{m} = []")
         emit(f"    A{m} = R{m}.extend")
     emit("    li0 = li")
-    emit("    b = -1")
     emit("    k = k0")
     emit("    try:")
     emit("        for k in range(k0, k1):")
     emit("            t = k * dt")
     if table_sigs:
         emit("            j = k - k0")
-    for ti, j in enumerate(table_sigs):
-        n = math.prod(cd.signals[j].shape)
-        emit(f"            s{j} = T{ti}[{n} * j:{n} * j + {n}]")
+    widths = [math.prod(cd.signals[j].shape) for j in table_sigs]
+    for n in sorted(set(widths)):  # the row offset of each table width, once per tick
+        emit(f"            j{n} = {n} * j")
+    for ti, (j, n) in enumerate(zip(table_sigs, widths)):
+        emit(f"            s{j} = T{ti}[j{n}:j{n} + {n}]")
     for e in entries:
         if not e.out_idx:
             continue
@@ -185,12 +186,10 @@ def generate_scalar_source(
             emit(f"{ind}if k % {e.period} == 0:")
             ind += "    "
         outs = "".join(f"s{j}, " for j in e.out_idx)
-        ins = "(" + "".join(f"s{j}, " for j in e.in_idx) + ")"
+        ins = "".join(f", s{j}" for j in e.in_idx)
         x = f"x{e.index}" if e.stateful else "None"
-        emit(f"{ind}b = {e.index}")
-        emit(f"{ind}{outs}= O{e.index}(t, {x}, {ins}, c{e.index})")
+        emit(f"{ind}{outs}= O{e.index}(t, {x}, c{e.index}{ins})  # block {e.index}")
     if log_sig:
-        emit("            b = -1")
         ind = "            "
         if decimated:
             emit("            if k % dec == 0:")
@@ -206,11 +205,10 @@ def generate_scalar_source(
             if e.period > 1:
                 emit(f"{ind}if k % {e.period} == 0:")
                 ind += "    "
-            ins = "(" + "".join(f"s{j}, " for j in e.in_idx) + ")"
-            emit(f"{ind}b = {e.index}")
-            emit(f"{ind}x{e.index} = U{e.index}(t, x{e.index}, {ins}, c{e.index})")
+            ins = "".join(f", s{j}" for j in e.in_idx)
+            emit(f"{ind}x{e.index} = U{e.index}(t, x{e.index}, c{e.index}{ins})  # block {e.index}")
     emit("    except Exception as exc:")
-    emit("        raise FAIL(b, k, dt, exc) from exc")
+    emit("        raise FAIL(exc.__traceback__.tb_lineno, k, dt, exc) from exc")
     for m in range(len(log_sig)):
         emit(f"    if R{m}:")
         emit(f"        L[{m}][li0:li] = ARRAY(R{m}).reshape((li - li0,) + L[{m}].shape[1:])")
@@ -250,16 +248,26 @@ def make_runner(
     src = generate_source(cd, loop, table_sigs, log_sig, decimated)
     entries = cd.entries
 
-    def fail(b: int, k: int, dt: float, exc: Exception) -> Exception:
-        if isinstance(exc, SimulationError) or b < 0:
-            return exc
-        e = entries[b]
-        return SimulationError(
-            f"block {e.path!r} ({type(e.block).__name__}) raised {type(exc).__name__}: {exc} "
-            f"at tick {k} (t = {k * dt:g} s)"
-        )
+    def fail_of(source: str) -> Callable[[int, int, float, Exception], Exception]:
+        # The loops set no "current block" variable per call (a store per call costs ~1 % of a tick): the
+        # line the exception left the loop through names the block, from the "# block i" comment on it.
+        block_at = {
+            n: int(line.rsplit("# block ", 1)[1]) for n, line in enumerate(source.splitlines(), 1) if "# block " in line
+        }
 
-    env: dict[str, Any] = {"FAIL": fail}
+        def fail(line: int, k: int, dt: float, exc: Exception) -> Exception:
+            b = block_at.get(line, -1)
+            if isinstance(exc, SimulationError) or b < 0:
+                return exc
+            e = entries[b]
+            return SimulationError(
+                f"block {e.path!r} ({type(e.block).__name__}) raised {type(exc).__name__}: {exc} "
+                f"at tick {k} (t = {k * dt:g} s)"
+            )
+
+        return fail
+
+    env: dict[str, Any] = {"FAIL": fail_of(src)}
     for e in loop:
         env[f"O{e.index}"] = e.block.output
         if e.stateful:
@@ -267,7 +275,7 @@ def make_runner(
     scalar_src = ""
     if has_scalar_methods(loop):
         scalar_src = generate_scalar_source(cd, loop, table_sigs, log_sig, decimated)
-        scalar_env: dict[str, Any] = {"FAIL": fail, "ARRAY": np.array}
+        scalar_env: dict[str, Any] = {"FAIL": fail_of(scalar_src), "ARRAY": np.array}
         for e in loop:
             scalar_env[f"O{e.index}"] = getattr(e.block, "scalar_output")  # noqa: B009 - optional method
             if e.stateful:

@@ -911,11 +911,13 @@ def _scalar_velocity_settings(s: _VCSettings, weights: NDArray[np.float64]) -> t
 
 #: numpy's own exp, log and hypot (the math module's differ from them in the last bit for some arguments)
 _exp, _log, _hypot = np.exp, np.log, np.hypot
+#: the scalar path's cos, sin (see kinematics._cos) and isfinite, bound once: module attribute look-ups per call add up
+_cos, _sin, _isfinite = kin._cos, kin._sin, math.isfinite
 
 
 def _velocity_command_scalar(
     q: list[float], X_d: list[float], V_d: list[float], Kp: list[float], k: tuple[Any, ...]
-) -> tuple[list[float], list[float], list[float], float, list[float]] | None:
+) -> tuple[list[float], list[float], list[float], list[float], list[float]] | None:
     """:func:`_velocity_command_unchecked` for a batch of one, in Python floats.
 
     ``q`` (4 floats), ``X_d``, ``V_d``, ``Kp`` (3 floats each) and ``k`` from
@@ -924,29 +926,31 @@ def _velocity_command_scalar(
     three are sequential; ``exp``, ``log`` and ``hypot`` are numpy's own,
     called on the floats), so ``(w_cmd, f, D, y_a, e)`` are bit-identical to
     its batch-of-one result, and a member of a batched run equals its single
-    run. Returns None wherever the vectorised path would flag the member
-    (non-finite input, ill-conditioned Gram matrix, centre on a link): the
-    caller then takes the vectorised path, which handles those.
+    run. Each is a flat list (``[y_a]`` too), as the scalar protocol of
+    :mod:`shad_blocks.core.codegen` returns them. Returns None wherever the
+    vectorised path would flag the member (non-finite input, ill-conditioned
+    Gram matrix, centre on a link): the caller then takes the vectorised
+    path, which handles those.
     """
     q0, q1, q2, q3 = q
-    if not math.isfinite(q0 + q1 + q2 + q3):  # NaN or inf somewhere (or an overflowing sum: just slower)
+    if not _isfinite(q0 + q1 + q2 + q3):  # NaN or inf somewhere (or an overflowing sum: just slower)
         return None
     a, cx, cy, rw, paper, softmin, damped, avoid, ngamma, kgg, beta, nbeta, lam2, inv1, kthr, kappa, U, logU = k
-    cos, sin = kin._cos, kin._sin
     # Joint points: link vectors a_i (cos phi_i, sin phi_i), summed from the base.
     phi1 = q1 + q2
     phi2 = phi1 + q3
-    x0 = cos(q1) * a[0]
-    y0 = sin(q1) * a[0]
-    x1 = x0 + cos(phi1) * a[1]
-    y1 = y0 + sin(phi1) * a[1]
-    x2 = x1 + cos(phi2) * a[2]
-    y2 = y1 + sin(phi2) * a[2]
-    e = [X_d[0] - x2, X_d[1] - y2, X_d[2] - q0]
-    ux = V_d[0] + Kp[0] * e[0]
-    uy = V_d[1] + Kp[1] * e[1]
-    uz = V_d[2] + Kp[2] * e[2]
-    if not math.isfinite(ux + uy + uz):
+    a0, a1, a2 = a
+    x0 = _cos(q1) * a0
+    y0 = _sin(q1) * a0
+    x1 = x0 + _cos(phi1) * a1
+    y1 = y0 + _sin(phi1) * a1
+    x2 = x1 + _cos(phi2) * a2
+    y2 = y1 + _sin(phi2) * a2
+    e0, e1, e2 = X_d[0] - x2, X_d[1] - y2, X_d[2] - q0
+    ux = V_d[0] + Kp[0] * e0
+    uy = V_d[1] + Kp[1] * e1
+    uz = V_d[2] + Kp[2] * e2
+    if not _isfinite(ux + uy + uz):
         return None
     # Lever arms from the revolute axes (base, joint 3, joint 4) to the end effector (v - 0.0 is v, bit for bit).
     rx0, rx1, rx2 = x2, x2 - x0, x2 - x1
@@ -969,7 +973,7 @@ def _velocity_command_scalar(
     dy0, dy1, dy2 = y0, y1 - y0, y2 - y1
     tcx0, tcx1, tcx2 = cx, cx - x0, cx - x1
     tcy0, tcy1, tcy2 = cy, cy - y0, cy - y1
-    l0, l1, l2 = _hypot([dx0, dx1, dx2], [dy0, dy1, dy2]).tolist()
+    l0, l1, l2 = _hypot((dx0, dx1, dx2), (dy0, dy1, dy2)).tolist()
     t0 = (tcx0 * dx0 + tcy0 * dy0) / (l0 * l0)
     t1 = (tcx1 * dx1 + tcy1 * dy1) / (l1 * l1)
     t2 = (tcx2 * dx2 + tcy2 * dy2) / (l2 * l2)
@@ -983,35 +987,37 @@ def _velocity_command_scalar(
     # From the closest point start + t d to the centre.
     vx0, vx1, vx2 = cx - (0.0 + t0 * dx0), cx - (x0 + t1 * dx1), cx - (x1 + t2 * dx2)
     vy0, vy1, vy2 = cy - (0.0 + t0 * dy0), cy - (y0 + t1 * dy1), cy - (y1 + t2 * dy2)
-    dist0, dist1, dist2 = _hypot([vx0, vx1, vx2], [vy0, vy1, vy2]).tolist()
+    dist0, dist1, dist2 = _hypot((vx0, vx1, vx2), (vy0, vy1, vy2)).tolist()
     if paper:
-        D = [
-            abs(dx0 * tcy0 - dy0 * tcx0) / l0 - rw[0],
-            abs(dx1 * tcy1 - dy1 * tcx1) / l1 - rw[1],
-            abs(dx2 * tcy2 - dy2 * tcx2) / l2 - rw[2],
-        ]
+        D0 = abs(dx0 * tcy0 - dy0 * tcx0) / l0 - rw[0]
+        D1 = abs(dx1 * tcy1 - dy1 * tcx1) / l1 - rw[1]
+        D2 = abs(dx2 * tcy2 - dy2 * tcx2) / l2 - rw[2]
     else:
-        D = [dist0 - rw[0], dist1 - rw[1], dist2 - rw[2]]
+        D0, D1, D2 = dist0 - rw[0], dist1 - rw[1], dist2 - rw[2]
     # Subtask value.
     if softmin:
-        z = [nbeta * D[0] + logU[0], nbeta * D[1] + logU[1], nbeta * D[2] + logU[2]]
-        zmax = z[0] if z[0] > z[1] or z[0] != z[0] else z[1]  # np.maximum.reduce
-        zmax = zmax if zmax > z[2] or zmax != zmax else z[2]
-        ez = _exp([z[0] - zmax, z[1] - zmax, z[2] - zmax]).tolist()
-        total = (ez[0] + ez[1]) + ez[2]
+        z0, z1, z2 = nbeta * D0 + logU[0], nbeta * D1 + logU[1], nbeta * D2 + logU[2]
+        zmax = z0 if z0 > z1 or z0 != z0 else z1  # np.maximum.reduce
+        zmax = zmax if zmax > z2 or zmax != zmax else z2
+        ez0, ez1, ez2 = _exp((z0 - zmax, z1 - zmax, z2 - zmax)).tolist()
+        total = (ez0 + ez1) + ez2
         m = -(zmax + float(_log(total))) / beta
         ya = float(_exp(ngamma * m))
     else:
-        ya = float(_exp(ngamma * ((U[0] * D[0] + U[1] * D[1]) + U[2] * D[2])))
+        ya = float(_exp(ngamma * ((U[0] * D0 + U[1] * D1) + U[2] * D2)))
     if not avoid:
-        return [w0, w1, w2, w3], [0.0, 0.0, 0.0, 0.0], D, ya, e
+        return [w0, w1, w2, w3], [0.0, 0.0, 0.0, 0.0], [D0, D1, D2], [ya], [e0, e1, e2]
     if not (dist0 > 0.0 and dist1 > 0.0 and dist2 > 0.0):  # centre on a link: the vectorised path
         return None
     # Suffix sums W_j = sum_{i >= j} U_i n_i and S_j = W_j x (c - p_j), as in the vectorised path.
-    wt = [ez[0] / total, ez[1] / total, ez[2] / total] if softmin else U
-    wd2 = wt[2] / dist2
-    wd1 = wt[1] / dist1
-    wd0 = wt[0] / dist0
+    if softmin:
+        wd2 = ez2 / total / dist2
+        wd1 = ez1 / total / dist1
+        wd0 = ez0 / total / dist0
+    else:
+        wd2 = U[2] / dist2
+        wd1 = U[1] / dist1
+        wd0 = U[0] / dist0
     Wx2 = wd2 * vx2
     Wy2 = wd2 * vy2
     Wx1 = Wx2 + wd1 * vx1
@@ -1039,4 +1045,4 @@ def _velocity_command_scalar(
         fp0, fp1, fp2 = coef * n0, coef * n1, coef * n2
     gain = kgg * (ya * ya)
     f1, f2, f3 = gain * fp0, gain * fp1, gain * fp2
-    return [w0 + 0.0, w1 + f1, w2 + f2, w3 + f3], [0.0, f1, f2, f3], D, ya, e
+    return [w0 + 0.0, w1 + f1, w2 + f2, w3 + f3], [0.0, f1, f2, f3], [D0, D1, D2], [ya], [e0, e1, e2]

@@ -14,6 +14,7 @@ parameters and state. Units are SI: m, rad, s, N.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -31,6 +32,11 @@ from . import params as P
 from ._blockutil import JOINT_POS, JOINT_VEL, check_choice, check_vector, is_flag, member_scalar, member_vector
 
 __all__ = ["ForwardKinematics", "Admittance", "VelocityCommand", "PCompensation"]
+
+# Called every tick of the scalar loop: bound once rather than looked up through the modules.
+_velocity_command_scalar = av._velocity_command_scalar
+_forward_kinematics_scalar = kin._forward_kinematics_scalar
+_isfinite = math.isfinite
 
 
 def _links(p: ParamView) -> np.ndarray:
@@ -76,7 +82,7 @@ class ForwardKinematics(Block):
     def output(self, t: float, x: np.ndarray | None, u: tuple, c: np.ndarray) -> tuple:
         q = u[0]
         if q.shape == (1, 4):  # a batch of one: the same floats from Python scalars
-            return (np.array(self.scalar_output(t, None, (q.tolist()[0],), c)),)
+            return (np.array(self.scalar_output(t, None, c, q.tolist()[0])),)
         return (self._vectorised(q, c),)
 
     @staticmethod
@@ -90,15 +96,25 @@ class ForwardKinematics(Block):
         """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
         return True
 
-    def scalar_output(self, t: float, x: None, u: tuple, c: np.ndarray) -> tuple:
+    def scalar_output(self, t: float, x: None, c: np.ndarray, q: list[float]) -> tuple:
         """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        q = u[0]
-        if not math.isfinite(q[0] + q[1] + q[2] + q[3]):  # (or an overflowing sum) the checked path raises
+        if not _isfinite(q[0] + q[1] + q[2] + q[3]):  # (or an overflowing sum) the checked path raises
             return (self._vectorised(np.array([q]), c).tolist()[0],)
         links = self.__dict__.get("_scalar_links")
         if links is None or links[0] is not c:
             links = self._scalar_links = (c, tuple(c.tolist()))
-        return (kin._forward_kinematics_scalar(q, links[1]),)
+        return (_forward_kinematics_scalar(q, links[1]),)
+
+
+@functools.lru_cache(maxsize=256)
+def _discretised_axis(M: float, B: float, dt: float, method: str, who: str) -> tuple[float, float, float, float]:
+    """``(a, b, c, d)`` of ``1/(M s + B)`` discretised at ``dt``.
+
+    Cached: every run's setup asks again, and python-control takes about a
+    millisecond per call (a quarter of the fixed cost of a short run).
+    """
+    a, b, c, d = (float(m[0, 0]) for m in _discretise(_as_ss(control.tf([1.0], [M, B]), who), dt, method, who))
+    return a, b, c, d
 
 
 class Admittance(Block):
@@ -190,12 +206,7 @@ class Admittance(Block):
         # Discretise each distinct (M, B) once: a batch of 8 experiments costs 8 calls, not 24.
         pairs = np.column_stack((M.ravel(), B.ravel()))
         uniq, inv = np.unique(pairs, axis=0, return_inverse=True)
-        mats = np.array(
-            [
-                [m[0, 0] for m in _discretise(_as_ss(control.tf([1.0], [mi, bi]), who), dt, self.method, who)]
-                for mi, bi in uniq
-            ]
-        )
+        mats = np.array([_discretised_axis(float(mi), float(bi), dt, self.method, who) for mi, bi in uniq])
         abcd = mats[inv.reshape(-1)].reshape(M.shape + (4,))
         a, b, cc, d = (abcd[..., i] for i in range(4))
         # The run constants of a batch of one as Python floats, for the scalar step (None for a batch).
@@ -220,7 +231,7 @@ class Admittance(Block):
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
         if c.scalar is not None and x.shape == (1, 6) and u[0].shape == (1, 3) and u[1].shape == (1, 3):
-            return np.array([self.scalar_update(t, x.tolist()[0], (u[0].tolist()[0], u[1].tolist()[0]), c)])
+            return np.array([self.scalar_update(t, x.tolist()[0], c, u[0].tolist()[0], u[1].tolist()[0])])
         dF = u[0] - u[1]
         out = np.empty(x.shape)
         np.add(c.a * x[:, :3], c.b * dF, out=out[:, :3])
@@ -233,18 +244,16 @@ class Admittance(Block):
         """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
         return c.scalar is not None
 
-    def scalar_output(self, t: float, x: list[float], u: tuple, c: Any) -> tuple:
+    def scalar_output(self, t: float, x: list[float], c: Any, f_d: list[float], f_s: list[float]) -> tuple:
         """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        cc, d = c.scalar[2], c.scalar[3]
+        _, _, cc, d = c.scalar
         if not c.has_d:
             return ([cc[0] * x[0], cc[1] * x[1], cc[2] * x[2]], x[3:])
-        f_d, f_s = u
         return ([cc[i] * x[i] + d[i] * (f_d[i] - f_s[i]) for i in range(3)], x[3:])
 
-    def scalar_update(self, t: float, x: list[float], u: tuple, c: Any) -> list[float]:
+    def scalar_update(self, t: float, x: list[float], c: Any, f_d: list[float], f_s: list[float]) -> list[float]:
         """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""
         a, b, cc, d = c.scalar
-        f_d, f_s = u
         dF0, dF1, dF2 = f_d[0] - f_s[0], f_d[1] - f_s[1], f_d[2] - f_s[2]
         v0, v1, v2 = cc[0] * x[0], cc[1] * x[1], cc[2] * x[2]
         if c.has_d:
@@ -487,7 +496,7 @@ class VelocityCommand(Block):
             one = av._velocity_command_scalar(q.tolist()[0], x_d.tolist()[0], v_d.tolist()[0], cache[3], cache[2])
             if one is not None:
                 w, f, D, ya, e = one
-                return np.array([w]), np.array([f]), np.array([D]), np.array([ya]), np.array([e])
+                return np.array([w]), np.array([f]), np.array([D]), np.array(ya), np.array([e])
         return self._vectorised(x_d, v_d, q, c, cache)
 
     def _fast_cache_of(self, c: Any) -> tuple[Any, ...]:
@@ -505,14 +514,14 @@ class VelocityCommand(Block):
         """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
         return self._fast_cache_of(c)[2] is not None
 
-    def scalar_output(self, t: float, x: None, u: tuple, c: Any) -> tuple:
+    def scalar_output(self, t: float, x: None, c: Any, x_d: list[float], v_d: list[float], q: list[float]) -> tuple:
         """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        cache = self._fast_cache_of(c)
-        x_d, v_d, q = u
-        one = av._velocity_command_scalar(q, x_d, v_d, cache[3], cache[2])
+        cache = self.__dict__.get("_fast_cache")  # _fast_cache_of(c), inlined: this runs every tick
+        if cache is None or cache[0] is not c:
+            cache = self._fast_cache_of(c)
+        one = _velocity_command_scalar(q, x_d, v_d, cache[3], cache[2])
         if one is not None:
-            w, f, D, ya, e = one
-            return (w, f, D, [ya], e)
+            return one  # already the scalar protocol's outputs
         # Near a singularity, or a non-finite input: the array path decides (and raises as it does).
         outs = self._vectorised(np.array([x_d]), np.array([v_d]), np.array([q]), c, cache)
         return tuple(np.asarray(o, dtype=float).reshape(-1).tolist() for o in outs)
@@ -649,9 +658,8 @@ class PCompensation(Block):
         """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
         return c.Kq_scalar is not None
 
-    def scalar_output(self, t: float, x: list[float], u: tuple, c: Any) -> tuple:
+    def scalar_output(self, t: float, x: list[float], c: Any, w: list[float], q: list[float]) -> tuple:
         """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        w, q = u
         k = c.Kq_scalar
         return (
             [
@@ -662,8 +670,7 @@ class PCompensation(Block):
             ],
         )
 
-    def scalar_update(self, t: float, x: list[float], u: tuple, c: Any) -> list[float]:
+    def scalar_update(self, t: float, x: list[float], c: Any, w: list[float], q: list[float]) -> list[float]:
         """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""
         dt = c.dt
-        w = u[0]
         return [x[0] + dt * w[0], x[1] + dt * w[1], x[2] + dt * w[2], x[3] + dt * w[3]]

@@ -175,7 +175,7 @@ class DrivePlant(Block):
         """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
         return c.scalar is not None
 
-    def scalar_output(self, t: float, x: list[float], u: tuple, c: Any) -> tuple:
+    def scalar_output(self, t: float, x: list[float], c: Any, *u: list[float]) -> tuple:
         """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
         lo, hi = c.scalar[5], c.scalar[6]
         q = x[4:8]
@@ -187,21 +187,23 @@ class DrivePlant(Block):
         ]
         return (q, x[:4], limit, x[8:])
 
-    def scalar_update(self, t: float, x: list[float], u: tuple, c: Any) -> list[float]:
+    def scalar_update(
+        self, t: float, x: list[float], c: Any, w_cmd: list[float], v_noise: list[float] | None = None
+    ) -> list[float]:
         """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""
-        return _drive_step(x, u[0], u[1] if self.noise_input else None, c.dt, c.scalar)
+        return _drive_step(x, w_cmd, v_noise, c.dt, c.scalar)  # v_noise is passed only with a noise input
 
     def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
         q = x[:, 4:8]
         if c.scalar is not None and x.shape == (1, 12):  # a batch of one: four float comparisons
-            limit = self.scalar_output(t, x.tolist()[0], (), c)[2]
+            limit = self.scalar_output(t, x.tolist()[0], c)[2]
             return (q, x[:, :4], np.array([limit]), x[:, 8:])
         at_limit = (q <= c.q_min) | (q >= c.q_max)
         return (q, x[:, :4], at_limit.astype(float), x[:, 8:])
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
         if c.scalar is not None and x.shape == (1, 12) and all(v.shape == (1, 4) for v in u):
-            return np.array([self.scalar_update(t, x.tolist()[0], tuple(v.tolist()[0] for v in u), c)])
+            return np.array([self.scalar_update(t, x.tolist()[0], c, *(v.tolist()[0] for v in u))])
         wanted = u[0] * c.volts_per_unit  # analog command before the DAQ's range
         sat = np.abs(wanted) > c.v_limit
         # np.clip(wanted, -v_limit, v_limit) without its wrapper (the bounds are nonzero: same values)
@@ -307,11 +309,11 @@ class IdealKinematicPlant(Block):
         """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
         return len(c.q0) == 1
 
-    def scalar_output(self, t: float, x: list[float], u: tuple, c: Any) -> tuple:
+    def scalar_output(self, t: float, x: list[float], c: Any, w_cmd: list[float]) -> tuple:
         """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
         return (x,)
 
-    def scalar_update(self, t: float, x: list[float], u: tuple, c: Any) -> list[float]:
+    def scalar_update(self, t: float, x: list[float], c: Any, w_cmd: list[float]) -> list[float]:
         """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""
         dt = c.dt
-        return [q + dt * w for q, w in zip(x, u[0])]
+        return [q + dt * w for q, w in zip(x, w_cmd)]

@@ -24,6 +24,9 @@ from ._blockutil import JOINT_POS, check_vector, is_sign, member_scalar, member_
 
 __all__ = ["Encoder", "EncoderToAbsolute", "FTSensor", "SpeedCommandNoise"]
 
+# Called every tick of the scalar loop: bound once rather than looked up through the module.
+_floor, _isfinite = math.floor, math.isfinite
+
 
 class Encoder(Block):
     """Incremental encoders: joint positions relative to ``th_i``, quantised.
@@ -103,20 +106,19 @@ class Encoder(Block):
             (q[2] - th[2]) * k[2] + 0.5,
             (q[3] - th[3]) * k[3] + 0.5,
         )
-        if not math.isfinite(v0 + v1 + v2 + v3):  # math.floor refuses NaN and inf: numpy handles those
+        if not _isfinite(v0 + v1 + v2 + v3):  # math.floor refuses NaN and inf: numpy handles those
             return None
-        floor = math.floor
-        return [floor(v0) / k[0], floor(v1) / k[1], floor(v2) / k[2], floor(v3) / k[3]]
+        return [_floor(v0) / k[0], _floor(v1) / k[1], _floor(v2) / k[2], _floor(v3) / k[3]]
 
     def scalar_ready(self, c: Any) -> bool:
         """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
         return c.scalar is not None
 
-    def scalar_output(self, t: float, x: None, u: tuple, c: Any) -> tuple:
+    def scalar_output(self, t: float, x: None, c: Any, q: list[float]) -> tuple:
         """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        q_enc = self._scalar_counts(u[0], c)
+        q_enc = self._scalar_counts(q, c)
         if q_enc is None:
-            q_enc = self._vectorised(np.array([u[0]]), c).tolist()[0]
+            q_enc = self._vectorised(np.array([q]), c).tolist()[0]
         return (q_enc,)
 
 
@@ -164,12 +166,12 @@ class EncoderToAbsolute(Block):
         """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
         return len(c) == 1
 
-    def scalar_output(self, t: float, x: None, u: tuple, c: np.ndarray) -> tuple:
+    def scalar_output(self, t: float, x: None, c: np.ndarray, q_enc: list[float]) -> tuple:
         """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
         th_i = self.__dict__.get("_scalar_th_i")
         if th_i is None or th_i[0] is not c:
             th_i = self._scalar_th_i = (c, c.tolist()[0])
-        a, b = th_i[1], u[0]
+        a, b = th_i[1], q_enc
         return ([a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]],)
 
 
@@ -334,7 +336,7 @@ class FTSensor(Block):
 
     def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
         if c.scalar is not None and u[0].shape == (1, 3) and x.shape == (1, 3):
-            f_s, sat = self.scalar_output(t, x.tolist()[0], (u[0].tolist()[0],), c)
+            f_s, sat = self.scalar_output(t, x.tolist()[0], c, u[0].tolist()[0])
             return (np.array([f_s]), np.array([sat]))
         clipped, sat = self._clipped(t, u, c)
         return (self._filtered(x, clipped, c), sat.astype(float))
@@ -343,7 +345,7 @@ class FTSensor(Block):
         if not c.filtered:  # the state is only the filter's memory: nothing to remember
             return x
         if c.scalar is not None and u[0].shape == (1, 3) and x.shape == (1, 3):
-            return np.array([self.scalar_update(t, x.tolist()[0], (u[0].tolist()[0],), c)])
+            return np.array([self.scalar_update(t, x.tolist()[0], c, u[0].tolist()[0])])
         clipped, _ = self._clipped(t, u, c)
         return self._filtered(x, clipped, c)
 
@@ -352,19 +354,19 @@ class FTSensor(Block):
         """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
         return c.scalar is not None
 
-    def scalar_output(self, t: float, x: list[float], u: tuple, c: Any) -> tuple:
+    def scalar_output(self, t: float, x: list[float], c: Any, f_true: list[float]) -> tuple:
         """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        clipped, sat = self._clipped_scalar(t, u[0], c)
+        clipped, sat = self._clipped_scalar(t, f_true, c)
         alpha = c.scalar[4]
         if alpha == 1.0:
             return (clipped, sat)
         return ([y + alpha * (v - y) for y, v in zip(x, clipped)], sat)
 
-    def scalar_update(self, t: float, x: list[float], u: tuple, c: Any) -> list[float]:
+    def scalar_update(self, t: float, x: list[float], c: Any, f_true: list[float]) -> list[float]:
         """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""
         if not c.filtered:
             return x
-        return self.scalar_output(t, x, u, c)[0]  # type: ignore[no-any-return]
+        return self.scalar_output(t, x, c, f_true)[0]  # type: ignore[no-any-return]
 
 
 class SpeedCommandNoise(WhiteNoise):

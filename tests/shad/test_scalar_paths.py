@@ -68,7 +68,7 @@ def check_block(block: sb.Block, c: object, t: float, x: list[float] | None, u: 
     x2 = None if x is None else np.array([x, np.asarray(x) * 0.5])
     assert block.scalar_ready(c)
     ref = block.output(t, x2, u2, c)
-    got = block.scalar_output(t, x, u, c)
+    got = block.scalar_output(t, x, c, *u)
     one = block.output(t, None if x is None else np.array([x]), tuple(np.array([v]) for v in u), c)
     assert len(got) == len(ref) == len(one)
     for g, o, r in zip(got, one, ref):
@@ -77,7 +77,7 @@ def check_block(block: sb.Block, c: object, t: float, x: list[float] | None, u: 
         assert same_bits(o, r0[None]), (type(block).__name__, o, r0)
     if x is not None:
         ref_x = block.update(t, x2, u2, c)[0]
-        assert same_bits(block.scalar_update(t, x, u, c), ref_x)
+        assert same_bits(block.scalar_update(t, x, c, *u), ref_x)
         assert same_bits(block.update(t, np.array([x]), tuple(np.array([v]) for v in u), c), ref_x[None])
 
 
@@ -131,7 +131,7 @@ def test_sensor_and_controller_scalar_steps_are_bit_identical() -> None:
     nan_q = [0.5, float("nan"), 0.1, 0.2]
     check_block(enc, c_enc, 0.0, None, (nan_q,))  # math.floor refuses NaN: the numpy path answers
     with pytest.raises(ValueError, match="q contains non-finite values"):
-        fk.scalar_output(0.0, None, (nan_q,), c_fk)
+        fk.scalar_output(0.0, None, c_fk, nan_q)
 
 
 @pytest.mark.parametrize("pinv", ["exact", "damped"])
@@ -159,9 +159,9 @@ def test_scalar_velocity_command_is_bit_identical(mode: str, form: str, pinv: st
             ref = block._vectorised(*arrays, c, cache)  # the numpy path, as a batch would take it
         except kin.SingularConfigurationError as exc:
             with pytest.raises(kin.SingularConfigurationError, match=str(exc)):
-                block.scalar_output(0.0, None, u, c)
+                block.scalar_output(0.0, None, c, *u)
             continue
-        for got, one, r in zip(block.scalar_output(0.0, None, u, c), block.output(0.0, None, arrays, c), ref):
+        for got, one, r in zip(block.scalar_output(0.0, None, c, *u), block.output(0.0, None, arrays, c), ref):
             assert same_bits(got, np.ravel(r)) and same_bits(one, r)
     assert 0 < left < 150  # both the scalar path and its fallback were exercised
 
