@@ -137,12 +137,12 @@ def _run(args: argparse.Namespace) -> int:
     safety = SafetyConfig(disabled={d.upper() for d in args.disable})
     feed = server = None
     if args.display:
-        from .display import DisplayServer
-        from .feed import FrameHub, TelemetryFeed
+        from .feed import TelemetryFeed
+        from .remote import DisplayProcess
 
-        hub = FrameHub()
-        feed = TelemetryFeed(hub, th_i=cfg.th_i)
-        server = DisplayServer(hub, port=args.port).start()
+        # the HTTP server runs in its own process: browsers' requests never share the loop's interpreter
+        server = DisplayProcess(port=args.port).start()
+        feed = TelemetryFeed(server.hub, th_i=cfg.th_i)
         print(f"operator display: {server.url}")
 
     def confirm(reason: str) -> bool:

@@ -337,6 +337,9 @@ KWARGS_CALLS: dict[str, Callable[[], Any]] = {
         _diagram(), None, 1.0, "unused", bogus_option=1.0
     ),
     "shad_station.feed.SimulatedTrialFeed": _station_feed,
+    "shad_station.remote.DisplayProcess": lambda: importlib.import_module("shad_station.remote").DisplayProcess(
+        bogus_server_option=1
+    ),
 }
 
 
