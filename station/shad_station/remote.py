@@ -146,14 +146,14 @@ def _serve(slot_name: str, host: str, port: int, options: dict[str, Any]) -> int
 
 
 class DisplayProcess:
-    """:class:`~shad_station.display.DisplayServer` in a child process, fed by :attr:`hub`.
+    """:class:`~shad_station.display.DisplayServer` in a child process, fed by its ``hub`` (a :class:`RemoteHub`).
 
     Parameters
     ----------
     host : str
         Address to bind (127.0.0.1 unless told otherwise; the child's warning is re-raised here).
     port : int
-        Port (0: any free one; see :attr:`port` after :meth:`start`).
+        Port (0: any free one; the ``port`` attribute holds the bound one after :meth:`start`).
     start_timeout : float
         Seconds to wait for the child's server to listen.
     **server_options
