@@ -102,6 +102,10 @@ def test_telemetry_feed_follows_a_live_run(tmp_path) -> None:
         f = hub.latest()
         if f is not None and (not frames or frames[-1].seq != f.seq):
             frames.append(f)
+        if k % 20 == 0:
+            # this run is not paced by a clock: let the feed thread have the interpreter now and then, as
+            # the real-time loop's waits do (else a fast loop can finish before the feed polls twice)
+            time.sleep(0.001)
 
     run.on_tick = grab
     feed.begin_trial(PROC, start_tick=200, x_lower=1.3, trial_id="live-1")

@@ -188,8 +188,8 @@ def test_more_event_clients_than_the_cap(station) -> None:
     deadline = time.monotonic() + 5
     while server.clients and time.monotonic() < deadline:
         time.sleep(0.05)
-    frames, took = read_events(server.port, 0.5)  # a slot is free again
-    assert len(frames) >= 10
+    frames, took = read_events(server.port, 1.0)  # a slot is free again: a new stream is accepted and served
+    assert len(frames) >= 2  # (the frame rate is test_display's; here a 1 kHz run shares the interpreter)
 
 
 def test_a_client_that_never_reads_is_dropped_without_blocking_others(station) -> None:
