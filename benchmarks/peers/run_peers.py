@@ -24,11 +24,12 @@ import os
 import platform
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 from common import REFERENCE
 from render_table import markdown
+
+from shad_blocks.core.files import atomic_write
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE.parent / "results"
@@ -114,14 +115,7 @@ def finish(rows: list[dict]) -> None:
 
 
 def write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    atomic_write(path, lambda f: f.write(text))
 
 
 def main() -> None:

@@ -3,20 +3,17 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
+
+from shad_blocks.core.files import atomic_write
 
 
 def write_json(path: Path, obj: Any) -> None:
     """Write ``obj`` as indented JSON to ``path`` via a temporary file and a rename."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=2, default=float)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+
+    def dump(f: Any) -> None:
+        json.dump(obj, f, indent=2, default=float)
+        f.write("\n")
+
+    atomic_write(path, dump)

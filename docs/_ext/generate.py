@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import inspect
 import json
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,6 +17,7 @@ import control
 import shad_blocks as sb
 import shad_blocks.shad as shad
 from shad_blocks.cgen import C_EMITTERS
+from shad_blocks.core.files import atomic_write
 
 # blocks that need constructor arguments to exist: the smallest meaningful ones
 EXAMPLE_BLOCKS: dict[str, Callable[[], sb.Block]] = {
@@ -37,14 +36,7 @@ def write_atomic(path: Path, text: str) -> None:
     if path.exists() and path.read_text(encoding="utf-8") == text:
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    atomic_write(path, lambda f: f.write(text))
 
 
 def _cell(text: Any) -> str:

@@ -14,6 +14,7 @@ from typing import Any
 import shad_blocks as sb
 from shad_blocks import cgen
 from shad_blocks.cgen import GeneratedModel
+from shad_blocks.core.files import atomic_write
 
 from . import fmi2, fmi3
 
@@ -270,14 +271,11 @@ def write_fmu_zip(root: Path, out: Path) -> None:
         The ``.fmu`` file to write; its folder must exist. On an error the
         temporary file is removed and ``out`` is left as it was.
     """
-    fd, part = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as zf:
+
+    def pack(fh: Any) -> None:
+        with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as zf:
             for f in sorted(root.rglob("*")):
                 if f.is_file():
                     zf.write(f, f.relative_to(root).as_posix())
-        os.replace(part, out)
-    except BaseException:
-        if os.path.exists(part):
-            os.unlink(part)
-        raise
+
+    atomic_write(out, pack, binary=True)

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from .errors import suggest
+from .files import atomic_write
 
 
 class Results:
@@ -122,8 +123,9 @@ class Results:
         cols = self.columns()
         header = ",".join(cols)
         table = np.column_stack(list(cols.values()))
-        return _atomic_write(
-            Path(path), lambda f: np.savetxt(f, table, delimiter=",", header=header, comments="", fmt="%.17g")
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        return atomic_write(
+            path, lambda f: np.savetxt(f, table, delimiter=",", header=header, comments="", fmt="%.17g")
         )
 
     def to_npz(self, path: str | os.PathLike[str]) -> Path:
@@ -131,7 +133,8 @@ class Results:
         arrays: dict[str, Any] = {"t": self.t}
         for name in self._data:
             arrays[name] = self[name]
-        return _atomic_write(Path(path), lambda f: np.savez(f, **arrays), binary=True)
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        return atomic_write(path, lambda f: np.savez(f, **arrays), binary=True)
 
     def plot(self, *names: str, ax: Any = None, members: Sequence[int] | None = None) -> Any:
         """Plot signals against time with matplotlib; returns the Axes."""
@@ -158,19 +161,6 @@ class Results:
 
     def __repr__(self) -> str:
         return f"Results(T={len(self.t)}, N={self.n_batch}, signals={self.names})"
-
-
-def _atomic_write(path: Path, write: Any, binary: bool = False) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb" if binary else "w") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def iter_names(names: Iterable[str]) -> list[str]:

@@ -20,14 +20,13 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from shad_blocks.core.files import atomic_write
 from shad_blocks.shad.human import TrialProcedure
 
 from .study import session_info
@@ -118,16 +117,7 @@ def trial_metrics(folder: str | Path) -> list[dict[str, Any]]:
 
 
 def _atomic_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda f: f.write(data), binary=True, fsync=True)
 
 
 def _csv(rows: list[dict[str, Any]], keys: list[str]) -> bytes:

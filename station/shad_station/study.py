@@ -62,6 +62,7 @@ import numpy as np
 from shad_hw.device import Backend, Sample
 from shad_hw.safety import SafetyConfig, State, Trigger, ee_position
 
+from shad_blocks.core.files import atomic_write
 from shad_blocks.shad import params as P
 from shad_blocks.shad.human import TrialProcedure, operator_population
 
@@ -96,17 +97,7 @@ def write_json_atomic(path: Path, obj: Any) -> None:
         What to write, as indented JSON; values JSON cannot represent are
         written as their ``str()``.
     """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(obj, f, indent=2, default=str)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write(path, lambda f: json.dump(obj, f, indent=2, default=str), fsync=True)
 
 
 @dataclass
