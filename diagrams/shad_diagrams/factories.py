@@ -63,15 +63,37 @@ def _controller_tail(d: sb.Diagram, th_i: Any, compensation: bool, Kq: Any, *, r
 
 
 def _admittance_front(
-    d: sb.Diagram, M: Any, B: Any, th_i: Any, avoidance: bool, controller: Mapping[str, Any] | None, links: Any
+    d: sb.Diagram, adm: sb.Block, avoidance: bool, controller: Mapping[str, Any] | None, links: Any
 ) -> None:
-    """F_D = 0 -> admittance (eq. 11) -> X_d, V_d -> velocity command (its q and F_S left to the caller)."""
+    """F_D = 0 -> admittance ``adm`` (eq. 11) -> X_d, V_d -> velocity command (its q and F_S left to the caller)."""
     d.add("f_d", sb.Constant(np.zeros(3), unit="N"))
-    d.add("adm", Admittance(M=M, B=B, x_d0=start_position(th_i, links)))
+    d.add("adm", adm)
     d.add("vc", VelocityCommand(avoidance=avoidance, a=links, **dict(controller or {})))
     d.connect("f_d", "adm.f_d")
     d.connect("adm.x_d", "vc.x_d")
     d.connect("adm.v_d", "vc.v_d")
+
+
+def _live_controller(
+    d: sb.Diagram,
+    adm: sb.Block,
+    th_i: Any,
+    avoidance: bool,
+    controller: Mapping[str, Any] | None,
+    compensation: bool,
+    Kq: Any,
+    links: Any,
+    export_clearance: bool,
+) -> None:
+    """The controller with the robot's ports as its own (``q_enc``, ``f_meas`` in; ``w_cmd``, ``D``, ``x_d`` out)."""
+    _admittance_front(d, adm, avoidance, controller, links)
+    command = _controller_tail(d, th_i, compensation, Kq, robot=False)
+    d.export_input("q_enc", "q_abs.q_enc", description="encoder positions relative to th_i")
+    d.export_input("f_meas", "adm.f_s", description="measured force F_S")
+    d.export_output("w_cmd", command, description="joint speed commands")
+    if export_clearance:
+        d.export_output("D", "vc.D", description="link clearances")
+    d.export_output("x_d", "adm.x_d", description="desired handle position")
 
 
 def tracking_loop(
@@ -184,7 +206,7 @@ def admittance_loop(
     _check_robot(robot, ("w_cmd",), ("q_enc", "f_meas"))
     d = sb.Diagram(name, dt=dt)
     d.add("robot", robot)
-    _admittance_front(d, M, B, th_i, avoidance, controller, links)
+    _admittance_front(d, Admittance(M=M, B=B, x_d0=start_position(th_i, links)), avoidance, controller, links)
     d.connect("robot.f_meas", "adm.f_s")
     _controller_tail(d, th_i, compensation, Kq)
     if "f_human" in robot.inputs:
@@ -252,14 +274,8 @@ def admittance_controller(
     x_d : out, (3,), m. Desired handle position.
     """
     d = sb.Diagram(name, dt=dt)
-    _admittance_front(d, M, B, th_i, avoidance, controller, links)
-    command = _controller_tail(d, th_i, compensation, Kq, robot=False)
-    d.export_input("q_enc", "q_abs.q_enc", description="encoder positions relative to th_i")
-    d.export_input("f_meas", "adm.f_s", description="measured force F_S")
-    d.export_output("w_cmd", command, description="joint speed commands")
-    if export_clearance:
-        d.export_output("D", "vc.D", description="link clearances")
-    d.export_output("x_d", "adm.x_d", description="desired handle position")
+    adm = Admittance(M=M, B=B, x_d0=start_position(th_i, links))
+    _live_controller(d, adm, th_i, avoidance, controller, compensation, Kq, links, export_clearance)
     return d
 
 

@@ -22,7 +22,6 @@ import numpy as np
 import shad_blocks as sb
 from shad_blocks.core.block import Block, ParamView
 from shad_blocks.shad import params as P
-from shad_blocks.shad.controller import VelocityCommand
 
 __all__ = ["ScheduledAdmittance", "station_controller"]
 
@@ -132,23 +131,12 @@ def station_controller(
         Inputs ``q_enc`` (4,), ``f_meas`` (3,), ``adm_M`` and ``adm_B`` (scalars);
         outputs ``w_cmd``, ``x_d`` and (optionally) ``D``.
     """
-    from shad_diagrams.factories import _controller_tail, start_position
+    from shad_diagrams.factories import _live_controller, start_position
 
     th_i = np.asarray(th_i, dtype=float)
     d = sb.Diagram(name, dt=dt)
-    d.add("f_d", sb.Constant(np.zeros(3), unit="N"))
-    d.add("adm", ScheduledAdmittance(x_d0=start_position(th_i, links)))
-    d.add("vc", VelocityCommand(avoidance=avoidance, a=links))
-    d.connect("f_d", "adm.f_d")
-    d.connect("adm.x_d", "vc.x_d")
-    d.connect("adm.v_d", "vc.v_d")
-    command = _controller_tail(d, th_i, compensation, Kq, robot=False)
-    d.export_input("q_enc", "q_abs.q_enc", description="encoder positions relative to th_i")
-    d.export_input("f_meas", "adm.f_s", description="measured force F_S")
+    adm = ScheduledAdmittance(x_d0=start_position(th_i, links))
+    _live_controller(d, adm, th_i, avoidance, None, compensation, Kq, links, export_clearance)
     d.export_input("adm_M", "adm.m", description="admittance mass M, kg")
     d.export_input("adm_B", "adm.b", description="admittance damping B, N s/m")
-    d.export_output("w_cmd", command, description="joint speed commands")
-    if export_clearance:
-        d.export_output("D", "vc.D", description="link clearances")
-    d.export_output("x_d", "adm.x_d", description="desired handle position")
     return d
