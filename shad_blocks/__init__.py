@@ -11,6 +11,8 @@
 1.8
 """
 
+# the C generator registers its executor ("c", simulate(mode="compiled"/"auto")); the core never imports it
+from . import cgen as _cgen  # noqa: E402, F401, I001
 from ._version import __version__
 from .analysis import sweep
 from .blocks import *  # noqa: F403

@@ -2,8 +2,9 @@
 
 ``python -m shad_hw.bench [--seconds S] [--fifo] [--mlock] [--cpu N]`` prints
 
-1. the per-tick cost of ``CompiledDiagram.advance(ctx, 1, ...)`` and of the
-   live fast path (:class:`shad_hw.stepper.TickStepper`) for the live
+1. the per-tick cost of ``CompiledDiagram.advance(ctx, 1, ...)``, of the
+   Python stepper (:class:`shad_hw.stepper.TickStepper`) and of the C stepper
+   (``stepper(executor="c")``, what live runs use by default) for the live
    admittance controller with and without null-space avoidance, and for the
    emulated robot's plant;
 2. the lateness of an empty 1 kHz loop paced by sleep-then-spin (what the
@@ -50,7 +51,7 @@ def tick_costs(n: int = 2000) -> dict[str, dict[str, dict[str, float]]]:
     Returns
     -------
     dict
-        ``{diagram: {"advance" | "TickStepper": {"p50", "p99", "max": cost in us}}}``.
+        ``{diagram: {"advance" | "TickStepper" | "CStepper": {"p50", "p99", "max": cost in us}}}``.
     """
     import shad_blocks as sb
     from shad_blocks.shad import simulated_robot
@@ -79,12 +80,15 @@ def tick_costs(n: int = 2000) -> dict[str, dict[str, dict[str, float]]]:
         prov = {k: (lambda ticks, v=v: v[None]) for k, v in vals.items()}
         st = TickStepper(make())
         st.warm_up()
+        cst = cd.stepper(executor="c")
+        cst.warm_up()
         args = list(vals.values())
         out[name] = {
             "advance": _cost(
                 lambda cd=cd, ctx=ctx, prov=prov: cd.advance(ctx, 1, providers=prov, final_outputs=False), n
             ),
             "TickStepper": _cost(lambda st=st, args=args: st.step(args), n),
+            "CStepper": _cost(lambda st=cst, args=args: st.step(args), n),
         }
     return out
 

@@ -28,6 +28,7 @@ import json
 import signal
 import threading
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -35,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from shad_blocks.core import CompiledDiagram, Diagram, WiringError
+from shad_blocks.core import CompiledDiagram, Diagram, ExecutorUnavailable, WiringError
 from shad_blocks.core.results import Results
 
 from .device import Backend, BackendError, Sample
@@ -132,6 +133,46 @@ class LiveResult:
         return f"stopped: {head}{tail}{extra}; {safe}.{timing}"
 
 
+class SteppingWarning(UserWarning):
+    """A live run steps its diagram with the Python stepper because the C stepper cannot run it."""
+
+
+def make_stepper(
+    diagram: Diagram | CompiledDiagram, params: Mapping[str, Any] | None, watch: Sequence[str], executor: str = "auto"
+) -> tuple[Any, str]:
+    """The stepper of a live run and why it was chosen (see ``LiveRun(executor=...)``).
+
+    Parameters
+    ----------
+    diagram : Diagram or CompiledDiagram
+        The controller.
+    params : mapping, optional
+        Parameter overrides.
+    watch : sequence of str
+        Signals to keep current (the logged ones).
+    executor : {"auto", "c", "python"}
+        ``"auto"``: C where it can run, else Python with a :class:`SteppingWarning`.
+
+    Returns
+    -------
+    tuple
+        ``(stepper, reason)``.
+    """
+    if executor not in ("auto", "c", "python"):
+        raise ValueError(f"executor must be 'auto', 'c' or 'python', got {executor!r}")
+    cd = diagram if isinstance(diagram, CompiledDiagram) else diagram.compile()
+    if executor == "python":
+        return TickStepper(cd, params, watch=watch), "executor='python' asked for"
+    try:
+        return cd.stepper(params, watch=watch, executor="c"), "the generated C (every block has a C emitter)"
+    except ExecutorUnavailable as exc:
+        if executor == "c":
+            raise
+        why = f"the C stepper cannot run this diagram: {exc}"
+        warnings.warn(f"live run of {cd.diagram.name!r}: running the Python stepper ({why})", SteppingWarning, 2)
+        return TickStepper(cd, params, watch=watch), why
+
+
 class LiveRun:
     """One live run (built by :func:`run_live`; exposed for tests that inject faults through ``on_tick``).
 
@@ -169,6 +210,11 @@ class LiveRun:
         Turn SIGINT/SIGTERM into a safety stop (only when run in the main thread).
     meta : mapping, optional
         Extra fields for the log header.
+    executor : {"auto", "c", "python"}
+        What steps the diagram: ``"auto"`` (default) the generated C (one call per tick that releases
+        the GIL, see :class:`shad_blocks.cgen.stepper.CStepper`) when every block has a C emitter and a
+        C compiler is found, else the Python stepper with a :class:`SteppingWarning` saying why;
+        ``"c"`` or ``"python"`` force one. The log header records which ran (``stepper``).
 
     Raises
     ------
@@ -195,13 +241,14 @@ class LiveRun:
         flush_interval: float = 0.05,
         handle_signals: bool = True,
         meta: Mapping[str, Any] | None = None,
+        executor: str = "auto",
     ) -> None:
         if callable(diagram) and not isinstance(diagram, (Diagram, CompiledDiagram)):
             diagram = diagram()
         if not (isinstance(duration, (int, float)) and duration > 0):
             raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
         self.backend = backend
-        self.stepper = TickStepper(diagram, params, watch=list(log or ()))
+        self.stepper, self.stepper_reason = make_stepper(diagram, params, list(log or ()), executor)
         cd = self.stepper.cd
         self.dt = cd.dt
         if abs(self.dt - backend.dt) > 1e-12:
@@ -263,6 +310,8 @@ class LiveRun:
         self.meta = {
             "diagram": cd.diagram.name,
             "backend": backend.name,
+            "stepper": getattr(self.stepper, "executor", "python"),
+            "stepper_reason": self.stepper_reason,
             "duration_s": self.duration,
             "params": {k: repr(v) for k, v in (params or {}).items()},
             "safety": {k: repr(v) for k, v in asdict(self.sup.cfg).items()},

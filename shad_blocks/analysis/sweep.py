@@ -55,7 +55,7 @@ from typing import Any
 import numpy as np
 
 from ..core.block import Batch, validate_param_value
-from ..core.compile import DEFAULT_MAX_LOG_BYTES, _ticks
+from ..core.compile import DEFAULT_MAX_LOG_BYTES, ticks_of
 from ..core.diagram import Diagram
 from ..core.errors import BatchSizeError, DiagramError, ParameterError, SimulationError
 from ..core.results import Results
@@ -166,8 +166,8 @@ def sweep(
     diagram = _diagram_of(build)
     cd = _compile(diagram)
     try:
-        n_ticks = _ticks(t_end, cd.dt)
-        log_sig = cd._log_selection(log)
+        n_ticks = ticks_of(t_end, cd.dt)
+        log_sig = cd.plan.log_selection(log)
     except DiagramError as exc:
         raise _with_context(exc, "sweep") from exc
     _check_parameters(cd, keys, columns, origin)

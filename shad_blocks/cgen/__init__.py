@@ -27,6 +27,7 @@ package; they differ only in the wrapper around it.
 """
 
 from . import blocks as _blocks  # noqa: F401  (registers the library's emitters)
+from . import run as _run  # noqa: F401  (registers the "c" executor)
 from . import shad as _shad  # noqa: F401  (registers the SHAD emitters)
 from .emitter import (
     C_EMITTERS,

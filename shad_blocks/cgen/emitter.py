@@ -46,13 +46,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..core.block import Block
-from ..core.errors import DiagramError
+from ..core.errors import ExecutorUnavailable
 
 if TYPE_CHECKING:
     from .model import ModelBuilder
 
 
-class CodegenError(DiagramError):
+class CodegenError(ExecutorUnavailable):
     """The diagram cannot be turned into C (names the block and the reason)."""
 
 

@@ -54,22 +54,26 @@ import subprocess
 import tempfile
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..core.block import Batch
-from ..core.errors import SimulationError
+from ..core import interpreter
+from ..core.block import Batch, shape_str
+from ..core.errors import DiagramError, SimulationError
+from ..core.executors import RunRequest, register_executor
+from ..core.plan import Plan, plan_of
 from ..core.results import Results
 from .emitter import CodegenError, UnsupportedBlockError, emitter_for
 from .model import K_FIXED, K_TUNABLE, GeneratedModel, build_model, unsupported_message
 
 if TYPE_CHECKING:
-    from ..core.compile import CompiledDiagram
     from ..core.context import Context
 
 #: gcc flags of the compiled mode: those of the FMU export (no FMA contraction, no
@@ -109,93 +113,8 @@ _BLOCK_BYTES = 256 * 1024
 
 _LAYOUT_FIELDS = ("size", "S", "X", "P", "K", "U", "msg", "tick", "ns", "nx", "np", "nk", "nu", "msg_len")
 
-_RUN_C = r"""
-/* ---- compiled run of shad_blocks (shad_blocks.cgen.run): one sb_model per batch member ---- */
-#include <stddef.h>
-
-#define SB_API __attribute__((visibility("default")))
-
-SB_API void sb_run_layout(int64_t *out) {
-    out[0] = (int64_t)sizeof(sb_model);
-    out[1] = (int64_t)offsetof(sb_model, S);
-    out[2] = (int64_t)offsetof(sb_model, X);
-    out[3] = (int64_t)offsetof(sb_model, P);
-    out[4] = (int64_t)offsetof(sb_model, K);
-    out[5] = (int64_t)offsetof(sb_model, U);
-    out[6] = (int64_t)offsetof(sb_model, msg);
-    out[7] = (int64_t)offsetof(sb_model, tick);
-    out[8] = SB_NS;
-    out[9] = SB_NX;
-    out[10] = SB_NP;
-    out[11] = SB_NK;
-    out[12] = SB_NU;
-    out[13] = (int64_t)sizeof(((sb_model *)0)->msg);
-}
-
-SB_API void sb_run_init(sb_model *ms, int64_t n) {
-    for (int64_t i = 0; i < n; i++) sb_init(ms + i);
-}
-
-/* constants from the parameters, initial states: -1, or the first member whose setup failed */
-SB_API int64_t sb_run_configure(sb_model *ms, int64_t n) {
-    for (int64_t i = 0; i < n; i++) {
-        if (sb_configure(ms + i)) return i;
-    }
-    return -1;
-}
-
-/* Ticks k0..k1-1 of members i0..i1-1 of n: inputs, outputs, log row (k % dec == 0), updates (k < kup).
- * Blocks of `blk` ticks, member by member within a block (members are independent; a block's input
- * rows stay in the cache while every member reads them).
- * in_desc: (offset in S, size, rows B) per input, table (k1-k0, B, size) at in_ptr;
- * log_desc: (offset in S, size, rows) per logged signal, buffer (n, rows, size) at log_ptr, member-major
- * so that each member writes one sequential stream; the row of tick k is li0 + k / dec - ceil(k0 / dec).
- * Returns the next log row, or -1 with fail = {member, tick} of the earliest failure. */
-SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, int64_t i1, int64_t n, int64_t k0, int64_t k1, int64_t kup,
-                            int64_t dec, int64_t li0, int64_t n_in, const int64_t *in_desc,
-                            const double *const *in_ptr, int64_t n_log, const int64_t *log_desc,
-                            double *const *log_ptr, int64_t blk, int64_t *fail) {
-    int64_t kstop = k1;
-    const int64_t row0 = li0 - (k0 + dec - 1) / dec;
-    fail[0] = -1;
-    fail[1] = -1;
-    if (blk < 1) blk = 1;
-    for (int64_t kb = k0; kb < kstop; kb += blk) {
-        for (int64_t i = i0; i < i1; i++) {
-            sb_model *m = ms + i;
-            const int64_t ke = (kb + blk < kstop) ? kb + blk : kstop;
-            for (int64_t k = kb; k < ke; k++) {
-                m->tick = k;
-                for (int64_t a = 0; a < n_in; a++) {
-                    const int64_t off = in_desc[3 * a], size = in_desc[3 * a + 1], rows = in_desc[3 * a + 2];
-                    const double *src = in_ptr[a] + ((k - k0) * rows + (rows == 1 ? 0 : i)) * size;
-                    for (int64_t e = 0; e < size; e++) m->S[off + e] = src[e];
-                }
-                if (sb_outputs(m)) {
-                    fail[0] = i;
-                    fail[1] = k;
-                    kstop = k; /* the other members need not run past the earliest failure */
-                    break;
-                }
-                if (n_log && k % dec == 0) {
-                    const int64_t li = row0 + k / dec;
-                    for (int64_t l = 0; l < n_log; l++) {
-                        const int64_t off = log_desc[3 * l], size = log_desc[3 * l + 1];
-                        double *dst = log_ptr[l] + (i * log_desc[3 * l + 2] + li) * size;
-                        for (int64_t e = 0; e < size; e++) dst[e] = m->S[off + e];
-                    }
-                }
-                if (k < kup) {
-                    sb_updates(m);
-                    m->started = 1;
-                }
-            }
-        }
-    }
-    if (fail[0] >= 0) return -1;
-    return k1 > k0 ? row0 + (k1 - 1) / dec + 1 : li0;
-}
-"""
+#: the run wrapper around the generated model (package data: C kept as C)
+_RUN_C = (resources.files(__package__) / "c" / "run.c").read_text()
 
 
 # -- build and cache ------------------------------------------------------------------
@@ -337,6 +256,8 @@ def _load(key: str, so: Path) -> Library:
         ("sb_run_init", None, [vp, i64]),
         ("sb_run_configure", i64, [vp, i64]),
         ("sb_run_ticks", i64, [vp, i64, i64, i64, i64, i64, i64, i64, i64, i64, vp, vp, i64, vp, vp, i64, vp]),
+        ("sb_run_step", i64, [vp]),
+        ("sb_run_retune", i64, [vp, i64]),
     ):
         f = getattr(dll, name)
         f.restype = res
@@ -358,15 +279,17 @@ def clear_cache(disk: bool = True) -> None:
 
 
 # -- the generated model of a run (memoised) ------------------------------------------
-def check_compilable(cd: CompiledDiagram) -> None:
+def check_compilable(cd: Any) -> None:
     """Raise :class:`UnsupportedBlockError` naming every block (path and type) without a C emitter."""
+    cd = plan_of(cd)
     bad = [(p, b) for p, b in cd.leaves.items() if emitter_for(b) is None]
     if bad:
         raise UnsupportedBlockError(unsupported_message(cd, bad, 'run compiled (mode="compiled") the', FALLBACK_HINT))
 
 
-def unsupported_blocks(cd: CompiledDiagram) -> list[tuple[str, str]]:
+def unsupported_blocks(cd: Any) -> list[tuple[str, str]]:
     """(path, type) of the blocks without a C emitter."""
+    cd = plan_of(cd)
     return [(p, type(b).__name__) for p, b in cd.leaves.items() if emitter_for(b) is None]
 
 
@@ -410,7 +333,7 @@ class _Prepared:
     codegen_time_s: float
 
 
-def prepared(cd: CompiledDiagram, params: Mapping[str, Any] | None, n_batch: int | None) -> tuple[_Prepared, bool]:
+def prepared(cd: Any, params: Mapping[str, Any] | None, n_batch: int | None) -> tuple[_Prepared, bool]:
     """The context and generated model of a run, memoised per (parameters, batch size); (prepared, memo hit).
 
     The memo holds the blocks' run constants, which ``Block.setup`` computes
@@ -420,15 +343,16 @@ def prepared(cd: CompiledDiagram, params: Mapping[str, Any] | None, n_batch: int
     objects (a ``control.TransferFunction``), by identity: such objects are
     taken as immutable.
     """
-    resolved, N, batched = cd._resolve(params, n_batch)
-    memo = cd._compiled_models
+    cd = plan_of(cd)
+    resolved, N, batched = cd.resolve(params, n_batch)
+    memo: OrderedDict[Any, _Prepared] = cd.executor_cache.setdefault("c", OrderedDict())
     key = (batched, _params_key(resolved, N))
     with _MEMO_LOCK:
         hit = memo.get(key)
         if hit is not None:
             memo.move_to_end(key)
             return hit, True
-    ctx = cd._context(resolved, N, batched)
+    ctx = cd.context_from(resolved, N, batched)
     t0 = time.perf_counter()
     gm = build_model(cd, ctx, runtime=True, model_identifier="sb_run")
     prep = _Prepared(ctx, gm, run_source(gm), time.perf_counter() - t0)
@@ -502,12 +426,22 @@ class CompiledRun:
         buf = np.zeros(n * lay["size"], dtype=np.uint8)
         run = cls(lib, gm, n, buf)
         lib.fn["sb_run_init"](buf.ctypes.data, n)
-        _fill_params(gm, ctx, run.view("P", max(lay["np"], 1)))
-        _fill_run_consts(gm, ctx, run.view("K", max(lay["nk"], 1)), run.view("U", max(lay["nu"], 1), np.uint64))
+        run.fill(ctx)
         bad = lib.fn["sb_run_configure"](buf.ctypes.data, n)
         if bad >= 0:
             raise SimulationError(_member(_message(buf, lay, bad), bad, n) + " (setup, before tick 0)")
         return run
+
+    def fill(self, ctx: Context) -> None:
+        """Write the context's parameters and the run constants Python derives into every member's struct."""
+        lay = self.lib.layout
+        _fill_params(self.gm, ctx, self.view("P", max(lay["np"], 1)))
+        K, U = self.view("K", max(lay["nk"], 1)), self.view("U", max(lay["nu"], 1), np.uint64)
+        _fill_run_consts(self.gm, ctx, K, U)
+
+    def message(self, member: int) -> str:
+        """The error message a member's struct holds."""
+        return _message(self.buf, self.lib.layout, member)
 
     def view(self, field_name: str, count: int, dtype: Any = np.float64) -> np.ndarray:
         return _view(self.buf, self.lib.layout, self.n_batch, field_name, count, dtype)
@@ -592,62 +526,41 @@ def _member(msg: str, member: int, n: int) -> str:
     return f"{msg} [batch member {member}]" if n > 1 else msg
 
 
-def simulate_compiled(
-    cd: CompiledDiagram,
-    params: Mapping[str, Any] | None,
-    n_batch: int | None,
-    n: int,
-    inputs: Mapping[str, Any],
-    log: Sequence[str] | str | None,
-    decimation: int,
-    progress: bool | None = None,
-    max_log_bytes: int | None = None,
-    cc: str | None = None,
-    log_to: str | os.PathLike[str] | None = None,
-) -> Results:
-    """Run ``n`` ticks from tick 0 as one C loop and return the :class:`Results`.
+def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Results:
+    """Run ``run.n`` ticks from tick 0 as one C loop and return the :class:`Results`.
 
-    What ``CompiledDiagram.simulate(mode="compiled")`` runs: the same
-    parameter, input and log checks as the interpreted path, then the
-    compiled loop. Raises :class:`CodegenError` (before running anything)
-    when the diagram cannot be compiled. With ``log_to`` the log rows of each
-    chunk of ticks go to the chunk buffers and from there to the files of a
+    What ``simulate(mode="compiled")`` runs: the same parameter, input and
+    log checks as the interpreted path, then the compiled loop. Raises
+    :class:`CodegenError` (before running anything) when the diagram cannot
+    be compiled. With ``log_to`` the log rows of each chunk of ticks go to
+    the chunk buffers and from there to the files of a
     :class:`~shad_blocks.core.results.LogWriter`.
     """
-    from ..core.compile import DEFAULT_MAX_LOG_BYTES, _progress
-
     t_all = time.perf_counter()
     check_compilable(cd)
-    prep, memo_hit = prepared(cd, params, n_batch)
+    n, decimation, log_to = run.n, run.decimation, run.log_to
+    prep, memo_hit = prepared(cd, run.params, run.n_batch)
     ctx, gm = prep.ctx, prep.gm
     N = ctx.n_batch
-    providers = cd._input_providers(inputs, n, N)
-    missing = [name for name in cd.ext_sig if name not in providers]
-    if missing:
-        from ..core.errors import WiringError
-
-        raise WiringError(
-            f"Diagram {cd.diagram.name!r}: no value for exported input(s) {missing}: "
-            "pass inputs={name: value} (a constant, an array over ticks or a function of t)"
-        )
-    log_sig = cd._log_selection(log)
+    providers = cd.input_providers(run.inputs, n)
+    log_sig = cd.log_selection(run.log)
     n_log = n // decimation + 1
     if log_to is None:
-        cd._check_log_size(n_log, N, log_sig, DEFAULT_MAX_LOG_BYTES if max_log_bytes is None else max_log_bytes)
+        cd.check_log_size(n_log, N, log_sig, run.max_log_bytes)
     lib, info = library(prep.source, cc)
-    run = CompiledRun.create(lib, gm, ctx)
+    crun = CompiledRun.create(lib, gm, ctx)
     ext = list(cd.ext_sig.items())
     in_elems = sum(_size(cd.signals[j].shape) for _, j in ext)
     k_stop = n + 1  # the outputs at the final tick too, without an update
     chunk = k_stop
     if ext:
         chunk = max(1, min(k_stop, _INPUT_CHUNK_DOUBLES // max(1, in_elems * N)))
-    bar = _progress(progress, k_stop)
+    bar = interpreter.progress_bar(run.progress, k_stop)
     if bar is not None:
         chunk = min(chunk, max(1, k_stop // 100))
     writer = None
     if log_to is not None:  # chunk buffers, reused: the rows of ticks k..k1-1 start at row 0
-        writer = cd.log_writer(log_to, log_sig, n_log, N, decimation)
+        writer = interpreter.log_writer(cd, log_to, log_sig, n_log, N, decimation)
         chunk = min(chunk, writer.chunk_rows() * decimation)
         rows = -(-chunk // decimation) + 1
     else:
@@ -663,9 +576,9 @@ def simulate_compiled(
             k1 = min(k + chunk, k_stop)
             tables = [(gm.signal_offsets[j], *_input_table(cd, name, j, providers[name], k, k1, N)) for name, j in ext]
             if writer is None:
-                li = run.ticks(k, k1, n, decimation, li, tables, logs)
+                li = crun.ticks(k, k1, n, decimation, li, tables, logs)
             else:
-                written = run.ticks(k, k1, n, decimation, 0, tables, logs)
+                written = crun.ticks(k, k1, n, decimation, 0, tables, logs)
                 writer.write(buffers, written)
                 li += written
             if bar is not None:
@@ -677,7 +590,7 @@ def simulate_compiled(
         assert li == n_log, (li, n_log)
         meta = {
             "dt": cd.dt,
-            "diagram": cd.diagram.name,
+            "diagram": cd.name,
             "mode": "compiled",
             "compile_cache": info.cache,
             "compile_cache_where": info.where,
@@ -700,11 +613,9 @@ def _size(shape: tuple[int, ...]) -> int:
 
 
 def _input_table(
-    cd: CompiledDiagram, name: str, j: int, provider: Callable[[np.ndarray], np.ndarray], k0: int, k1: int, N: int
+    cd: Plan, name: str, j: int, provider: Callable[[np.ndarray], np.ndarray], k0: int, k1: int, N: int
 ) -> tuple[int, np.ndarray]:
     """The values of exported input ``name`` over ticks k0..k1-1: (size, table (k1-k0, B, size))."""
-    from ..core.block import shape_str
-    from ..core.errors import DiagramError
 
     sig = cd.signals[j]
     ticks = np.arange(k0, k1)
@@ -723,3 +634,34 @@ def _input_table(
         )
     size = int(np.prod(sig.shape)) if sig.shape else 1
     return size, np.ascontiguousarray(arr.reshape(len(ticks), arr.shape[1], size))
+
+
+class CExecutor:
+    """The C generator as an executor, registered as ``"c"`` (``mode="compiled"``)."""
+
+    name = "c"
+    mode = "compiled"
+
+    def unsupported(self, plan: Plan) -> str | None:
+        """Why the plan cannot run compiled: blocks without a C emitter, or no C compiler (None: it can)."""
+        bad = unsupported_blocks(plan)
+        if bad:
+            return "no C emitter for " + ", ".join(f"block {p!r} ({t})" for p, t in bad)
+        try:
+            _compiler(None)
+        except CodegenError as exc:
+            return str(exc)
+        return None
+
+    def simulate(self, plan: Plan, run: RunRequest) -> Results:
+        """Run ``run`` as one C loop (:func:`simulate_compiled`)."""
+        return simulate_compiled(plan, run)
+
+    def stepper(self, plan: Plan, params: Mapping[str, Any] | None, *, chunk: int, watch: Sequence[str]) -> Any:
+        """A :class:`~shad_blocks.cgen.stepper.CStepper`: the generated C one tick per call."""
+        from .stepper import CStepper
+
+        return CStepper(plan, params, watch=watch)
+
+
+register_executor(CExecutor())

@@ -8,12 +8,15 @@ from .errors import (
     AlgebraicLoopError,
     BatchSizeError,
     DiagramError,
+    ExecutorUnavailable,
     ParameterError,
     SampleTimeError,
     SimulationError,
     WiringError,
 )
+from .executors import RunRequest, executor_names, get_executor, register_executor
 from .linearize import linearize
+from .plan import Plan, StateSlot
 from .results import Results
 from .stepper import TickStepper
 
@@ -28,15 +31,22 @@ __all__ = [
     "Context",
     "Diagram",
     "DiagramError",
+    "ExecutorUnavailable",
     "InputPort",
     "OutputPort",
     "Param",
     "ParamView",
     "ParameterError",
+    "Plan",
     "Results",
+    "RunRequest",
     "SampleTimeError",
     "SimulationError",
+    "StateSlot",
     "TickStepper",
     "WiringError",
+    "executor_names",
+    "get_executor",
     "linearize",
+    "register_executor",
 ]

@@ -45,7 +45,8 @@ import numpy as np
 from .errors import SimulationError
 
 if TYPE_CHECKING:
-    from .compile import CompiledDiagram, Entry
+    from .graph import Entry
+    from .plan import Plan
 
 #: Use the scalar loop where it applies (see the module docstring); False forces the array loop.
 SCALAR_LOOP = True
@@ -54,7 +55,7 @@ MIN_SCALAR_TICKS = 16
 
 
 def generate_source(
-    cd: CompiledDiagram, entries: list[Entry], table_sigs: list[int], log_sig: list[int], decimated: bool = True
+    cd: Plan, entries: list[Entry], table_sigs: list[int], log_sig: list[int], decimated: bool = True
 ) -> str:
     """Python source of ``run(k0, k1, kup, dt, S, X, C, T, L, li, dec) -> li``.
 
@@ -141,7 +142,7 @@ def has_scalar_methods(entries: list[Entry]) -> bool:
 
 
 def generate_scalar_source(
-    cd: CompiledDiagram, entries: list[Entry], table_sigs: list[int], log_sig: list[int], decimated: bool = True
+    cd: Plan, entries: list[Entry], table_sigs: list[int], log_sig: list[int], decimated: bool = True
 ) -> str:
     """Python source of the scalar loop ``run_scalar``, same arguments and result as :func:`generate_source`.
 
@@ -220,9 +221,7 @@ def generate_scalar_source(
     return "\n".join(w) + "\n"
 
 
-def _scalar_ready(
-    cd: CompiledDiagram, loop: list[Entry], table_sigs: list[int], log_sig: list[int]
-) -> Callable[..., bool]:
+def _scalar_ready(cd: Plan, loop: list[Entry], table_sigs: list[int], log_sig: list[int]) -> Callable[..., bool]:
     """The run-time test of the scalar loop: enabled, long enough, a batch of one, every block agreeing."""
     used = _used_signals(loop, table_sigs, log_sig)
     shapes = [(j, (1, *cd.signals[j].shape)) for j in used]
@@ -242,7 +241,7 @@ def _scalar_ready(
 
 
 def make_runner(
-    cd: CompiledDiagram, loop: list[Entry], table_sigs: list[int], log_sig: list[int], decimated: bool = True
+    cd: Plan, loop: list[Entry], table_sigs: list[int], log_sig: list[int], decimated: bool = True
 ) -> Callable[..., int]:
     """Compile the generated source into a function bound to the blocks."""
     src = generate_source(cd, loop, table_sigs, log_sig, decimated)

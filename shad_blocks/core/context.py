@@ -9,7 +9,6 @@ bit for bit.
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,8 +39,10 @@ class Context:
     resources: dict[str, Any] = field(default_factory=dict)
     #: whether the first tick ran through the checking interpreter
     checked: bool = False
-    #: scheduled blocks evaluated per chunk instead of per tick (see CompiledDiagram._hoist)
+    #: scheduled blocks evaluated per chunk instead of per tick (see Plan.hoist)
     hoisted: tuple[int, ...] = ()
+    #: counts parameter changes (Plan.set_parameter): executors that cache derived values compare it
+    param_version: int = 0
 
     @property
     def time(self) -> float:
@@ -57,18 +58,23 @@ class Context:
             batched=self.batched,
             states=[s.copy() for s in self.states],
             signals=[np.array(s, copy=True) for s in self.signals],
-            consts=self.consts,
-            params=copy.deepcopy(self.params),
+            consts=list(self.consts),  # the constants themselves are never mutated: sharing them is safe
+            params={path: dict(values) for path, values in self.params.items()},
             resources=self.resources,
             checked=self.checked,
             hoisted=self.hoisted,
+            param_version=self.param_version,
         )
 
     def restore(self, snap: Context) -> None:
-        """Overwrite tick, states and signals with those of ``snap``."""
+        """Overwrite tick, states, signals and parameters with those of ``snap``."""
         self.tick = snap.tick
         self.states = [s.copy() for s in snap.states]
         self.signals = [np.array(s, copy=True) for s in snap.signals]
+        self.params = {path: dict(values) for path, values in snap.params.items()}
+        self.consts = list(snap.consts)
+        # a restore may bring other parameters back: a change for caches keyed on the version
+        self.param_version = max(self.param_version, snap.param_version) + 1
 
     def state_vector(self) -> np.ndarray:
         """All states concatenated, shape (n_batch, total states)."""

@@ -44,3 +44,7 @@ def suggest(name: str, candidates: Iterable[str]) -> str:
     if not close:
         return ""
     return " Did you mean " + " or ".join(repr(c) for c in close) + "?"
+
+
+class ExecutorUnavailable(DiagramError):
+    """An executor cannot run this diagram (no C emitter for a block, no C compiler, ...)."""

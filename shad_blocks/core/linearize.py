@@ -20,10 +20,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .compile import CompiledDiagram, input_provider
+from . import interpreter
+from .compile import CompiledDiagram
 from .context import Context
 from .diagram import Diagram
 from .errors import DiagramError, WiringError, suggest
+from .inputs import input_provider
 
 if TYPE_CHECKING:
     import control
@@ -48,8 +50,8 @@ def _one_tick(
         name: input_provider(name, np.asarray(v), cd.signals[cd.ext_sig[name]].shape, 0, cd.dt) for name, v in u.items()
     }
     k = c.tick
-    filled = cd._fill_tables(c, k, k + 1, providers)
-    cd._checked_tick(c, k, k + 1, filled, [], [], 1, 0)
+    filled = interpreter.fill_tables(cd.plan, c, k, k + 1, providers)
+    interpreter.checked_tick(cd.plan, c, k, k + 1, filled, [], [], 1, 0)
     return c.signals, c.states
 
 

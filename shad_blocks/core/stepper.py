@@ -27,12 +27,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import interpreter
 from .context import Context
-from .errors import WiringError
+from .diagram import Diagram
+from .plan import Plan
 
 if TYPE_CHECKING:
     from .compile import CompiledDiagram
-    from .diagram import Diagram
 
 __all__ = ["TickStepper"]
 
@@ -42,7 +43,7 @@ class TickStepper:
 
     Parameters
     ----------
-    diagram : Diagram or CompiledDiagram
+    diagram : Diagram, CompiledDiagram or Plan
         A diagram whose exported inputs are all provided every tick.
     params : mapping, optional
         Parameter overrides for ``create_context``.
@@ -58,21 +59,26 @@ class TickStepper:
     ----------
     ctx : Context
         The run's context (``ctx.tick`` is the next tick to run).
+    plan : Plan
+        The plan it runs.
     inputs : list of str
         Exported input names, in the order :meth:`step` expects them.
     """
 
     def __init__(
         self,
-        diagram: Diagram | CompiledDiagram,
+        diagram: Diagram | CompiledDiagram | Plan,
         params: Mapping[str, Any] | None = None,
         chunk: int = 1000,
         watch: Sequence[str] = (),
     ) -> None:
-        from .compile import CompiledDiagram  # compile.py imports this module for CompiledDiagram.stepper
-
-        cd = diagram if isinstance(diagram, CompiledDiagram) else diagram.compile()
-        self.cd = cd
+        if isinstance(diagram, Plan):
+            cd = diagram
+        elif isinstance(diagram, Diagram):
+            cd = diagram.compile().plan
+        else:
+            cd = diagram.plan
+        self.plan = self.cd = cd
         self.ctx: Context = cd.create_context(params)
         if self.ctx.batched:
             raise ValueError("live runs take one member: the diagram has batched parameters")
@@ -83,7 +89,7 @@ class TickStepper:
         self.shapes = {n: cd.signals[cd.ext_sig[n]].shape for n in self.inputs}
         names = [*self.output_names(), *watch]
         self.watched = tuple(sorted({self.signal_index(n) for n in names}))
-        self._runner, self._table_sigs = cd._runner(self.watched, False, ())
+        self._runner, self._table_sigs = interpreter.loop_runner(cd, self.watched, False, ())
         # the loop "logs" the watched signals into one-row scratch buffers (that also keeps them current)
         self._scratch = [np.empty((1, 1, *cd.signals[j].shape)) for j in self.watched]
         slot = {cd.ext_sig[n]: i for i, n in enumerate(self.inputs)}
@@ -91,18 +97,14 @@ class TickStepper:
         self._src: dict[int, np.ndarray] = {}
         self._src_k0 = 0
         self._src_k1 = 0
+        self._src_version = self.ctx.param_version
         self.chunk = int(chunk)
         self._zero = {n: (lambda ticks, s=s: np.zeros((len(ticks), *s))) for n, s in self.shapes.items()}
 
     # -- signals ----------------------------------------------------------------------------------
     def signal_index(self, name: str) -> int:
         """Index into ``ctx.signals`` of a signal, an exported output or a single-output block."""
-        cd = self.cd
-        full = cd.aliases.get(name, cd.single_output.get(name, name))
-        for j, s in enumerate(cd.signals):
-            if s.name == full:
-                return j
-        raise WiringError(f"diagram {cd.diagram.name!r} has no signal {name!r}")
+        return self.cd.signal_index(name)
 
     def signal(self, j: int) -> np.ndarray:
         """Current value of signal ``j`` (member 0)."""
@@ -127,14 +129,53 @@ class TickStepper:
         self.ctx.restore(snap)
         self._src_k1 = self._src_k0 = 0
 
+    # -- parameters and snapshots -----------------------------------------------------------------
+    def set_param(self, key: str, value: Any) -> None:
+        """Change a tunable parameter between ticks (its block's constants are recomputed once, here).
+
+        Parameters
+        ----------
+        key : str
+            ``"block path.parameter"``.
+        value : Any
+            The new value (same shape as the old one).
+        """
+        self.cd.set_parameter(self.ctx, key, value)
+
+    def get_param(self, key: str) -> Any:
+        """The value of parameter ``key`` (``"block path.parameter"``) in this run.
+
+        Parameters
+        ----------
+        key : str
+            ``"block path.parameter"``.
+        """
+        path, name = self.cd.split_key(key, where="get_param")
+        return self.ctx.params[path][name]
+
+    def snapshot(self) -> Context:
+        """A copy of the run (states, signals, tick, parameters)."""
+        return self.ctx.snapshot()
+
+    def restore(self, snap: Context) -> None:
+        """Go back to a :meth:`snapshot`.
+
+        Parameters
+        ----------
+        snap : Context
+            From :meth:`snapshot` of this stepper.
+        """
+        self.ctx.restore(snap)
+
     # -- stepping ---------------------------------------------------------------------------------
     def _sources(self, k: int) -> None:
-        if self._src_k0 <= k < self._src_k1:
+        if self._src_k0 <= k < self._src_k1 and self._src_version == self.ctx.param_version:
             return
         k1 = k + self.chunk
-        filled = self.cd._fill_tables(self.ctx, k, k1, self._zero)
+        filled = interpreter.fill_tables(self.cd, self.ctx, k, k1, self._zero)
         self._src = {j: filled[j] for j, s in zip(self._table_sigs, self._slots) if s < 0}
         self._src_k0, self._src_k1 = k, k1
+        self._src_version = self.ctx.param_version
 
     def step(self, values: Sequence[Any]) -> None:
         """Run tick ``ctx.tick`` with ``values`` (one per :attr:`inputs`) held: outputs, then state updates."""
@@ -143,7 +184,7 @@ class TickStepper:
         if not ctx.checked:
             held = {n: np.asarray(v, dtype=float).reshape(self.shapes[n]) for n, v in zip(self.inputs, values)}
             providers = {n: (lambda ticks, v=v: np.broadcast_to(v, (len(ticks), *v.shape))) for n, v in held.items()}
-            self.cd.advance(ctx, 1, providers=providers, final_outputs=False)
+            interpreter.advance(self.cd, ctx, 1, providers=providers, final_outputs=False)
             return
         self._sources(k)
         i = k - self._src_k0

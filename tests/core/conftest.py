@@ -57,8 +57,12 @@ def simulate_block(
     name: str = "blk",
     params: Mapping[str, Any] | None = None,
     n_batch: int | None = None,
+    mode: str = "interpreted",
 ) -> BlockRun:
     """Simulate ``block`` alone for ``n`` steps (ticks 0..n) and return its outputs.
+
+    The library's analytic checks pin down the reference executor (``mode="interpreted"``); the
+    compiled executor is held to it in test_compiled.py.
 
     Parameters
     ----------
@@ -78,6 +82,8 @@ def simulate_block(
         Overrides ``{"param": value}`` of the block's parameters (``Batch`` allowed).
     n_batch
         Force a batched run (set automatically for batched input arrays).
+    mode
+        The executor (``simulate(mode=...)``).
     """
     ports = block.inputs
     if inputs is None:
@@ -147,7 +153,12 @@ def simulate_block(
 
     full_params = {f"{name}.{k}": v for k, v in (params or {}).items()}
     res = d.simulate(
-        n * dt, params=full_params, inputs=provided, n_batch=n_batch, log=[f"{name}.{p}" for p in block.outputs]
+        n * dt,
+        params=full_params,
+        inputs=provided,
+        n_batch=n_batch,
+        log=[f"{name}.{p}" for p in block.outputs],
+        mode=mode,
     )
     outputs = {p: res[f"{name}.{p}"] for p in block.outputs}
 

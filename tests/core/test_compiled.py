@@ -13,6 +13,7 @@ The compiled libraries of this module go to a temporary cache folder.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from types import SimpleNamespace
@@ -41,7 +42,7 @@ def _cache_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
 
 def both(d: sb.Diagram, t_end: float, **kw) -> tuple[sb.Results, sb.Results, float]:
     """Interpreted and compiled results of one run and the largest difference over every logged signal."""
-    ref = d.simulate(t_end, **kw)
+    ref = d.simulate(t_end, mode="interpreted", **kw)
     got = d.simulate(t_end, mode="compiled", **kw)
     assert got.meta["mode"] == "compiled"
     assert got.names == ref.names
@@ -355,9 +356,17 @@ def test_auto_mode() -> None:
     assert loop_benchmark().simulate(0.5, mode="auto", log=["x"]).meta["mode"] == "compiled"
 
 
-def test_default_mode_is_interpreted_and_mode_is_checked() -> None:
+def test_default_mode_is_auto_says_why_and_mode_is_checked() -> None:
     d = loop_benchmark()
-    assert "compile_cache" not in d.simulate(0.1, log=["x"]).meta
+    res = d.simulate(0.1, log=["x"])
+    assert res.meta["mode"] == "compiled" and "compile_cache" in res.meta
+    assert "every block has a C emitter" in res.meta["mode_reason"]
+    ref = d.simulate(0.1, log=["x"], mode="interpreted")
+    assert ref.meta["mode"] == "interpreted" and "compile_cache" not in ref.meta
+    np.testing.assert_allclose(res["x"], ref["x"], rtol=0, atol=1e-12)
+    res = _with_function_block().simulate(0.1)
+    assert res.meta["mode"] == "interpreted"
+    assert "no C emitter for block" in res.meta["mode_reason"]
     with pytest.raises(sb.ParameterError, match="mode must be"):
         d.simulate(0.1, mode="fast")
 
@@ -560,8 +569,13 @@ def test_no_compiler(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CC", "no-such-cc-shad-blocks")
     with pytest.raises(cgen.CodegenError, match="C compiler 'no-such-cc-shad-blocks' not found"):
         d.simulate(0.1, log=["x"], mode="compiled")
-    with pytest.warns(sb.CompiledFallbackWarning, match="not found"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # auto (the default) says why in meta, not in a warning
         res = d.simulate(0.1, log=["x"], mode="auto")
+    assert res.meta["mode"] == "interpreted"
+    assert "C compiler 'no-such-cc-shad-blocks' not found" in res.meta["mode_reason"]
+    with pytest.warns(sb.CompiledFallbackWarning, match="not found"):
+        res = d.simulate(0.1, log=["x"], mode="compiled", fallback=True)
     assert res.meta["mode"] == "interpreted"
 
 

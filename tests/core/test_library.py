@@ -155,6 +155,9 @@ def test_fromarray_error_extrapolation(run_block) -> None:
         run_block(sb.FromArray([0.0, 0.1], [1.0, 2.0], extrapolation="error"), n=3, dt=0.1)
     with pytest.raises(sb.SimulationError, match=r"t = 0 s is outside the table \(0\.1\.\.0\.3 s\)"):
         run_block(sb.FromArray([0.1, 0.3], [1.0, 2.0], extrapolation="error"), n=2, dt=0.1)
+    # compiled (what mode="auto" runs for it): the C message names the block and the time the same way
+    with pytest.raises(sb.SimulationError, match=r"block 'blk' \(FromArray\): time 0\.2 s is outside the table"):
+        run_block(sb.FromArray([0.0, 0.1], [1.0, 2.0], extrapolation="error"), n=3, dt=0.1, mode="auto")
 
 
 def test_fromarray_construction_errors() -> None:

@@ -25,7 +25,7 @@ def test_stepper_equals_simulate(avoidance: bool) -> None:
     n = 300
     u = _inputs(n)
     d = controller(avoidance=avoidance)
-    ref = d.simulate(n * 1e-3, inputs=u, log=["w_cmd", "D", "x_d"])
+    ref = d.simulate(n * 1e-3, inputs=u, log=["w_cmd", "D", "x_d"], mode="interpreted")
     st = TickStepper(controller(avoidance=avoidance))
     st.warm_up()
     j = {name: st.signal_index(name) for name in ("w_cmd", "D", "x_d")}
@@ -83,3 +83,39 @@ def test_an_exception_names_the_block_and_leaves_the_context() -> None:
 def test_batched_parameters_are_refused() -> None:
     with pytest.raises(ValueError, match="one member"):
         TickStepper(controller(), params={"adm.M": sb.Batch([100.0, 200.0])})
+
+
+@pytest.mark.parametrize("avoidance", [False, True])
+def test_c_stepper_equals_the_python_stepper_over_10000_ticks(avoidance: bool) -> None:
+    """The live controller through the generated C, tick by tick, against the Python stepper."""
+    n = 10_000
+    u = _inputs(n)
+    py = TickStepper(controller(avoidance=avoidance))
+    c = controller(avoidance=avoidance).compile().stepper(executor="c")
+    assert c.inputs == py.inputs == ["q_enc", "f_meas"]
+    names = ("w_cmd", "D", "x_d") if avoidance else ("w_cmd", "x_d")
+    jp = {name: py.signal_index(name) for name in names}
+    jc = {name: c.signal_index(name) for name in names}
+    worst = {name: 0.0 for name in names}
+    scale = {name: 0.0 for name in names}
+    for k in range(n):
+        vals = [u["q_enc"][k], u["f_meas"][k]]
+        py.step(vals)
+        c.step(vals)
+        for name in names:
+            a, b = py.signal(jp[name]), c.signal(jc[name])
+            worst[name] = max(worst[name], float(np.max(np.abs(a - b))))
+            scale[name] = max(scale[name], float(np.max(np.abs(a))))
+    for name in names:
+        assert scale[name] > 0.0, name  # the signal moved
+        assert worst[name] <= 1e-12 * max(1.0, scale[name]), (name, worst[name])
+    assert c.ctx.tick == py.ctx.tick == n
+
+
+def test_c_stepper_errors_name_the_block() -> None:
+    c = controller(avoidance=True).compile().stepper(executor="c")
+    # encoder readings that stretch the arm (th3 = th4 = 0): the exact pseudo-inverse is singular
+    stretched = np.array([0.0, 0.0, 1.201923205885738, 1.0])
+    with pytest.raises(SimulationError, match=r"block 'vc' \(VelocityCommand\).*singular"):
+        for _ in range(3):
+            c.step([stretched, np.zeros(3)])

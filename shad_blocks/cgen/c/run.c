@@ -1,0 +1,110 @@
+/* The compiled run of shad_blocks (shad_blocks.cgen.run): one sb_model per batch member.
+ *
+ * Appended to the generated model.c (with model.h inlined) to make one translation unit; the
+ * model provides sb_model, sb_init, sb_configure, sb_outputs and sb_updates. Kept as a C file
+ * (package data of shad_blocks.cgen) so that a compiler and a reader can open it. */
+#include <stddef.h>
+
+#define SB_API __attribute__((visibility("default")))
+
+SB_API void sb_run_layout(int64_t *out) {
+    out[0] = (int64_t)sizeof(sb_model);
+    out[1] = (int64_t)offsetof(sb_model, S);
+    out[2] = (int64_t)offsetof(sb_model, X);
+    out[3] = (int64_t)offsetof(sb_model, P);
+    out[4] = (int64_t)offsetof(sb_model, K);
+    out[5] = (int64_t)offsetof(sb_model, U);
+    out[6] = (int64_t)offsetof(sb_model, msg);
+    out[7] = (int64_t)offsetof(sb_model, tick);
+    out[8] = SB_NS;
+    out[9] = SB_NX;
+    out[10] = SB_NP;
+    out[11] = SB_NK;
+    out[12] = SB_NU;
+    out[13] = (int64_t)sizeof(((sb_model *)0)->msg);
+}
+
+SB_API void sb_run_init(sb_model *ms, int64_t n) {
+    for (int64_t i = 0; i < n; i++) sb_init(ms + i);
+}
+
+/* constants from the parameters, initial states: -1, or the first member whose setup failed */
+SB_API int64_t sb_run_configure(sb_model *ms, int64_t n) {
+    for (int64_t i = 0; i < n; i++) {
+        if (sb_configure(ms + i)) return i;
+    }
+    return -1;
+}
+
+/* Ticks k0..k1-1 of members i0..i1-1 of n: inputs, outputs, log row (k % dec == 0), updates (k < kup).
+ * Blocks of `blk` ticks, member by member within a block (members are independent; a block's input
+ * rows stay in the cache while every member reads them).
+ * in_desc: (offset in S, size, rows B) per input, table (k1-k0, B, size) at in_ptr;
+ * log_desc: (offset in S, size, rows) per logged signal, buffer (n, rows, size) at log_ptr, member-major
+ * so that each member writes one sequential stream; the row of tick k is li0 + k / dec - ceil(k0 / dec).
+ * Returns the next log row, or -1 with fail = {member, tick} of the earliest failure. */
+SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, int64_t i1, int64_t n, int64_t k0, int64_t k1, int64_t kup,
+                            int64_t dec, int64_t li0, int64_t n_in, const int64_t *in_desc,
+                            const double *const *in_ptr, int64_t n_log, const int64_t *log_desc,
+                            double *const *log_ptr, int64_t blk, int64_t *fail) {
+    int64_t kstop = k1;
+    const int64_t row0 = li0 - (k0 + dec - 1) / dec;
+    fail[0] = -1;
+    fail[1] = -1;
+    if (blk < 1) blk = 1;
+    for (int64_t kb = k0; kb < kstop; kb += blk) {
+        for (int64_t i = i0; i < i1; i++) {
+            sb_model *m = ms + i;
+            const int64_t ke = (kb + blk < kstop) ? kb + blk : kstop;
+            for (int64_t k = kb; k < ke; k++) {
+                m->tick = k;
+                for (int64_t a = 0; a < n_in; a++) {
+                    const int64_t off = in_desc[3 * a], size = in_desc[3 * a + 1], rows = in_desc[3 * a + 2];
+                    const double *src = in_ptr[a] + ((k - k0) * rows + (rows == 1 ? 0 : i)) * size;
+                    for (int64_t e = 0; e < size; e++) m->S[off + e] = src[e];
+                }
+                if (sb_outputs(m)) {
+                    fail[0] = i;
+                    fail[1] = k;
+                    kstop = k; /* the other members need not run past the earliest failure */
+                    break;
+                }
+                if (n_log && k % dec == 0) {
+                    const int64_t li = row0 + k / dec;
+                    for (int64_t l = 0; l < n_log; l++) {
+                        const int64_t off = log_desc[3 * l], size = log_desc[3 * l + 1];
+                        double *dst = log_ptr[l] + (i * log_desc[3 * l + 2] + li) * size;
+                        for (int64_t e = 0; e < size; e++) dst[e] = m->S[off + e];
+                    }
+                }
+                if (k < kup) {
+                    sb_updates(m);
+                    m->started = 1;
+                }
+            }
+        }
+    }
+    if (fail[0] >= 0) return -1;
+    return k1 > k0 ? row0 + (k1 - 1) / dec + 1 : li0;
+}
+
+/* One tick of one member with its inputs already written into m->S: the outputs at m->tick, every
+ * state update, then m->tick + 1 (what a per-tick stepper runs: the live loop, co-simulation).
+ * Returns 0, or -1 with the message in m->msg. */
+SB_API int64_t sb_run_step(sb_model *m) {
+    if (sb_outputs(m)) return -1;
+    sb_updates(m);
+    m->started = 1;
+    m->tick += 1;
+    return 0;
+}
+
+/* After parameters changed in m->P (and Python's run constants in m->K, m->U): recompute the
+ * constants C derives from them, once. Returns -1, or the first member whose setup failed. */
+SB_API int64_t sb_run_retune(sb_model *ms, int64_t n) {
+    for (int64_t i = 0; i < n; i++) {
+        ms[i].kdirty = 1;
+        if (sb_configure(ms + i)) return i;
+    }
+    return -1;
+}
