@@ -26,8 +26,9 @@ import numpy as np
 from ..core.context import Context
 from ..core.errors import SimulationError
 from ..core.plan import plan_of
+from .build import library, run_source
 from .model import build_model
-from .run import CompiledRun, check_compilable, library, run_source
+from .run import CompiledRun, check_compilable
 
 __all__ = ["CStepper"]
 

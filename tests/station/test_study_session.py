@@ -105,6 +105,8 @@ def test_session_stores_eight_trials_in_the_counterbalanced_order(session: tuple
             "created_unix",
             "diagram",
             "backend",
+            "stepper",
+            "stepper_reason",
             "duration_s",
             "params",
             "safety",
