@@ -30,6 +30,7 @@ import hashlib
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from importlib import resources
 from typing import Any
 
 import numpy as np
@@ -678,38 +679,10 @@ int sb_advance(sb_model *m, int64_t n);
 """
 
 
-_HELPERS = r"""
-#define SB_UNUSED __attribute__((unused))
-
-/* numpy's maximum/minimum: NaN propagates from either side */
-static inline SB_UNUSED double sb_npmax(double a, double b) { return (a >= b || a != a) ? a : b; }
-static inline SB_UNUSED double sb_npmin(double a, double b) { return (a <= b || a != a) ? a : b; }
-
-/* SplitMix64 finaliser and counter-based Box-Muller, as shad_blocks/core/rng.py */
-static inline SB_UNUSED uint64_t sb_mix64(uint64_t z) {
-    z = (z ^ (z >> 30)) * UINT64_C(0xBF58476D1CE4E5B9);
-    z = (z ^ (z >> 27)) * UINT64_C(0x94D049BB133111EB);
-    return z ^ (z >> 31);
-}
-static SB_UNUSED double sb_normal(uint64_t key, uint64_t index) {
-    const uint64_t i = index * UINT64_C(2);
-    const uint64_t h1 = sb_mix64(key + (i + UINT64_C(1)) * UINT64_C(0x9E3779B97F4A7C15));
-    const uint64_t h2 = sb_mix64(key + (i + UINT64_C(2)) * UINT64_C(0x9E3779B97F4A7C15));
-    const double u1 = ((double)(h1 >> 11) + 1.0) * 0x1p-53;
-    const double u2 = (double)(h2 >> 11) * 0x1p-53;
-    return sqrt(-2.0 * log(u1)) * cos(6.283185307179586 * u2);
-}
-
-/* numpy.searchsorted(a, v, side="right") */
-static SB_UNUSED int64_t sb_search_right(const double *a, int64_t n, double v) {
-    int64_t lo = 0, hi = n;
-    while (lo < hi) {
-        const int64_t mid = lo + (hi - lo) / 2;
-        if (a[mid] <= v) lo = mid + 1; else hi = mid;
-    }
-    return lo;
-}
-"""
+#: the entry points every generated model.c ends with (package data)
+_MODEL_API = (resources.files(__package__) / "c" / "model_api.c").read_text()
+#: helpers every generated model.c holds (package data: C kept as C)
+_HELPERS = "\n" + (resources.files(__package__) / "c" / "helpers.h").read_text()
 
 
 #: A section (setup, init, outputs, updates) of more than SPLIT_CHARS characters of C is split into
@@ -827,46 +800,4 @@ static const double SB_P0[{max(np_, 1)}] = {{ {p0} }};
 {init}
 {outputs}
 {updates}
-void sb_init(sb_model *m) {{
-    memset(m, 0, sizeof *m);
-    memcpy(m->P, SB_P0, sizeof m->P);
-    m->kdirty = m->xdirty = m->dirty = 1;
-}}
-
-int sb_configure(sb_model *m) {{
-    if (m->kdirty) {{
-        if (sb_setup(m)) return 1;
-        m->kdirty = 0;
-        m->dirty = 1;
-    }}
-    if (m->xdirty) {{
-        if (!m->started) sb_reset_states(m);
-        m->xdirty = 0;
-        m->dirty = 1;
-    }}
-    return 0;
-}}
-
-int sb_prepare(sb_model *m) {{
-    if (sb_configure(m)) return 1;
-    if (m->dirty) {{
-        if (sb_outputs(m)) return 1;
-        m->dirty = 0;
-    }}
-    return 0;
-}}
-
-int sb_advance(sb_model *m, int64_t n) {{
-    if (sb_prepare(m)) return 1;
-    for (int64_t i = 0; i < n; i++) {{
-        sb_updates(m);
-        m->tick++;
-        m->started = 1;
-        if (sb_outputs(m)) {{
-            m->dirty = 1;
-            return 1;
-        }}
-    }}
-    return 0;
-}}
-"""
+{_MODEL_API}"""

@@ -37,9 +37,9 @@ Layout
   stops the run; the earliest failing tick over all members is reported as a
   :class:`~shad_blocks.core.errors.SimulationError` with the C message, which
   names the block and the tick.
-* **Cache.** The library (:mod:`.build`) is keyed by the SHA-256 of the
+* **Cache.** The library (:mod:`shad_blocks.cgen.build`) is keyed by the SHA-256 of the
   generated source, the compiler's identity and the flags; it is kept in
-  memory and on disk in :func:`~.build.cache_dir`. The generated model of a
+  memory and on disk in :func:`~shad_blocks.cgen.build.cache_dir`. The generated model of a
   (diagram, parameters, batch size) is memoised on the plan
   (``Plan.executor_cache["c"]``).
 """

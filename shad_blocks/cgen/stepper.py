@@ -130,8 +130,7 @@ class CStepper:
         key : str
             ``"block path.parameter"``.
         """
-        path, name = self.plan.split_key(key, where="get_param")
-        return self.ctx.params[path][name]
+        return self.plan.get_parameter(self.ctx, key)
 
     def snapshot(self) -> tuple[np.ndarray, Context]:
         """A copy of the run: the struct and the parameters."""
@@ -165,7 +164,7 @@ class CStepper:
 
     # -- stepping ---------------------------------------------------------------------------------
     def step(self, values: Sequence[Any]) -> None:
-        """Run tick ``ctx.tick`` with ``values`` (one per :attr:`inputs`) held: outputs, then state updates.
+        """Run tick ``ctx.tick`` with ``values`` (one per ``inputs``) held: outputs, then state updates.
 
         Parameters
         ----------

@@ -280,6 +280,19 @@ single_output, aliases
         ctx.consts[self.const_index[path]] = consts
         ctx.param_version += 1
 
+    def get_parameter(self, ctx: Context, key: str) -> Any:
+        """The value of parameter ``key`` (``"block path.parameter"``) in the run of ``ctx``.
+
+        Parameters
+        ----------
+        ctx : Context
+            A context of this plan.
+        key : str
+            ``"block path.parameter"``.
+        """
+        path, name = self.split_key(key, where="get_parameter")
+        return ctx.params[path][name]
+
     # -- logs and inputs ----------------------------------------------------------------------
     def signal_index(self, name: str) -> int:
         """Index of a signal given as ``"block.port"``, a single-output block or an exported output."""
@@ -318,7 +331,7 @@ single_output, aliases
             )
 
     def batch_of_inputs(self, inputs: Mapping[str, Any], n: int) -> int | None:
-        """Batch size implied by input arrays of shape (n+1, N, *shape), if any."""
+        """Batch size implied by input arrays of shape ``(n + 1, N, *shape)``, if any."""
         sizes = set()
         for name, spec in inputs.items():
             if name in self.ext_sig and not callable(spec):

@@ -150,8 +150,7 @@ class TickStepper:
         key : str
             ``"block path.parameter"``.
         """
-        path, name = self.cd.split_key(key, where="get_param")
-        return self.ctx.params[path][name]
+        return self.cd.get_parameter(self.ctx, key)
 
     def snapshot(self) -> Context:
         """A copy of the run (states, signals, tick, parameters)."""
@@ -178,7 +177,7 @@ class TickStepper:
         self._src_version = self.ctx.param_version
 
     def step(self, values: Sequence[Any]) -> None:
-        """Run tick ``ctx.tick`` with ``values`` (one per :attr:`inputs`) held: outputs, then state updates."""
+        """Run tick ``ctx.tick`` with ``values`` (one per ``inputs``) held: outputs, then state updates."""
         ctx = self.ctx
         k = ctx.tick
         if not ctx.checked:
