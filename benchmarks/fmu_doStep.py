@@ -156,13 +156,13 @@ def import_block_overhead(tmp: Path, n: int, repeats: int) -> list[tuple[str, fl
     t_end = n * DT
     native = fmu_import.around(sb.Integrator())
     native.compile()
-    t_native = fmu_import.best(lambda: native.simulate(t_end, log=["b.y"]), repeats) / (n + 1) * 1e6
+    t_native = fmu_import.best(lambda: native.simulate(t_end, log=["b.y"], mode="interpreted"), repeats) / (n + 1) * 1e6
     path = Path(shad_fmi.export_fmu(fmu_import.one_state(), tmp / "one_state.fmu", 2))
     rows = []
     for calls in ("direct", "fmpy"):
         d = fmu_import.around(sb.FMU(path, calls=calls))
         d.compile()
-        total = fmu_import.best(lambda d=d: d.simulate(t_end, log=["b.y"]), repeats) / (n + 1) * 1e6
+        total = fmu_import.best(lambda d=d: d.simulate(t_end, log=["b.y"], mode="interpreted"), repeats) / (n + 1) * 1e6
         rows.append((calls, total - t_native))
     return rows
 

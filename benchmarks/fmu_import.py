@@ -103,7 +103,7 @@ def main() -> None:
         tmp = Path(tmpdir)
         native = around(sb.Integrator())
         native.compile()
-        t_native = best(lambda: native.simulate(t_end, log=["b.y"]), r) / (n + 1) * 1e6
+        t_native = best(lambda: native.simulate(t_end, log=["b.y"], mode="interpreted"), r) / (n + 1) * 1e6
         print(f"native Integrator in the diagram:       {t_native:7.2f} us/step (the diagram itself)")
         for version in (2, 3):
             path = Path(shad_fmi.export_fmu(one_state(), tmp / f"one_state_fmi{version}.fmu", version))
@@ -113,7 +113,7 @@ def main() -> None:
             for calls in ("direct", "fmpy"):
                 d = around(sb.FMU(path, calls=calls))
                 d.compile()
-                total = best(lambda d=d: d.simulate(t_end, log=["b.y"]), r) / (n + 1) * 1e6
+                total = best(lambda d=d: d.simulate(t_end, log=["b.y"], mode="interpreted"), r) / (n + 1) * 1e6
                 print(
                     f"FMI {version}: sb.FMU block, calls={calls!r:9}  {total:7.2f} us/step in the diagram, "
                     f"{total - t_native:5.2f} us/step over the native block"

@@ -77,7 +77,7 @@ def main() -> None:
     steps = int(round(T_END / DT))
     d = build()
     d.compile()
-    wall, res = best_of(lambda: d.simulate(T_END, log=["x"]))
+    wall, res = best_of(lambda: d.simulate(T_END, log=["x"], mode="interpreted"))
     x_end = float(res["x"][-1])
     print(f"x[20000] = {x_end!r} (reference {REFERENCE!r}, |diff| = {abs(x_end - REFERENCE):.2e})")
     print(f"plain Python loop: x[20000] = {plain_python()!r}")
@@ -86,14 +86,14 @@ def main() -> None:
     kps = np.linspace(1.0, 10.0, n)
     db = build(sb.Batch(kps))
     db.compile()
-    wall_b, res_b = best_of(lambda: db.simulate(T_END, log=["x"]), repeats=2)
+    wall_b, res_b = best_of(lambda: db.simulate(T_END, log=["x"], mode="interpreted"), repeats=2)
     per_member = steps * n / wall_b
     print(
         f"batch of {n}, interpreted: {per_member:12,.0f} steps/s per member  ({wall_b:.2f} s; "
         f"{per_member / (steps / wall):.0f}x the single-run throughput)"
     )
     i5 = int(np.argmin(abs(kps - 5.0)))
-    single = float(build(float(kps[i5])).simulate(T_END, log=["x"])["x"][-1])
+    single = float(build(float(kps[i5])).simulate(T_END, log=["x"], mode="interpreted")["x"][-1])
     print(f"batch member Kp={kps[i5]:.4f} equals its single run exactly: {float(res_b['x'][i5, -1]) == single}")
     t0 = time.perf_counter()
     for _ in range(3):

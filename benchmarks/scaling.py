@@ -142,7 +142,7 @@ def main() -> None:
                 d = make(n)
                 n_real = len(d.flatten().leaves)
                 d.compile()
-                ti = timed(lambda d=d: d.simulate(t_end, log=[]))
+                ti = timed(lambda d=d: d.simulate(t_end, log=[], mode="interpreted"))
                 t0 = time.perf_counter()
                 first = d.simulate(t_end, log=[], mode="compiled")
                 tc_first = time.perf_counter() - t0
@@ -161,7 +161,7 @@ def main() -> None:
         )
         for n in (1, 10, 100, 1000, 10000):
             d = lb.build(sb.Batch(np.linspace(1.0, 10.0, n)) if n > 1 else 5.0)
-            ti = timed(lambda d=d: d.simulate(t_end, log=["x"]))
+            ti = timed(lambda d=d: d.simulate(t_end, log=["x"], mode="interpreted"))
             d.simulate(t_end, log=["x"], mode="compiled")
             tc = timed(lambda d=d: d.simulate(t_end, log=["x"], mode="compiled"))
             brows.append((n, steps * n / ti, steps * n / tc))

@@ -87,7 +87,7 @@ def main() -> None:
             f"(cache {hit.meta['compile_cache']})"
         )
         d = shad_loop()
-        wall_i, ref = best(lambda: d.simulate(args.seconds, inputs=inputs, log=LOG), 2)
+        wall_i, ref = best(lambda: d.simulate(args.seconds, inputs=inputs, log=LOG, mode="interpreted"), 2)
         wall_c, got = best(lambda: d.simulate(args.seconds, inputs=inputs, log=LOG, mode="compiled"), 5)
         print(f"interpreted: {steps / wall_i:12,.0f} steps/s ({wall_i:.3f} s)")
         print(
@@ -137,7 +137,7 @@ def main() -> None:
         )
         if not args.quick:
             t0 = time.perf_counter()
-            res_i = study.diagram().simulate(T, log=STUDY_LOGGED)
+            res_i = study.diagram().simulate(T, log=STUDY_LOGGED, mode="interpreted")
             wall_i = time.perf_counter() - t0
             print(f"interpreted: {wall_i:.2f} s wall -> compiled is {wall_i / wall:.0f}x faster")
             print(f"max |compiled - interpreted| over the logged signals: {max_diff(res_i, res_c):.2e}")
