@@ -75,26 +75,11 @@ class Integrator(Block):
         self.declare_output("y", sh, unit_out, feedthrough=("u",) if self.c else ())
         self.declare_state(_flat_size(sh))
         self.sample_period = sample_period
-        if sh == ():  # scalar signals: skip the reshapes of the general path
-            self.output = self._output_scalar_ft if self.c else self._output_scalar  # type: ignore[method-assign]
-            self.update = self._update_scalar  # type: ignore[method-assign]
-
-    @staticmethod
-    def _output_scalar(t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
-        return (x[:, 0],)
-
-    @staticmethod
-    def _output_scalar_ft(t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
-        return (x[:, 0] + c.cTg1 * u[0],)
-
-    @staticmethod
-    def _update_scalar(t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
-        return x + c.Tg * u[0][:, None]
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
         # gains as (B, 1) or (B, num_states): reshape(-1, 1) would fold an elementwise gain into the batch axis
         g = p.gain.reshape(p.gain.shape[0], -1)
-        return SimpleNamespace(cTg1=self.c * dt * g[:, 0], Tg=dt * g, x0=p.x0, cTg=self.c * dt * g)
+        return SimpleNamespace(Tg=dt * g, x0=p.x0, cTg=self.c * dt * g)
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         x0 = np.broadcast_to(c.x0.reshape(c.x0.shape[0], -1), (c.x0.shape[0], self.num_states))

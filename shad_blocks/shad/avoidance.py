@@ -75,7 +75,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -86,11 +86,7 @@ from .kinematics import (
     _as_batch,
     _check_choice,
     _positive,
-    forward_kinematics,
-    jacobian,
-    joint_points,
     null_space_projector,
-    pseudo_inverse,
 )
 
 __all__ = [
@@ -175,57 +171,99 @@ def _weights(weights: ArrayLike) -> NDArray[np.float64]:
     return w
 
 
-def _cross(u: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """z component of the planar cross product ``u x v``."""
-    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-
-
-def _closest(
-    q: ArrayLike, obstacle: Obstacle, mode: str, a: ArrayLike
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Clearances and the geometry their gradient needs.
-
-    Returns ``(D, pts, foot, n)``: clearances (..., 3), joint points (..., 4, 2),
-    the closest point of each link to the centre (..., 3, 2) and the unit
-    vector from it to the centre (..., 3, 2).
-    """
+def _check_geometry(obstacle: Obstacle, mode: str) -> None:
     _check_obstacle(obstacle)
     _check_choice("mode", mode, _MODES)
-    pts = joint_points(q, a)
-    start = pts[..., :3, :]
-    d = pts[..., 1:, :] - start
-    c = np.asarray(obstacle.center)
-    to_c = c - start
-    length = np.hypot(d[..., 0], d[..., 1])  # > 0: link lengths are validated positive
-    t = np.sum(to_c * d, axis=-1) / length**2
-    if mode == "segment":
-        t = np.clip(t, 0.0, 1.0)
-    foot = start + t[..., None] * d
-    v = c - foot
-    dist_foot = np.hypot(v[..., 0], v[..., 1])
-    if mode == "segment":
-        D = dist_foot - (obstacle.radius + 0.5 * obstacle.link_width)
-    else:
+
+
+def _clearance_offset(obstacle: Obstacle, mode: str) -> float:
+    """What the clearance subtracts from the distance: ``r + R_A/2`` (segment) or ``r - R_A/2`` (eq. 8)."""
+    half = 0.5 * obstacle.link_width
+    return obstacle.radius - half if mode == "paper" else obstacle.radius + half
+
+
+# --------------------------------------------------------------------------
+# the one definition of the avoidance maths (no validation: callers check)
+# --------------------------------------------------------------------------
+# Layout: (..., xy, link) as in kinematics._planar_points, so sums over the
+# three links are reductions along the last axis.
+class _Clearance(NamedTuple):
+    """Closest-point geometry of the three links to the obstacle centre."""
+
+    D: NDArray[np.float64]  # clearances (..., 3)
+    d: NDArray[np.float64]  # link vectors (..., 2, 3)
+    to_c: NDArray[np.float64]  # from each link's start (a revolute axis) to the centre (..., 2, 3)
+    v: NDArray[np.float64]  # from each link's closest point to the centre (..., 2, 3)
+    dist: NDArray[np.float64]  # |v| (..., 3)
+    length: NDArray[np.float64]  # |d| (..., 3), > 0
+
+
+def _clearances(
+    pts: NDArray[np.float64], start: NDArray[np.float64], center: Any, offset: Any, paper: bool
+) -> _Clearance:
+    """Clearances ``D_i`` and their geometry.
+
+    ``pts`` and ``start`` from :func:`kinematics._planar_points` / ``_link_starts``;
+    ``center`` broadcasts against (..., 2, 3) (an (x, y) column, or one per
+    member), ``offset`` (:func:`_clearance_offset`) against (..., 3).
+    """
+    d = pts - start
+    to_c = center - start
+    length = np.hypot(d[..., 0, :], d[..., 1, :])  # > 0: link lengths are validated positive
+    tcd = to_c * d
+    t = (tcd[..., 0, :] + tcd[..., 1, :]) / (length * length)
+    if not paper:  # np.clip(t, 0, 1) without its wrapper
+        np.maximum(t, 0.0, out=t)
+        np.minimum(t, 1.0, out=t)
+    v = center - (start + t[..., None, :] * d)
+    dist = np.hypot(v[..., 0, :], v[..., 1, :])
+    if paper:
         # Cross-product form of eq. 8's point-line distance: finite for vertical links.
-        D = np.abs(_cross(d, to_c)) / length - (obstacle.radius - 0.5 * obstacle.link_width)
-    # On the link (or its line) the distance has no gradient: use the link normal.
-    normal = np.stack((-d[..., 1], d[..., 0]), axis=-1) / length[..., None]
-    on = dist_foot == 0.0
-    n = np.where(on[..., None], normal, v / np.where(on, 1.0, dist_foot)[..., None])
-    return D, pts, foot, n
+        D = np.abs(d[..., 0, :] * to_c[..., 1, :] - d[..., 1, :] * to_c[..., 0, :]) / length - offset
+    else:
+        D = dist - offset
+    return _Clearance(D, d, to_c, v, dist, length)
 
 
-def _clearance_jacobian(
-    pts: NDArray[np.float64], foot: NDArray[np.float64], n: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """dD_i/dq from the closest points; see the module docstring."""
-    # Lever from revolute axis j (rows 0..2 of pts) to the closest point of link i.
-    lever = foot[..., :, None, :] - pts[..., None, :3, :]
-    dD = -_cross(lever, n[..., :, None, :])
-    JD = np.zeros(pts.shape[:-2] + (3, 4))
-    # Joint j moves link i only if it sits at or before the link's start (j <= i).
-    JD[..., 1:] = dD * np.tril(np.ones((3, 3)))
-    return JD
+def _weighted_normals(w: Any, g: _Clearance) -> NDArray[np.float64]:
+    """``w_i n_i`` (..., 2, 3): ``n_i`` the unit vector from link i's closest point to the centre.
+
+    Where the centre lies on the link (or its line) the distance has no
+    gradient and ``n_i`` is the left normal ``e_z x d / |d|`` of the link.
+    """
+    on = g.dist == 0.0
+    wn = (w / np.where(on, 1.0, g.dist))[..., None, :] * g.v
+    if on.any():
+        left = np.stack((-g.d[..., 1, :], g.d[..., 0, :]), axis=-2) / g.length[..., None, :]
+        wn = np.where(on[..., None, :], np.asarray(w)[..., None, :] * left, wn)
+    return wn  # type: ignore[no-any-return]
+
+
+def _gradient_sum(w: Any, g: _Clearance) -> NDArray[np.float64]:
+    """``S_j = sum_i w_i dD_i/dth_j`` (..., 3) over the revolute joints j.
+
+    ``dD_i/dth_j = -(foot_i - p_j) x n_i = n_i x (c - p_j)`` for ``j <= i``
+    (module docstring; ``foot_i - p_j = (c - p_j) - |v_i| n_i``), so
+    ``S_j = W_j x (c - p_j)`` with the suffix sums ``W_j = sum_{i >= j} w_i n_i``.
+    """
+    wn = _weighted_normals(w, g)
+    W = np.empty(wn.shape)
+    np.add.accumulate(wn[..., ::-1], axis=-1, out=W[..., ::-1])
+    return W[..., 0, :] * g.to_c[..., 1, :] - W[..., 1, :] * g.to_c[..., 0, :]  # type: ignore[no-any-return]
+
+
+def _subtask(D: NDArray[np.float64], weights: Any, s: _Settings) -> tuple[NDArray[np.float64], Any]:
+    """``(y_a, w)``: the subtask value (eq. 7b or the soft-min) and the weights ``w_i`` of ``dD_i/dq`` in
+    ``dy_a/dq = -gamma y_a sum_i w_i dD_i/dq`` (``U_i``, or the softmax weights of the soft-min)."""
+    if not s.softmin:
+        return np.exp(s.ngamma * np.add.reduce(weights * D, axis=-1)), weights
+    # Log-sum-exp with the largest exponent factored out, so large beta*D cannot overflow.
+    z = s.nbeta * D + s.logU
+    zmax = np.maximum.reduce(z, axis=-1, keepdims=True)
+    ez = np.exp(z - zmax)
+    total = np.add.reduce(ez, axis=-1, keepdims=True)
+    m = -(zmax[..., 0] + np.log(total[..., 0])) / s.beta
+    return np.exp(s.ngamma * m), ez / total
 
 
 # --------------------------------------------------------------------------
@@ -263,7 +301,7 @@ def link_clearances(
     TypeError
         If ``obstacle`` is not an :class:`Obstacle`.
     """
-    return _closest(q, obstacle, mode, a)[0]
+    return _geometry(q, obstacle, mode, a).D
 
 
 def link_clearance_jacobian(
@@ -296,8 +334,13 @@ def link_clearance_jacobian(
     TypeError
         If ``obstacle`` is not an :class:`Obstacle`.
     """
-    _, pts, foot, n = _closest(q, obstacle, mode, a)
-    return _clearance_jacobian(pts, foot, n)
+    g = _geometry(q, obstacle, mode, a)
+    # Row i, column j: n_i x (c - p_j) for the revolute joints j <= i (see _gradient_sum).
+    n = _weighted_normals(np.ones(3), g)[..., :, :, None]  # (..., xy, link i, joint j)
+    dD = n[..., 0, :, :] * g.to_c[..., 1, None, :] - n[..., 1, :, :] * g.to_c[..., 0, None, :]
+    JD = np.zeros(g.D.shape[:-1] + (3, 4))
+    JD[..., 1:] = dD * np.tril(np.ones((3, 3)))  # joint j moves link i only if j <= i
+    return JD
 
 
 def subtask(
@@ -343,11 +386,8 @@ def subtask(
     """
     gamma = _positive("gamma", gamma)
     U = _weights(weights)
-    D, pts, foot, n = _closest(q, obstacle, mode, a)
-    JD = _clearance_jacobian(pts, foot, n)
-    ya = np.exp(-gamma * np.sum(U * D, axis=-1))
-    Js = -gamma * ya[..., None] * np.einsum("...i,...ij->...j", np.broadcast_to(U, D.shape), JD)
-    return ya, Js
+    g = _geometry(q, obstacle, mode, a)
+    return _subtask_and_gradient(g, U, _settings(gamma=gamma, weights=U, subtask_form="sum"))
 
 
 def soft_min_subtask(
@@ -404,21 +444,35 @@ def soft_min_subtask(
     """
     gamma = _positive("gamma", gamma)
     beta = _positive("beta", beta)
+    U = _soft_min_weights(weights)
+    g = _geometry(q, obstacle, mode, a)
+    return _subtask_and_gradient(g, U, _settings(gamma=gamma, beta=beta, weights=U, subtask_form="softmin"))
+
+
+def _soft_min_weights(weights: ArrayLike) -> NDArray[np.float64]:
     U = _weights(weights)
     if np.any(np.all(U == 0.0, axis=-1)):
         raise ValueError("weights (U_1, U_2, U_3) must have at least one entry > 0 for soft_min_subtask")
-    D, pts, foot, n = _closest(q, obstacle, mode, a)
-    JD = _clearance_jacobian(pts, foot, n)
-    # Log-sum-exp with the largest exponent factored out, so large beta*D cannot overflow.
-    with np.errstate(divide="ignore"):
-        z = -beta * D + np.log(U)
-    zmax = np.max(z, axis=-1, keepdims=True)
-    ez = np.exp(z - zmax)
-    total = np.sum(ez, axis=-1, keepdims=True)
-    m = -(zmax[..., 0] + np.log(total[..., 0])) / beta
-    p = ez / total  # dm/dD_i
-    ya = np.exp(-gamma * m)
-    Js = -gamma * ya[..., None] * np.einsum("...i,...ij->...j", p, JD)
+    return U
+
+
+def _geometry(q: ArrayLike, obstacle: Obstacle, mode: str, a: ArrayLike) -> _Clearance:
+    """Validate the arguments of the public clearance functions, then :func:`_clearances`."""
+    _check_geometry(obstacle, mode)
+    q = _as_batch("q", q, 4)
+    pts = kin._planar_points(q, kin._links(a))
+    center = np.array(obstacle.center)[:, None]
+    return _clearances(pts, kin._link_starts(pts), center, _clearance_offset(obstacle, mode), mode == "paper")
+
+
+def _subtask_and_gradient(
+    g: _Clearance, U: NDArray[np.float64], s: _Settings
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(y_a, J_s)`` of :func:`subtask` / :func:`soft_min_subtask` from the geometry."""
+    ya, w = _subtask(g.D, U, s)
+    S = _gradient_sum(w, g)
+    Js = np.zeros(S.shape[:-1] + (4,))
+    Js[..., 1:] = (s.ngamma * ya)[..., None] * S
     return ya, Js
 
 
@@ -571,292 +625,231 @@ def velocity_command(
     _positive("kg", kg, allow_zero=True)
     X_d = _as_batch("X_d", X_d, 3)
     V_d = _as_batch("V_d", V_d, 3)
-    J = jacobian(q, a)
-    J_pinv = pseudo_inverse(J, method=pinv_method, damping=damping, min_manipulability=min_manipulability)
-    e = X_d - forward_kinematics(q, a)
-    w = np.einsum("...ij,...j->...i", J_pinv, V_d + Kp * e)
-    if obstacle is None:
-        f = np.zeros_like(w)
+    q = _as_batch("q", q, 4)
+    a = kin._links(a)
+    _check_choice("method", pinv_method, kin._PINV_METHODS)
+    if pinv_method == "exact":
+        _positive("min_manipulability", min_manipulability, allow_zero=True)
     else:
-        f = avoidance_velocity(
-            q,
-            J,
-            J_pinv,
-            obstacle,
-            gamma=gamma,
-            kg=kg,
-            weights=weights,
-            mode=mode,
-            subtask_form=subtask_form,
-            beta=beta,
-            a=a,
-        )
-    return w + f, f
+        _positive("damping", damping)
+    U: NDArray[np.float64] = np.ones(3)
+    if obstacle is not None:
+        _check_choice("subtask_form", subtask_form, _SUBTASK_FORMS)
+        U = _soft_min_weights(weights) if subtask_form == "softmin" else _weights(weights)
+        if subtask_form == "softmin":
+            _positive("beta", beta)
+        _check_geometry(obstacle, mode)
+    s = _settings(
+        avoid=obstacle is not None,
+        gamma=gamma,
+        kg=kg,
+        beta=beta,
+        weights=U,
+        obstacle=obstacle,
+        mode=mode,
+        subtask_form=subtask_form,
+        pinv_method=pinv_method,
+        damping=damping,
+        min_manipulability=min_manipulability,
+    )
+    w, f, _, _, _ = _velocity_command(q, X_d, V_d, Kp, U, s, a)
+    return w, f
 
 
 # --------------------------------------------------------------------------
-# private fast path for the blocks
+# the velocity command itself: one vectorised evaluation for every member
 # --------------------------------------------------------------------------
-#: The fast path leaves a batch member to the checked functions when its planar
-#: Gram matrix ``G = Jp Jp^T`` (plus ``damping^2 I``) has ``tr(G)^2 >= _KAPPA_MAX
-#: det(G)``, i.e. a condition number above about ``_KAPPA_MAX``. Its closed-form
-#: 2x2 solve and LAPACK's LU then differ by up to ~0.75 kappa eps relative
-#: (measured), so below the bound the two agree to ~2e-13; above it the
-#: checked path computes the member exactly as :func:`velocity_command` does.
-_KAPPA_MAX = 1e3
-#: Relative margin on ``min_manipulability`` below which the singularity
-#: verdict (raise or not) is left to :func:`~shad_blocks.shad.kinematics.pseudo_inverse`.
-_THRESHOLD_MARGIN = 1e-6
-#: Column orders (1, 2, 0) and (2, 0, 1), for the cross product of the x and y rows of the lever arms.
-_ROT = np.array([1, 2, 0, 2, 0, 1])
+class _Settings:
+    """Validated settings of :func:`_velocity_command`, shaped to broadcast against the batch.
 
-
-class _VCSettings:
-    """Validated settings of :func:`_velocity_command_unchecked`, shaped for broadcasting.
-
-    Every per-member value is an array with the batch axis first (length 1
-    when the batch shares it), already in the shape it is used in; constants
-    are pre-broadcast to the (1, ...) shapes of a single run, where numpy's
-    same-shape loops are fastest. Build it with :func:`_prepare_velocity_command`.
+    A value shared by the batch is a float (or 0-d array); a per-member value
+    is an array whose leading axes are the batch's: ``(...)`` against ``y_a``,
+    ``(..., 1)`` against the per-link arrays (..., 3). Build it with :func:`_settings`.
     """
 
     __slots__ = (
-        "a",
         "paper",
         "softmin",
         "damped",
         "avoid",
         "mask",
+        "clear",
         "ngamma",
         "kgg",
-        "nbeta",
         "beta",
+        "nbeta",
+        "logU",
         "center",
-        "rw",
+        "offset",
         "lam2",
         "inv1",
-        "kthr",
-        "kappa",
-        "logU",
+        "threshold",
     )
-    a: NDArray[np.float64]  # link lengths, (1, 2, 3)
     paper: bool  # mode == "paper"
     softmin: bool  # subtask_form == "softmin"
     damped: bool  # pinv_method == "damped"
-    avoid: bool  # some member avoids
-    mask: NDArray[np.bool_] | None  # (B, 1) avoidance flags when they differ between members
+    avoid: bool  # some member adds the null-space term
+    mask: Any  # None, or the per-member avoidance flags (..., 1) when they differ
+    clear: bool  # an obstacle is given: compute the clearances and the subtask value
     ngamma: Any  # -gamma
     kgg: Any  # kg * gamma
-    nbeta: Any  # -beta, against (B, 3)
     beta: Any
-    center: NDArray[np.float64]  # (1 or B, 2, 3)
-    rw: NDArray[np.float64]  # radius +- link_width / 2, (1 or B, 3)
-    lam2: Any  # damping^2 (0 for the exact pseudo-inverse), against (B, 2)
-    inv1: Any  # 1 / (1 + damping^2)
-    kthr: Any  # _KAPPA_MAX * (min_manipulability (1 + margin))^2
-    kappa: NDArray[np.float64]  # [_KAPPA_MAX]
-    logU: NDArray[np.float64] | None  # log(weights), soft-min only
+    nbeta: Any  # -beta, against (..., 3)
+    logU: Any  # log(U) of the soft-min, (..., 3)
+    center: Any  # obstacle centre, against (..., 2, 3)
+    offset: Any  # radius +- link_width / 2 (_clearance_offset), against (..., 3)
+    lam2: Any  # damping^2 (damped), against (..., 2)
+    inv1: Any  # 1 / (1 + damping^2) (damped)
+    threshold: Any  # min_manipulability (exact)
 
 
-def _per_member(value: ArrayLike) -> Any:
-    """A float array (B,), or (1,) for a value shared by the batch (numpy's same-shape loops are fastest)."""
-    return np.asarray(value, dtype=float).reshape(-1)
+def _member(value: ArrayLike) -> NDArray[np.float64]:
+    return np.asarray(value, dtype=float)
 
 
-def _prepare_velocity_command(
-    weights: NDArray[np.float64],
+def _settings(
     *,
-    avoid: ArrayLike,
     gamma: ArrayLike,
-    kg: ArrayLike,
-    beta: ArrayLike,
-    center: ArrayLike,
-    radius: ArrayLike,
-    link_width: ArrayLike,
-    damping: ArrayLike,
-    min_manipulability: ArrayLike,
-    mode: str,
+    weights: ArrayLike,
     subtask_form: str,
-    pinv_method: str,
-    a: NDArray[np.float64],
-) -> _VCSettings | None:
-    """Arrange already validated settings for :func:`_velocity_command_unchecked`.
+    avoid: ArrayLike = False,
+    kg: ArrayLike = 0.0,
+    beta: ArrayLike = DEFAULT_BETA,
+    obstacle: Obstacle | None = None,
+    center: ArrayLike | None = None,
+    radius: ArrayLike = 1.0,
+    link_width: ArrayLike = 0.0,
+    mode: str = "segment",
+    pinv_method: str = "exact",
+    damping: ArrayLike = 1e-3,
+    min_manipulability: ArrayLike = 1e-6,
+) -> _Settings:
+    """Arrange already validated settings for :func:`_velocity_command` and :func:`_subtask`.
 
-    ``avoid``, ``gamma``, ``kg``, ``beta``, ``radius``, ``link_width``,
-    ``damping`` and ``min_manipulability`` are floats or arrays (B,) over the
-    batch; ``center`` is (2,) or (B, 2); ``weights`` (1 or B, 3); ``a`` (3,).
-    Nothing is validated: the caller (the block's setup) has done it. Returns
-    None when the fast path can never be used (a soft-min subtask with a
-    member whose weights are all zero: the checked function raises for it).
+    Scalars, or arrays over the batch (``center`` (..., 2), the others
+    (...)); an ``obstacle`` stands for ``center``, ``radius`` and
+    ``link_width``. Nothing is validated here.
     """
-    s = _VCSettings()
-    s.a = np.broadcast_to(np.asarray(a, dtype=float), (1, 2, 3)).copy()
-    s.paper = mode == "paper"
-    s.softmin = subtask_form == "softmin"
-    s.damped = pinv_method == "damped"
+    s = _Settings()
+    s.paper, s.softmin, s.damped = mode == "paper", subtask_form == "softmin", pinv_method == "damped"
     on = np.asarray(avoid, dtype=bool)
     s.avoid = bool(np.any(on))
-    s.mask = None if (not s.avoid or np.all(on)) else on.reshape(-1, 1)
-    gamma_ = _per_member(gamma)
-    s.ngamma = -gamma_  # (-gamma) * sum, as in subtask()
-    s.kgg = _per_member(kg) * gamma_
-    beta_ = _per_member(beta)
-    s.beta = beta_
-    s.nbeta = -beta_[:, None]
-    c = np.asarray(center, dtype=float).reshape(-1, 2)
-    s.center = np.broadcast_to(c[:, :, None], (len(c), 2, 3)).copy()  # against (B, xy, link) arrays
-    r, lw = (np.asarray(v, dtype=float).reshape(-1, 1) for v in (radius, link_width))
-    rw = r - 0.5 * lw if s.paper else r + 0.5 * lw  # as in _closest
-    s.rw = np.broadcast_to(rw, (len(rw), 3)).copy()
-    lam2 = _per_member(damping) ** 2 if s.damped else np.zeros(1)
-    s.lam2 = lam2[:, None]
-    s.inv1 = 1.0 / (1.0 + lam2)
-    thr = np.zeros(1) if s.damped else _per_member(min_manipulability) * (1.0 + _THRESHOLD_MARGIN)
-    s.kthr = _KAPPA_MAX * thr * thr
-    s.kappa = np.full(1, _KAPPA_MAX)
+    s.mask = None if (not s.avoid or np.all(on)) else on[..., None]
+    g = _member(gamma)
+    s.ngamma = -g  # (-gamma) * sum, as eq. 7b reads
+    s.kgg = _member(kg) * g
+    s.beta = _member(beta)
+    s.nbeta = -s.beta[..., None]
     s.logU = None
     if s.softmin:
-        U = np.asarray(weights, dtype=float)
-        if np.any(np.all(U == 0.0, axis=-1)):
-            return None
-        with np.errstate(divide="ignore"):
-            s.logU = np.log(U)
+        with np.errstate(divide="ignore"):  # a zero weight removes its link: exp(-inf) = 0
+            s.logU = np.log(_member(weights))
+    if obstacle is not None:
+        center, radius, link_width = obstacle.center, obstacle.radius, obstacle.link_width
+    s.clear = center is not None
+    if center is not None:
+        s.center = _member(center)[..., None]
+        r, half = _member(radius), 0.5 * _member(link_width)
+        s.offset = (r - half if s.paper else r + half)[..., None]  # as _clearance_offset
+    lam2 = _member(damping) ** 2
+    s.lam2 = lam2[..., None]
+    s.inv1 = 1.0 / (1.0 + lam2)
+    s.threshold = _member(min_manipulability)
     return s
 
 
-def _velocity_command_unchecked(
+#: Column orders (1, 2, 0) and (2, 0, 1), for the cross product of the x and y rows of the lever arms.
+_ROT = np.array([1, 2, 0, 2, 0, 1])
+
+
+def _velocity_command(
     q: NDArray[np.float64],
     X_d: NDArray[np.float64],
     V_d: NDArray[np.float64],
     Kp: NDArray[np.float64],
     weights: NDArray[np.float64],
-    s: _VCSettings,
-) -> tuple[Any, ...] | None:
-    """:func:`velocity_command` plus its diagnostics, without validation, for the block.
+    s: _Settings,
+    a: NDArray[np.float64],
+) -> tuple[Any, ...]:
+    """``(w_cmd, f, D, y_a, e)`` of eq. 4 / 6a: the one definition, shared by the block and the function.
 
-    ``q`` (B, 4), ``X_d``, ``V_d``, ``Kp`` and ``weights`` (B, 3), any of
-    them with a batch axis of 1 instead, and ``s`` from
-    :func:`_prepare_velocity_command` (``weights`` must be the array it was
-    prepared with). Returns None or ``(w_cmd, f, D, y_a, e, bad)``:
+    ``q`` (..., 4), ``X_d``, ``V_d``, ``Kp``, ``weights`` (..., 3) finite and
+    validated, broadcasting together; ``s`` from :func:`_settings`; ``a``
+    validated link lengths. ``D`` and ``y_a`` are None without an obstacle.
 
-    * ``D`` (:func:`link_clearances`), ``y_a`` (:func:`subtask` /
-      :func:`soft_min_subtask`) and ``e = X_d - forward_kinematics(q)`` are
-      computed with the same arithmetic as the public functions and are
-      bit-identical to them;
-    * ``w_cmd`` and ``f`` use closed forms: the 2x2 planar block of ``J J^T``
-      is inverted by Cramer's rule and, for the exact pseudo-inverse, the
-      null-space projector is ``n n^T / |n|^2`` with ``n`` the null vector of
-      the planar Jacobian (the cross product of its rows). They agree with
-      :func:`velocity_command` to O(kappa eps), see :data:`_KAPPA_MAX`.
+    Closed forms instead of a general solver, for every pose alike: the 2x2
+    planar block of ``J J^T`` (plus ``damping^2 I``) is inverted by Cramer's
+    rule (the z row decouples), and the exact null-space projector is
+    ``n n^T / |n|^2`` with ``n`` the null vector of the planar Jacobian (the
+    cross product of its rows, ``|n|^2 = det(Jp Jp^T)`` by Cauchy-Binet).
+    Near a singularity they lose accuracy as ``kappa eps``, as LU does.
 
-    ``bad`` is None, or a boolean array over the batch (length 1 meaning
-    every member) marking the members the fast path does not vouch for: a
-    Gram matrix below the singularity threshold or with a condition number
-    above :data:`_KAPPA_MAX`, or an obstacle centre exactly on a link (with
-    avoidance). Their values are placeholders; the caller recomputes them
-    with the checked functions, which raise or compute exactly as they
-    always did. The whole call returns None for a non-finite input (the
-    checked functions then raise). Nothing warns or raises here.
-
-    Per-member settings in ``s`` make a batch one vectorised evaluation; each
-    member's result is the one it would get on its own.
+    Raises
+    ------
+    SingularConfigurationError
+        The exact pseudo-inverse at a member whose ``sqrt(det(J J^T))`` is
+        below its ``min_manipulability`` (or zero).
     """
-    if not np.isfinite(q).all():  # before cos/sin, which would warn on inf
-        return None
-    B = q.shape[0]
-    # Joint points as in kinematics._points, laid out (B, xy, point).
-    phi = np.add.accumulate(q[:, 1:], axis=1)  # np.cumsum without its wrapper
-    pts = np.empty((B, 2, 3))
-    np.cos(phi, out=pts[:, 0])
-    np.sin(phi, out=pts[:, 1])
-    pts *= s.a
-    np.add.accumulate(pts, axis=2, out=pts)  # joint 3, joint 4, end effector
-    start = np.zeros((B, 2, 3))  # base, joint 3, joint 4: where each link starts
-    start[:, :, 1:] = pts[:, :, :2]
-    ee = pts[:, :, 2]
-    e = X_d - np.concatenate((ee, q[:, :1]), axis=1)
+    pts = kin._planar_points(q, a)
+    start = kin._link_starts(pts)
+    ee = pts[..., 2]
+    e = X_d - np.concatenate((ee, q[..., :1]), axis=-1)
     u = V_d + Kp * e
-    if not np.isfinite(u).all():
-        return None
     # Task part w = J* u. Lever arms r_j = ee - p_j; the planar Jacobian is [-r_y; r_x].
-    r = ee[:, :, None] - start
-    Sd = np.add.reduce(r * r, axis=2)  # (sum r_x^2, sum r_y^2)
+    r = ee[..., None] - start
+    Sd = np.add.reduce(r * r, axis=-1)  # (sum r_x^2, sum r_y^2)
     if s.damped:
         Sd = Sd + s.lam2
-    sxy = np.add.reduce(r[:, 0] * r[:, 1], axis=1)
-    Sxx, Syy = Sd[:, 0], Sd[:, 1]
+    sxy = np.add.reduce(r[..., 0, :] * r[..., 1, :], axis=-1)
+    Sxx, Syy = Sd[..., 0], Sd[..., 1]
     det = Sxx * Syy - sxy * sxy
-    tr = Sxx + Syy
-    ok = s.kappa * det > tr * tr + s.kthr
-    bad = None
-    if not ok.all():
-        bad = ~ok
-        det = np.where(ok, det, 1.0)  # placeholder values, no division by zero
+    if not s.damped:
+        rr = r.take(_ROT, axis=-1)
+        n = rr[..., 0, :3] * rr[..., 1, 3:] - rr[..., 1, :3] * rr[..., 0, 3:]  # r_x x r_y: Jp n = 0
+        nn = np.add.reduce(n * n, axis=-1)  # det(Jp Jp^T), Cauchy-Binet
+        _refuse_singular(nn, det, s.threshold)
     # (J J^T)^-1 u by Cramer's rule, in the frame rotated by -90 deg: w_j = r_xj y_0 - r_yj y_1.
-    ux, uy = u[:, 0], u[:, 1]
-    y = np.empty((max(len(det), len(u)), 2))
-    np.divide(Syy * uy + sxy * ux, det, out=y[:, 0])
-    np.divide(Sxx * ux + sxy * uy, det, out=y[:, 1])
-    ry = r * y[:, :, None]
-    w = np.empty((len(ry), 4))
-    w[:, 0] = u[:, 2] * s.inv1 if s.damped else u[:, 2]
-    np.subtract(ry[:, 0], ry[:, 1], out=w[:, 1:])
-    # Clearances, as in _closest.
-    d = pts - start
-    to_c = s.center - start
-    length = np.hypot(d[:, 0], d[:, 1])
-    tcd = to_c * d
-    t = (tcd[:, 0] + tcd[:, 1]) / (length * length)
-    if not s.paper:  # np.clip(t, 0, 1) without its wrapper
-        np.maximum(t, 0.0, out=t)
-        np.minimum(t, 1.0, out=t)
-    foot = start + t[:, None, :] * d
-    v = s.center - foot
-    dist = np.hypot(v[:, 0], v[:, 1])
-    if s.paper:
-        D = np.abs(d[:, 0] * to_c[:, 1] - d[:, 1] * to_c[:, 0]) / length - s.rw
-    else:
-        D = dist - s.rw
-    # Subtask value, as in subtask / soft_min_subtask.
-    if s.softmin:
-        z = s.nbeta * D + s.logU
-        zmax = np.maximum.reduce(z, axis=-1, keepdims=True)
-        ez = np.exp(z - zmax)
-        total = np.add.reduce(ez, axis=-1, keepdims=True)
-        m = -(zmax[..., 0] + np.log(total[..., 0])) / s.beta
-        ya = np.exp(s.ngamma * m)
-    else:
-        ya = np.exp(s.ngamma * np.add.reduce(weights * D, axis=-1))
+    ux, uy = u[..., 0], u[..., 1]
+    y0 = (Syy * uy + sxy * ux) / det
+    y1 = (Sxx * ux + sxy * uy) / det
+    w = np.empty(np.broadcast_shapes(y0.shape, u.shape[:-1]) + (4,))
+    w[..., 0] = u[..., 2] * s.inv1 if s.damped else u[..., 2]
+    np.subtract(r[..., 0, :] * y0[..., None], r[..., 1, :] * y1[..., None], out=w[..., 1:])
+    if not s.clear:
+        return w, np.zeros(w.shape), None, None, e
+    g = _clearances(pts, start, s.center, s.offset, s.paper)
+    ya, wts = _subtask(g.D, weights, s)
     if not s.avoid:
-        return w, np.zeros((max(len(w), len(D)), 4)), D, ya, e, bad
-    if not np.minimum.reduce(dist, axis=None) > 0.0:  # centre on a link: the gradient takes the link normal
-        off = np.minimum.reduce(dist, axis=1) > 0.0
-        bad = ~off if bad is None else bad | ~off
-        dist = np.where(off[:, None], dist, 1.0)  # placeholder values, no division by zero
-    # Clearance gradient: dD_i/dth_j = -(foot_i - p_j) x n_i (_clearance_jacobian) = n_i x (c - p_j),
-    # because foot_i - p_j = (c - p_j) - |v_i| n_i. So S_j = sum_{i >= j} U_i dD_i/dth_j = W_j x (c - p_j)
-    # with the suffix sums W_j = sum_{i >= j} U_i n_i (p_i instead of U_i for the soft-min).
-    Un = ((ez / total if s.softmin else weights) / dist)[:, None, :] * v
-    W = np.empty(Un.shape)
-    np.add.accumulate(Un[:, :, ::-1], axis=2, out=W[:, :, ::-1])
-    S = W[:, 0] * to_c[:, 1] - W[:, 1] * to_c[:, 0]  # J_s = -gamma y_a S
-    # f = (I - J*J) g = k_g gamma y_a^2 P S, P = I - J*J (symmetric; a projector for the exact J*).
+        return w, np.zeros(np.broadcast_shapes(w.shape, g.D.shape[:-1] + (4,))), g.D, ya, e
+    # J_s = -gamma y_a S; f = (I - J*J) g = k_g gamma y_a^2 P S with P = I - J*J (symmetric; for the exact
+    # J* a projector, so P P = P).
+    S = _gradient_sum(wts, g)
     if s.damped:
         fp = _damped_projection(_damped_projection(S, r, Sd, sxy, det), r, Sd, sxy, det)
     else:
-        # P = n n^T / |n|^2 with n = r_x x r_y, the null vector of [-r_y; r_x].
-        rr = r.take(_ROT, axis=2)
-        n = rr[:, 0, :3] * rr[:, 1, 3:] - rr[:, 1, :3] * rr[:, 0, 3:]
-        nn = np.add.reduce(n * n, axis=1)  # = det(Jp Jp^T) (Cauchy-Binet)
-        if bad is not None:
-            nn = np.where(bad, 1.0, nn)
-        fp = (np.add.reduce(n * S, axis=1) / nn)[:, None] * n
-    fp = (s.kgg * (ya * ya))[:, None] * fp
-    f = np.zeros((len(fp), 4))
-    f[:, 1:] = fp
+        fp = (np.add.reduce(n * S, axis=-1) / nn)[..., None] * n
+    fp = (s.kgg * (ya * ya))[..., None] * fp
+    f = np.zeros(fp.shape[:-1] + (4,))
+    f[..., 1:] = fp
     if s.mask is not None:
         f = np.where(s.mask, f, 0.0)
-    return w + f, f, D, ya, e, bad
+    return w + f, f, g.D, ya, e
+
+
+def _refuse_singular(nn: NDArray[np.float64], det: NDArray[np.float64], threshold: Any) -> None:
+    """Raise :class:`SingularConfigurationError` where eq. 1 has no (numerically sound) solution.
+
+    A member is refused when ``sqrt(det(J J^T))`` is below its threshold or
+    zero, or when round-off leaves the Gram determinant of Cramer's rule not
+    positive. The message names the worst member, as :func:`kinematics.pseudo_inverse` does.
+    """
+    w = np.sqrt(nn)
+    bad = (w < threshold) | (w == 0.0) | ~(det > 0.0)
+    if not np.any(bad):
+        return
+    idx = np.unravel_index(np.argmin(np.where(bad, w, np.inf)), bad.shape)
+    thr = float(np.broadcast_to(threshold, bad.shape)[idx])
+    kin._raise_singular(float(np.broadcast_to(w, bad.shape)[idx]), idx if bad.ndim else None, thr)
 
 
 def _damped_projection(
@@ -867,182 +860,6 @@ def _damped_projection(
     det: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """``(I - Jp^T (Jp Jp^T + lambda^2 I)^-1 Jp) x`` over the planar joints (damped pseudo-inverse)."""
-    gx = np.add.reduce(r * x[:, None, :], axis=2)  # (r_x . x, r_y . x)
-    y = (Sd[:, ::-1] * gx - sxy[:, None] * gx[:, ::-1]) / det[:, None]
-    return x - np.add.reduce(r * y[:, :, None], axis=1)
-
-
-# --------------------------------------------------------------------------
-# scalar fast path: a batch of one in Python floats
-# --------------------------------------------------------------------------
-def _scalar_velocity_settings(s: _VCSettings, weights: NDArray[np.float64]) -> tuple[Any, ...] | None:
-    """The settings of :func:`_velocity_command_scalar` as Python floats, or None for a batch.
-
-    None when any per-member setting (or ``weights``) has more than one row:
-    such runs stay on the vectorised path.
-    """
-    per_member = (s.ngamma, s.kgg, s.beta, s.center, s.rw, s.lam2, s.inv1, s.kthr, weights)
-    if any(len(v) != 1 for v in per_member) or s.mask is not None:
-        return None
-    a = s.a[0, 0].tolist()
-    cx, cy = float(s.center[0, 0, 0]), float(s.center[0, 1, 0])
-    logU = None if s.logU is None else s.logU[0].tolist()
-    return (
-        a,
-        cx,
-        cy,
-        s.rw[0].tolist(),
-        s.paper,
-        s.softmin,
-        s.damped,
-        s.avoid,
-        float(s.ngamma[0]),
-        float(s.kgg[0]),
-        float(s.beta[0]),
-        float(s.nbeta[0, 0]),
-        float(s.lam2[0, 0]),
-        float(s.inv1[0]),
-        float(s.kthr[0]),
-        float(s.kappa[0]),
-        np.asarray(weights, dtype=float)[0].tolist(),
-        logU,
-    )
-
-
-#: numpy's own exp, log and hypot (the math module's differ from them in the last bit for some arguments)
-_exp, _log, _hypot = np.exp, np.log, np.hypot
-#: the scalar path's cos, sin (see kinematics._cos) and isfinite, bound once: module attribute look-ups per call add up
-_cos, _sin, _isfinite = kin._cos, kin._sin, math.isfinite
-
-
-def _velocity_command_scalar(
-    q: list[float], X_d: list[float], V_d: list[float], Kp: list[float], k: tuple[Any, ...]
-) -> tuple[list[float], list[float], list[float], list[float], list[float]] | None:
-    """:func:`_velocity_command_unchecked` for a batch of one, in Python floats.
-
-    ``q`` (4 floats), ``X_d``, ``V_d``, ``Kp`` (3 floats each) and ``k`` from
-    :func:`_scalar_velocity_settings`. Every value is computed by the same
-    IEEE operations in the same order as the vectorised path (numpy's sums of
-    three are sequential; ``exp``, ``log`` and ``hypot`` are numpy's own,
-    called on the floats), so ``(w_cmd, f, D, y_a, e)`` are bit-identical to
-    its batch-of-one result, and a member of a batched run equals its single
-    run. Each is a flat list (``[y_a]`` too), as the scalar protocol of
-    :mod:`shad_blocks.core.codegen` returns them. Returns None wherever the
-    vectorised path would flag the member (non-finite input, ill-conditioned
-    Gram matrix, centre on a link): the caller then takes the vectorised
-    path, which handles those.
-    """
-    q0, q1, q2, q3 = q
-    if not _isfinite(q0 + q1 + q2 + q3):  # NaN or inf somewhere (or an overflowing sum: just slower)
-        return None
-    a, cx, cy, rw, paper, softmin, damped, avoid, ngamma, kgg, beta, nbeta, lam2, inv1, kthr, kappa, U, logU = k
-    # Joint points: link vectors a_i (cos phi_i, sin phi_i), summed from the base.
-    phi1 = q1 + q2
-    phi2 = phi1 + q3
-    a0, a1, a2 = a
-    x0 = _cos(q1) * a0
-    y0 = _sin(q1) * a0
-    x1 = x0 + _cos(phi1) * a1
-    y1 = y0 + _sin(phi1) * a1
-    x2 = x1 + _cos(phi2) * a2
-    y2 = y1 + _sin(phi2) * a2
-    e0, e1, e2 = X_d[0] - x2, X_d[1] - y2, X_d[2] - q0
-    ux = V_d[0] + Kp[0] * e0
-    uy = V_d[1] + Kp[1] * e1
-    uz = V_d[2] + Kp[2] * e2
-    if not _isfinite(ux + uy + uz):
-        return None
-    # Lever arms from the revolute axes (base, joint 3, joint 4) to the end effector (v - 0.0 is v, bit for bit).
-    rx0, rx1, rx2 = x2, x2 - x0, x2 - x1
-    ry0, ry1, ry2 = y2, y2 - y0, y2 - y1
-    Sxx = (rx0 * rx0 + rx1 * rx1) + rx2 * rx2
-    Syy = (ry0 * ry0 + ry1 * ry1) + ry2 * ry2
-    if damped:
-        Sxx = Sxx + lam2
-        Syy = Syy + lam2
-    sxy = (rx0 * ry0 + rx1 * ry1) + rx2 * ry2
-    det = Sxx * Syy - sxy * sxy
-    tr = Sxx + Syy
-    if not kappa * det > tr * tr + kthr:
-        return None
-    g0 = (Syy * uy + sxy * ux) / det
-    g1 = (Sxx * ux + sxy * uy) / det
-    w0, w1, w2, w3 = uz * inv1 if damped else uz, rx0 * g0 - ry0 * g1, rx1 * g0 - ry1 * g1, rx2 * g0 - ry2 * g1
-    # Clearances: closest point of each link (from start p to end p + d) to the centre.
-    dx0, dx1, dx2 = x0, x1 - x0, x2 - x1
-    dy0, dy1, dy2 = y0, y1 - y0, y2 - y1
-    tcx0, tcx1, tcx2 = cx, cx - x0, cx - x1
-    tcy0, tcy1, tcy2 = cy, cy - y0, cy - y1
-    l0, l1, l2 = _hypot((dx0, dx1, dx2), (dy0, dy1, dy2)).tolist()
-    t0 = (tcx0 * dx0 + tcy0 * dy0) / (l0 * l0)
-    t1 = (tcx1 * dx1 + tcy1 * dy1) / (l1 * l1)
-    t2 = (tcx2 * dx2 + tcy2 * dy2) / (l2 * l2)
-    if not paper:  # np.maximum(t, 0.0) then np.minimum(t, 1.0), NaN and signed zeros included
-        t0 = t0 if t0 > 0.0 or t0 != t0 else 0.0
-        t1 = t1 if t1 > 0.0 or t1 != t1 else 0.0
-        t2 = t2 if t2 > 0.0 or t2 != t2 else 0.0
-        t0 = t0 if t0 < 1.0 or t0 != t0 else 1.0
-        t1 = t1 if t1 < 1.0 or t1 != t1 else 1.0
-        t2 = t2 if t2 < 1.0 or t2 != t2 else 1.0
-    # From the closest point start + t d to the centre.
-    vx0, vx1, vx2 = cx - (0.0 + t0 * dx0), cx - (x0 + t1 * dx1), cx - (x1 + t2 * dx2)
-    vy0, vy1, vy2 = cy - (0.0 + t0 * dy0), cy - (y0 + t1 * dy1), cy - (y1 + t2 * dy2)
-    dist0, dist1, dist2 = _hypot((vx0, vx1, vx2), (vy0, vy1, vy2)).tolist()
-    if paper:
-        D0 = abs(dx0 * tcy0 - dy0 * tcx0) / l0 - rw[0]
-        D1 = abs(dx1 * tcy1 - dy1 * tcx1) / l1 - rw[1]
-        D2 = abs(dx2 * tcy2 - dy2 * tcx2) / l2 - rw[2]
-    else:
-        D0, D1, D2 = dist0 - rw[0], dist1 - rw[1], dist2 - rw[2]
-    # Subtask value.
-    if softmin:
-        z0, z1, z2 = nbeta * D0 + logU[0], nbeta * D1 + logU[1], nbeta * D2 + logU[2]
-        zmax = z0 if z0 > z1 or z0 != z0 else z1  # np.maximum.reduce
-        zmax = zmax if zmax > z2 or zmax != zmax else z2
-        ez0, ez1, ez2 = _exp((z0 - zmax, z1 - zmax, z2 - zmax)).tolist()
-        total = (ez0 + ez1) + ez2
-        m = -(zmax + float(_log(total))) / beta
-        ya = float(_exp(ngamma * m))
-    else:
-        ya = float(_exp(ngamma * ((U[0] * D0 + U[1] * D1) + U[2] * D2)))
-    if not avoid:
-        return [w0, w1, w2, w3], [0.0, 0.0, 0.0, 0.0], [D0, D1, D2], [ya], [e0, e1, e2]
-    if not (dist0 > 0.0 and dist1 > 0.0 and dist2 > 0.0):  # centre on a link: the vectorised path
-        return None
-    # Suffix sums W_j = sum_{i >= j} U_i n_i and S_j = W_j x (c - p_j), as in the vectorised path.
-    if softmin:
-        wd2 = ez2 / total / dist2
-        wd1 = ez1 / total / dist1
-        wd0 = ez0 / total / dist0
-    else:
-        wd2 = U[2] / dist2
-        wd1 = U[1] / dist1
-        wd0 = U[0] / dist0
-    Wx2 = wd2 * vx2
-    Wy2 = wd2 * vy2
-    Wx1 = Wx2 + wd1 * vx1
-    Wy1 = Wy2 + wd1 * vy1
-    Wx0 = Wx1 + wd0 * vx0
-    Wy0 = Wy1 + wd0 * vy0
-    S0 = Wx0 * tcy0 - Wy0 * tcx0
-    S1 = Wx1 * tcy1 - Wy1 * tcx1
-    S2 = Wx2 * tcy2 - Wy2 * tcx2
-    if damped:
-        p = (S0, S1, S2)
-        for _ in range(2):  # _damped_projection applied twice
-            gx = (rx0 * p[0] + rx1 * p[1]) + rx2 * p[2]
-            gy = (ry0 * p[0] + ry1 * p[1]) + ry2 * p[2]
-            hx = (Syy * gx - sxy * gy) / det
-            hy = (Sxx * gy - sxy * gx) / det
-            p = (p[0] - (rx0 * hx + ry0 * hy), p[1] - (rx1 * hx + ry1 * hy), p[2] - (rx2 * hx + ry2 * hy))
-        fp0, fp1, fp2 = p
-    else:
-        # n = r_x x r_y, the null vector of the planar Jacobian.
-        n0 = rx1 * ry2 - ry1 * rx2
-        n1 = rx2 * ry0 - ry2 * rx0
-        n2 = rx0 * ry1 - ry0 * rx1
-        coef = ((n0 * S0 + n1 * S1) + n2 * S2) / ((n0 * n0 + n1 * n1) + n2 * n2)
-        fp0, fp1, fp2 = coef * n0, coef * n1, coef * n2
-    gain = kgg * (ya * ya)
-    f1, f2, f3 = gain * fp0, gain * fp1, gain * fp2
-    return [w0 + 0.0, w1 + f1, w2 + f2, w3 + f3], [0.0, f1, f2, f3], [D0, D1, D2], [ya], [e0, e1, e2]
+    gx = np.add.reduce(r * x[..., None, :], axis=-1)  # (r_x . x, r_y . x)
+    y = (Sd[..., ::-1] * gx - sxy[..., None] * gx[..., ::-1]) / det[..., None]
+    return x - np.add.reduce(r * y[..., :, None], axis=-2)  # type: ignore[no-any-return]

@@ -15,8 +15,6 @@ parameters and state. Units are SI: m, rad, s, N.
 from __future__ import annotations
 
 import functools
-import math
-from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
 
@@ -32,11 +30,6 @@ from . import params as P
 from ._blockutil import JOINT_POS, JOINT_VEL, check_choice, check_vector, is_flag, member_scalar, member_vector
 
 __all__ = ["ForwardKinematics", "Admittance", "VelocityCommand", "PCompensation"]
-
-# Called every tick of the scalar loop: bound once rather than looked up through the modules.
-_velocity_command_scalar = av._velocity_command_scalar
-_forward_kinematics_scalar = kin._forward_kinematics_scalar
-_isfinite = math.isfinite
 
 
 def _links(p: ParamView) -> np.ndarray:
@@ -81,29 +74,9 @@ class ForwardKinematics(Block):
 
     def output(self, t: float, x: np.ndarray | None, u: tuple, c: np.ndarray) -> tuple:
         q = u[0]
-        if q.shape == (1, 4):  # a batch of one: the same floats from Python scalars
-            return (np.array(self.scalar_output(t, None, c, q.tolist()[0])),)
-        return (self._vectorised(q, c),)
-
-    @staticmethod
-    def _vectorised(q: np.ndarray, c: np.ndarray) -> np.ndarray:
-        if np.isfinite(q).all():  # c was validated by setup: skip the checks, same arithmetic
-            return kin._forward_kinematics_unchecked(q, c)
-        return kin.forward_kinematics(q, c)  # raises, naming q
-
-    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): bit-identical steps.
-    def scalar_ready(self, c: np.ndarray) -> bool:
-        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
-        return True
-
-    def scalar_output(self, t: float, x: None, c: np.ndarray, q: list[float]) -> tuple:
-        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        if not _isfinite(q[0] + q[1] + q[2] + q[3]):  # (or an overflowing sum) the checked path raises
-            return (self._vectorised(np.array([q]), c).tolist()[0],)
-        links = self.__dict__.get("_scalar_links")
-        if links is None or links[0] is not c:
-            links = self._scalar_links = (c, tuple(c.tolist()))
-        return (_forward_kinematics_scalar(q, links[1]),)
+        if not np.isfinite(q).all():
+            kin._as_batch("q", q, 4)  # raises, naming q
+        return (kin._forward_kinematics(q, c),)
 
 
 @functools.lru_cache(maxsize=256)
@@ -209,11 +182,7 @@ class Admittance(Block):
         mats = np.array([_discretised_axis(float(mi), float(bi), dt, self.method, who) for mi, bi in uniq])
         abcd = mats[inv.reshape(-1)].reshape(M.shape + (4,))
         a, b, cc, d = (abcd[..., i] for i in range(4))
-        # The run constants of a batch of one as Python floats, for the scalar step (None for a batch).
-        scalar = tuple(v[0].tolist() for v in (a, b, cc, d)) if len(a) == 1 else None
-        return SimpleNamespace(
-            a=a, b=b, c=cc, d=d, has_d=bool(np.any(d != 0)), dt=dt, x_d0=member_vector(p, "x_d0", 3), scalar=scalar
-        )
+        return SimpleNamespace(a=a, b=b, c=cc, d=d, has_d=bool(np.any(d != 0)), dt=dt, x_d0=member_vector(p, "x_d0", 3))
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         x_d0 = c.x_d0
@@ -230,63 +199,18 @@ class Admittance(Block):
         return (self._velocity(x, u, c), x[:, 3:])
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
-        if c.scalar is not None and x.shape == (1, 6) and u[0].shape == (1, 3) and u[1].shape == (1, 3):
-            return np.array([self.scalar_update(t, x.tolist()[0], c, u[0].tolist()[0], u[1].tolist()[0])])
         dF = u[0] - u[1]
         out = np.empty(x.shape)
         np.add(c.a * x[:, :3], c.b * dF, out=out[:, :3])
         np.add(x[:, 3:], c.dt * self._velocity(x, u, c), out=out[:, 3:])
         return out
 
-    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): the operations of
-    # output() and update() in the same order, bit-identical.
-    def scalar_ready(self, c: Any) -> bool:
-        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
-        return c.scalar is not None
-
-    def scalar_output(self, t: float, x: list[float], c: Any, f_d: list[float], f_s: list[float]) -> tuple:
-        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        _, _, cc, d = c.scalar
-        if not c.has_d:
-            return ([cc[0] * x[0], cc[1] * x[1], cc[2] * x[2]], x[3:])
-        return ([cc[i] * x[i] + d[i] * (f_d[i] - f_s[i]) for i in range(3)], x[3:])
-
-    def scalar_update(self, t: float, x: list[float], c: Any, f_d: list[float], f_s: list[float]) -> list[float]:
-        """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""
-        a, b, cc, d = c.scalar
-        dF0, dF1, dF2 = f_d[0] - f_s[0], f_d[1] - f_s[1], f_d[2] - f_s[2]
-        v0, v1, v2 = cc[0] * x[0], cc[1] * x[1], cc[2] * x[2]
-        if c.has_d:
-            v0, v1, v2 = v0 + d[0] * dF0, v1 + d[1] * dF1, v2 + d[2] * dF2
-        dt = c.dt
-        return [
-            a[0] * x[0] + b[0] * dF0,
-            a[1] * x[1] + b[1] * dF1,
-            a[2] * x[2] + b[2] * dF2,
-            x[3] + dt * v0,
-            x[4] + dt * v1,
-            x[5] + dt * v2,
-        ]
-
-
-@dataclass(frozen=True)
-class _Settings:
-    """The scalar settings velocity_command takes as floats, for one group of members."""
-
-    avoid: bool
-    gamma: float
-    kg: float
-    beta: float
-    obstacle: av.Obstacle
-    damping: float
-    min_manipulability: float
-
 
 _MODES = ("segment", "paper")
 _FORMS = ("sum", "softmin")
 _PINV = ("exact", "damped")
-#: parameters velocity_command takes as Python floats: batched values are run group by group
-_GROUPED = ("avoidance", "gamma", "kg", "beta", "radius", "link_width", "damping", "min_manipulability")
+#: the scalar-per-member parameters
+_SCALARS = ("avoidance", "gamma", "kg", "beta", "radius", "link_width", "damping", "min_manipulability")
 
 
 class VelocityCommand(Block):
@@ -334,12 +258,10 @@ class VelocityCommand(Block):
         Link lengths in m; not batchable.
 
     Every numeric parameter except ``a`` is batchable, and a batch runs as
-    one vectorised evaluation (a private fast path of the same maths without
-    the per-call argument checks; each member gets the result of its own
-    run). Members near a singularity (condition number of ``J J^T`` above
-    ~1e3) are computed by ``velocity_command`` itself, once per distinct
-    combination of the float settings, and errors are those of
-    ``velocity_command``.
+    one vectorised evaluation of the maths ``velocity_command`` runs (its
+    private core, without the per-call argument checks: setup checked the
+    parameters); each member gets the result of its own run, bit for bit,
+    and the errors are those of ``velocity_command``.
 
     Ports
     -----
@@ -421,179 +343,47 @@ class VelocityCommand(Block):
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
         who = type(self).__name__
-        c = SimpleNamespace(
-            n=n_batch,
-            Kp=member_vector(p, "Kp", 3),
-            U=member_vector(p, "U", 3),
-            a=_links(p),
-            mode=check_choice(who, "mode", p.scalar("mode"), _MODES),
-            form=check_choice(who, "subtask_form", p.scalar("subtask_form"), _FORMS),
-            pinv=check_choice(who, "pinv_method", p.scalar("pinv_method"), _PINV),
-        )
+        mode = check_choice(who, "mode", p.scalar("mode"), _MODES)
+        form = check_choice(who, "subtask_form", p.scalar("subtask_form"), _FORMS)
+        pinv = check_choice(who, "pinv_method", p.scalar("pinv_method"), _PINV)
         center = p.center.reshape(p.center.shape[0], -1)
         if center.shape[1] != 2 or p.center.ndim != 2:
             raise ParameterError(f"parameter 'center' must have shape (2,) per member, got shape {p.center.shape[1:]}")
-        cols = [member_scalar(p, name) for name in _GROUPED]
-        rows = max(len(col) for col in [*cols, center])
-        key = np.column_stack([np.broadcast_to(col, (rows,)) for col in cols] + [np.broadcast_to(center, (rows, 2))])
-        uniq, inv = np.unique(key, axis=0, return_inverse=True)
-        settings = []
-        for row in uniq.tolist():
-            v = dict(zip((*_GROUPED, "cx", "cy"), row))
-            settings.append(
-                _Settings(
-                    avoid=bool(v["avoidance"]),
-                    gamma=v["gamma"],
-                    kg=v["kg"],
-                    beta=v["beta"],
-                    obstacle=av.Obstacle(center=(v["cx"], v["cy"]), radius=v["radius"], link_width=v["link_width"]),
-                    damping=v["damping"],
-                    min_manipulability=v["min_manipulability"],
-                )
+        v = {name: member_scalar(p, name) for name in _SCALARS}
+        # Obstacle checks what the parameter checks leave (a finite centre), once per distinct obstacle.
+        obstacles = np.column_stack(np.broadcast_arrays(center[:, 0], center[:, 1], v["radius"], v["link_width"]))
+        for cx, cy, r, lw in np.unique(obstacles, axis=0).tolist():
+            av.Obstacle(center=(cx, cy), radius=r, link_width=lw)
+        U = member_vector(p, "U", 3)
+        if form == "softmin" and np.any(np.all(U == 0.0, axis=-1)):
+            member = int(np.flatnonzero(np.all(U == 0.0, axis=-1))[0])
+            raise ParameterError(
+                f"{who}: parameter 'U': weights (U_1, U_2, U_3) must have at least one entry > 0 for "
+                f"soft_min_subtask (batch member {member} has none)"
             )
-        c.single = settings[0] if len(settings) == 1 else None
-        inv = inv.reshape(-1)
-        c.groups = [] if c.single else [(np.flatnonzero(inv == g), s) for g, s in enumerate(settings)]
-        return c
-
-    @staticmethod
-    def _command(
-        q: np.ndarray, x_d: np.ndarray, v_d: np.ndarray, Kp: np.ndarray, U: np.ndarray, s: _Settings, c: Any
-    ) -> tuple:
-        w, f = av.velocity_command(
-            q,
-            x_d,
-            v_d,
-            Kp,
-            obstacle=s.obstacle if s.avoid else None,
-            gamma=s.gamma,
-            kg=s.kg,
+        settings = av._settings(
+            avoid=v["avoidance"],
+            gamma=v["gamma"],
+            kg=v["kg"],
+            beta=v["beta"],
+            center=center,
+            radius=v["radius"],
+            link_width=v["link_width"],
+            damping=v["damping"],
+            min_manipulability=v["min_manipulability"],
             weights=U,
-            mode=c.mode,
-            subtask_form=c.form,
-            beta=s.beta,
-            pinv_method=c.pinv,
-            damping=s.damping,
-            min_manipulability=s.min_manipulability,
-            a=c.a,
+            mode=mode,
+            subtask_form=form,
+            pinv_method=pinv,
         )
-        # velocity_command does not return D and y_a: recompute them (the cheap way for eq. 7b).
-        D = av.link_clearances(q, s.obstacle, mode=c.mode, a=c.a)
-        if c.form == "sum":
-            ya = np.exp(-s.gamma * np.sum(U * D, axis=-1))
-        else:
-            ya = av.soft_min_subtask(q, s.obstacle, gamma=s.gamma, beta=s.beta, weights=U, mode=c.mode, a=c.a)[0]
-        e = x_d - kin.forward_kinematics(q, c.a)
-        return w, f, D, ya, e
+        return SimpleNamespace(Kp=member_vector(p, "Kp", 3), U=U, a=_links(p), s=settings)
 
     def output(self, t: float, x: np.ndarray | None, u: tuple, c: Any) -> tuple:
         x_d, v_d, q = u
-        # The fast path: the whole batch in one vectorised evaluation without re-validating
-        # the settings (setup did), bit-identical D, y_a and e, w_cmd and f to O(kappa eps).
-        cache = self._fast_cache_of(c)
-        if cache[2] is not None and q.shape == (1, 4) and x_d.shape == (1, 3) and v_d.shape == (1, 3):
-            # A batch of one: the same floats from Python scalars, several times faster than numpy on 3-vectors.
-            one = av._velocity_command_scalar(q.tolist()[0], x_d.tolist()[0], v_d.tolist()[0], cache[3], cache[2])
-            if one is not None:
-                w, f, D, ya, e = one
-                return np.array([w]), np.array([f]), np.array([D]), np.array(ya), np.array([e])
-        return self._vectorised(x_d, v_d, q, c, cache)
-
-    def _fast_cache_of(self, c: Any) -> tuple[Any, ...]:
-        """``(c, vectorised settings, scalar settings or None, Kp as floats)``, computed once per run."""
-        cache = self.__dict__.get("_fast_cache")
-        if cache is None or cache[0] is not c:
-            fast = _fast_settings(c)
-            scalar = None if fast is None or c.n != 1 else av._scalar_velocity_settings(fast, c.U)
-            cache = (c, fast, scalar, c.Kp[0].tolist())
-            self._fast_cache = cache
-        return cache  # type: ignore[no-any-return]
-
-    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): bit-identical to output().
-    def scalar_ready(self, c: Any) -> bool:
-        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
-        return self._fast_cache_of(c)[2] is not None
-
-    def scalar_output(self, t: float, x: None, c: Any, x_d: list[float], v_d: list[float], q: list[float]) -> tuple:
-        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        cache = self.__dict__.get("_fast_cache")  # _fast_cache_of(c), inlined: this runs every tick
-        if cache is None or cache[0] is not c:
-            cache = self._fast_cache_of(c)
-        one = _velocity_command_scalar(q, x_d, v_d, cache[3], cache[2])
-        if one is not None:
-            return one  # already the scalar protocol's outputs
-        # Near a singularity, or a non-finite input: the array path decides (and raises as it does).
-        outs = self._vectorised(np.array([x_d]), np.array([v_d]), np.array([q]), c, cache)
-        return tuple(np.asarray(o, dtype=float).reshape(-1).tolist() for o in outs)
-
-    def _vectorised(self, x_d: np.ndarray, v_d: np.ndarray, q: np.ndarray, c: Any, cache: tuple[Any, ...]) -> tuple:
-        res = None if cache[1] is None else av._velocity_command_unchecked(q, x_d, v_d, c.Kp, c.U, cache[1])
-        if res is None:  # a non-finite input (or a soft-min without weights): the checked path raises
-            return self._checked(x_d, v_d, q, c)
-        outs, bad = res[:5], res[5]
-        if bad is None:
-            return outs
-        # Near-singular members (or an obstacle centre on a link): recompute them the checked way.
-        members = np.flatnonzero(np.broadcast_to(bad, (c.n,)))
-        try:
-            exact = self._checked(x_d, v_d, q, c, members)
-        except Exception:
-            return self._checked(x_d, v_d, q, c)  # fails with the message of the whole checked run
-        merged = []
-        for o, v in zip(outs, exact):
-            full = np.array(np.broadcast_to(o, (c.n, *o.shape[1:])))
-            full[members] = v[members]
-            merged.append(full)
-        return tuple(merged)
-
-    def _checked(
-        self, x_d: np.ndarray, v_d: np.ndarray, q: np.ndarray, c: Any, members: np.ndarray | None = None
-    ) -> tuple:
-        """The checked path: the public functions, group by group of float settings.
-
-        With ``members`` only those rows of the (n, ...) results are computed
-        (the others are left uninitialised).
-        """
-        if c.single is not None and members is None:  # one set of float settings: the whole batch in one call
-            return self._command(q, x_d, v_d, c.Kp, c.U, c.single, c)
-        n = c.n
-        q, x_d, v_d, Kp, U = (np.broadcast_to(v, (n, *v.shape[1:])) for v in (q, x_d, v_d, c.Kp, c.U))
-        groups = c.groups if c.single is None else [(np.arange(n), c.single)]
-        if members is not None:
-            groups = [(idx, s) for idx, s in ((np.intersect1d(g, members), s) for g, s in groups) if len(idx)]
-        outs = [np.empty((n, 4)), np.empty((n, 4)), np.empty((n, 3)), np.empty(n), np.empty((n, 3))]
-        for idx, s in groups:
-            part = self._command(q[idx], x_d[idx], v_d[idx], Kp[idx], U[idx], s, c)
-            for o, v in zip(outs, part):
-                o[idx] = v
-        return tuple(outs)
-
-
-def _fast_settings(c: Any) -> av._VCSettings | None:
-    """VelocityCommand's run constants as per-member settings of the vectorised fast path."""
-
-    def values(s: _Settings) -> dict[str, Any]:
-        ob = s.obstacle
-        return {
-            "avoid": s.avoid,
-            "gamma": s.gamma,
-            "kg": s.kg,
-            "beta": s.beta,
-            "radius": ob.radius,
-            "link_width": ob.link_width,
-            "damping": s.damping,
-            "min_manipulability": s.min_manipulability,
-            "center": ob.center,
-        }
-
-    if c.single is not None:
-        v: dict[str, Any] = values(c.single)
-    else:
-        v = {k: np.empty((c.n, 2) if k == "center" else c.n) for k in values(c.groups[0][1])}
-        for idx, s in c.groups:
-            for k, val in values(s).items():
-                v[k][idx] = val
-    return av._prepare_velocity_command(c.U, mode=c.mode, subtask_form=c.form, pinv_method=c.pinv, a=c.a, **v)
+        if not (np.isfinite(q).all() and np.isfinite(x_d).all() and np.isfinite(v_d).all()):
+            for name, value, n in (("X_d", x_d, 3), ("V_d", v_d, 3), ("q", q, 4)):
+                kin._as_batch(name, value, n)  # raises, naming the input
+        return av._velocity_command(q, x_d, v_d, c.Kp, c.U, c.s, c.a)
 
 
 class PCompensation(Block):
@@ -638,11 +428,7 @@ class PCompensation(Block):
         self.declare_state(4)  # th_d
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
-        Kq = member_vector(p, "Kq", 4)
-        # Kq of a batch of one as Python floats, for the scalar step (None for a batch).
-        return SimpleNamespace(
-            th_i=member_vector(p, "th_i", 4), Kq=Kq, dt=dt, Kq_scalar=Kq[0].tolist() if len(Kq) == 1 else None
-        )
+        return SimpleNamespace(th_i=member_vector(p, "th_i", 4), Kq=member_vector(p, "Kq", 4), dt=dt)
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         return c.th_i
@@ -652,25 +438,3 @@ class PCompensation(Block):
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
         return x + c.dt * u[0]
-
-    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): bit-identical steps.
-    def scalar_ready(self, c: Any) -> bool:
-        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
-        return c.Kq_scalar is not None
-
-    def scalar_output(self, t: float, x: list[float], c: Any, w: list[float], q: list[float]) -> tuple:
-        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        k = c.Kq_scalar
-        return (
-            [
-                w[0] + k[0] * (x[0] - q[0]),
-                w[1] + k[1] * (x[1] - q[1]),
-                w[2] + k[2] * (x[2] - q[2]),
-                w[3] + k[3] * (x[3] - q[3]),
-            ],
-        )
-
-    def scalar_update(self, t: float, x: list[float], c: Any, w: list[float], q: list[float]) -> list[float]:
-        """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""
-        dt = c.dt
-        return [x[0] + dt * w[0], x[1] + dt * w[1], x[2] + dt * w[2], x[3] + dt * w[3]]

@@ -25,8 +25,7 @@ folded arm). :func:`pseudo_inverse` either refuses such configurations
 from __future__ import annotations
 
 import itertools
-import math
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -101,11 +100,6 @@ def _fmt(vec: NDArray[np.float64]) -> str:
     return "(" + ", ".join(f"{float(v):.4f}" for v in np.ravel(vec)) + ")"
 
 
-def _absolute_angles(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Absolute link angles (th2, th2+th3, th2+th3+th4), shape (..., 3)."""
-    return np.cumsum(q[..., 1:], axis=-1)
-
-
 # --------------------------------------------------------------------------
 # position level
 # --------------------------------------------------------------------------
@@ -137,62 +131,48 @@ def joint_points(q: ArrayLike, a: ArrayLike = LINKS) -> NDArray[np.float64]:
 
 def _points(q: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.float64]:
     """:func:`joint_points` for already validated ``q`` and ``a``."""
-    phi = _absolute_angles(q)
-    # Link vectors in the plane; their running sum gives the joint positions.
-    links = a[:, None] * np.stack((np.cos(phi), np.sin(phi)), axis=-1)
-    base = np.zeros(q.shape[:-1] + (1, 2))
-    return np.concatenate((base, np.cumsum(links, axis=-2)), axis=-2)
+    pts = np.swapaxes(_planar_points(q, a), -1, -2)
+    return np.concatenate((np.zeros(q.shape[:-1] + (1, 2)), pts), axis=-2)
 
 
-def _forward_kinematics_unchecked(q: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.float64]:
-    """:func:`forward_kinematics` without validation, for the blocks' per-tick use.
+def _planar_points(q: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Joint 3, joint 4 and the end effector as the columns of an (..., 2, 3) array (rows x, y).
 
-    ``q`` must be a finite float array (..., 4) and ``a`` validated link
-    lengths (3,); nothing is checked. The arithmetic is that of
-    :func:`forward_kinematics` operation by operation (the same cumulative
-    sums of the same products), so the result is bit-identical; only the
-    intermediate arrays are laid out as (..., 2, 3) instead of being stacked.
+    The one definition of the SHAD position kinematics: :func:`forward_kinematics`,
+    :func:`joint_points`, :func:`jacobian`, the avoidance and the blocks all
+    start here. ``q`` (..., 4) must be finite and ``a`` (3,) validated; nothing
+    is checked. The (xy, point) layout keeps every later sum over the points a
+    reduction along the last axis.
     """
-    phi = np.add.accumulate(q[..., 1:], axis=-1)  # np.cumsum without its wrapper
-    links = np.empty(q.shape[:-1] + (2, 3))
-    np.cos(phi, out=links[..., 0, :])
-    np.sin(phi, out=links[..., 1, :])
-    links *= a
-    # A sum of three along the last axis is sequential, like the cumsum of _points.
-    return np.concatenate((np.add.reduce(links, axis=-1), q[..., :1]), axis=-1)
+    phi = np.add.accumulate(q[..., 1:], axis=-1)  # absolute link angles (np.cumsum without its wrapper)
+    pts = np.empty(q.shape[:-1] + (2, 3))
+    np.cos(phi, out=pts[..., 0, :])
+    np.sin(phi, out=pts[..., 1, :])
+    pts *= a  # the link vectors; their running sum gives the joint positions
+    np.add.accumulate(pts, axis=-1, out=pts)
+    return pts
 
 
-def _math_trig_is_numpys() -> bool:
-    """Whether ``math.cos``/``math.sin`` give numpy's float64 results bit for bit.
-
-    Both call the C library on common builds; a numpy with its own SIMD
-    trigonometry would differ in the last bit for some arguments, which a
-    few thousand samples reveal.
-    """
-    golden = np.arange(2000) * 0.6180339887498949 % 1.0  # well spread in [0, 1), no generator needed
-    x = np.concatenate((np.linspace(-60.0, 60.0, 2001), 14.0 * golden - 7.0))
-    xs = x.tolist()
-    return np.array_equal(np.cos(x), [math.cos(v) for v in xs]) and np.array_equal(np.sin(x), [math.sin(v) for v in xs])
+def _link_starts(pts: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The start of each link (base, joint 3, joint 4) in the layout of :func:`_planar_points`."""
+    start = np.zeros(pts.shape)
+    start[..., 1:] = pts[..., :2]
+    return start
 
 
-#: cos and sin of the scalar (batch of one) fast paths: the math module when it agrees with numpy bit for
-#: bit (it is several times faster on a Python float), else numpy's own functions on the float.
-_cos, _sin = (math.cos, math.sin) if _math_trig_is_numpys() else (np.cos, np.sin)
+def _forward_kinematics(q: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`forward_kinematics` for a finite ``q`` (..., 4) and validated ``a``: the blocks' per-tick call."""
+    return np.concatenate((_planar_points(q, a)[..., 2], q[..., :1]), axis=-1)
 
 
-def _forward_kinematics_scalar(q: list[float], a: tuple[float, float, float]) -> list[float]:
-    """:func:`_forward_kinematics_unchecked` of one finite configuration, in Python floats.
-
-    The same operations in the same order on IEEE doubles, so the result is
-    bit-identical to the vectorised path (a batch of one costs a few numpy
-    calls of about a microsecond each; this costs a fraction of one).
-    """
-    phi1 = q[1] + q[2]
-    phi2 = phi1 + q[3]
-    cos, sin = _cos, _sin
-    x = (cos(q[1]) * a[0] + cos(phi1) * a[1]) + cos(phi2) * a[2]
-    y = (sin(q[1]) * a[0] + sin(phi1) * a[1]) + sin(phi2) * a[2]
-    return [x, y, q[0]]
+def _jacobian(pts: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`jacobian` from the points of :func:`_planar_points`."""
+    r = pts[..., 2:3] - _link_starts(pts)  # lever arms from each revolute axis to the end effector
+    J = np.zeros(pts.shape[:-2] + (3, 4))
+    J[..., 0, 1:] = -r[..., 1, :]
+    J[..., 1, 1:] = r[..., 0, :]
+    J[..., 2, 0] = 1.0
+    return J
 
 
 def forward_kinematics(q: ArrayLike, a: ArrayLike = LINKS) -> NDArray[np.float64]:
@@ -215,9 +195,7 @@ def forward_kinematics(q: ArrayLike, a: ArrayLike = LINKS) -> NDArray[np.float64
     ValueError
         If ``q`` or ``a`` is malformed (see :func:`joint_points`).
     """
-    q = _as_batch("q", q, 4)
-    ee = _points(q, _links(a))[..., 3, :]
-    return np.concatenate((ee, q[..., :1]), axis=-1)
+    return _forward_kinematics(_as_batch("q", q, 4), _links(a))
 
 
 def jacobian(q: ArrayLike, a: ArrayLike = LINKS) -> NDArray[np.float64]:
@@ -243,15 +221,7 @@ def jacobian(q: ArrayLike, a: ArrayLike = LINKS) -> NDArray[np.float64]:
     ValueError
         If ``q`` or ``a`` is malformed (see :func:`joint_points`).
     """
-    pts = joint_points(q, a)
-    # Lever arm from each revolute axis to the end effector: (..., 3, 2).
-    r = pts[..., 3:4, :] - pts[..., :3, :]
-    batch = pts.shape[:-2]
-    J = np.zeros(batch + (3, 4))
-    J[..., 0, 1:] = -r[..., 1]
-    J[..., 1, 1:] = r[..., 0]
-    J[..., 2, 0] = 1.0
-    return J
+    return _jacobian(_planar_points(_as_batch("q", q, 4), _links(a)))
 
 
 def _gram_sqrt_det(J: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -352,17 +322,22 @@ def pseudo_inverse(
         if np.any(bad):
             # Report the worst member so the user sees how far from the threshold it is.
             idx = np.unravel_index(np.argmin(np.where(bad, w, np.inf)), w.shape)
-            where = f" at batch index {tuple(int(i) for i in idx)}" if w.ndim else ""
-            raise SingularConfigurationError(
-                f"J is singular: manipulability sqrt(det(J J^T)) = {float(w[idx]):.3e} m^2{where}"
-                f" is below min_manipulability = {threshold:.3e} m^2 (arm stretched or"
-                ' folded); use method="damped" to regularise the pseudo-inverse'
-            )
+            _raise_singular(float(w[idx]), idx if w.ndim else None, threshold)
     else:
         lam = _positive("damping", damping)
         JJt = JJt + lam**2 * np.eye(3)
     # J* = J^T A^-1 = (A^-1 J)^T because A = J J^T (+ lambda^2 I) is symmetric.
     return np.swapaxes(np.linalg.solve(JJt, J), -1, -2)
+
+
+def _raise_singular(w: float, index: tuple[Any, ...] | None, threshold: float) -> None:
+    """Raise the error of eq. 1 at a singular member (``index`` None for an unbatched call)."""
+    where = "" if index is None else f" at batch index {tuple(int(i) for i in index)}"
+    raise SingularConfigurationError(
+        f"J is singular: manipulability sqrt(det(J J^T)) = {w:.3e} m^2{where}"
+        f" is below min_manipulability = {threshold:.3e} m^2 (arm stretched or"
+        ' folded); use method="damped" to regularise the pseudo-inverse'
+    )
 
 
 def null_space_projector(J: ArrayLike, J_pinv: ArrayLike) -> NDArray[np.float64]:

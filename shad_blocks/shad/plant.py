@@ -162,48 +162,17 @@ class DrivePlant(Block):
             tau_1ma=v["tau"] * (1.0 - a),
             volts_per_unit=v["volts_at_rated"] * v["transmission"] / v["rated_speed"],
         )
-        # The run constants of a batch of one as Python floats, for the scalar step (None for a batch).
-        consts = (c.volts_per_unit, c.v_limit, c.a, 1.0 - c.a, c.tau_1ma, c.q_min, c.q_max)
-        c.scalar = tuple(v[0].tolist() for v in consts) if all(len(v) == 1 for v in consts) else None
         return c
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         return np.concatenate((np.zeros_like(c.q0), c.q0, np.zeros_like(c.q0)), axis=1)
 
-    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): bit-identical steps.
-    def scalar_ready(self, c: Any) -> bool:
-        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
-        return c.scalar is not None
-
-    def scalar_output(self, t: float, x: list[float], c: Any, *u: list[float]) -> tuple:
-        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        lo, hi = c.scalar[5], c.scalar[6]
-        q = x[4:8]
-        limit = [
-            1.0 if q[0] <= lo[0] or q[0] >= hi[0] else 0.0,
-            1.0 if q[1] <= lo[1] or q[1] >= hi[1] else 0.0,
-            1.0 if q[2] <= lo[2] or q[2] >= hi[2] else 0.0,
-            1.0 if q[3] <= lo[3] or q[3] >= hi[3] else 0.0,
-        ]
-        return (q, x[:4], limit, x[8:])
-
-    def scalar_update(
-        self, t: float, x: list[float], c: Any, w_cmd: list[float], v_noise: list[float] | None = None
-    ) -> list[float]:
-        """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""
-        return _drive_step(x, w_cmd, v_noise, c.dt, c.scalar)  # v_noise is passed only with a noise input
-
     def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
         q = x[:, 4:8]
-        if c.scalar is not None and x.shape == (1, 12):  # a batch of one: four float comparisons
-            limit = self.scalar_output(t, x.tolist()[0], c)[2]
-            return (q, x[:, :4], np.array([limit]), x[:, 8:])
         at_limit = (q <= c.q_min) | (q >= c.q_max)
         return (q, x[:, :4], at_limit.astype(float), x[:, 8:])
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
-        if c.scalar is not None and x.shape == (1, 12) and all(v.shape == (1, 4) for v in u):
-            return np.array([self.scalar_update(t, x.tolist()[0], c, *(v.tolist()[0] for v in u))])
         wanted = u[0] * c.volts_per_unit  # analog command before the DAQ's range
         sat = np.abs(wanted) > c.v_limit
         # np.clip(wanted, -v_limit, v_limit) without its wrapper (the bounds are nonzero: same values)
@@ -225,39 +194,6 @@ class DrivePlant(Block):
         out[:, 4:8] = q_next
         out[:, 8:] = sat
         return out
-
-
-def _drive_step(
-    x: list[float], w_cmd: list[float], v_noise: list[float] | None, dt: float, k: tuple[list[float], ...]
-) -> list[float]:
-    """:meth:`DrivePlant.update` of a batch of one in Python floats: the same IEEE operations in the
-    same order, numpy's ``minimum``/``maximum`` included (NaN propagates, a tie returns the second
-    operand), so the next state is bit-identical to the vectorised one.
-    """
-    volts_per_unit, v_limit, a, one_minus_a, tau_1ma, q_min, q_max = k
-    nxt = [0.0] * 12  # (w, q, sat) of the next step
-    for j in range(4):
-        wanted = w_cmd[j] * volts_per_unit[j]
-        lim = v_limit[j]
-        volts = wanted if wanted > -lim or wanted != wanted else -lim
-        volts = volts if volts < lim or volts != volts else lim
-        if v_noise is not None:
-            volts = volts + v_noise[j]
-        r = volts / volts_per_unit[j]
-        w = x[j]
-        wn = a[j] * w + one_minus_a[j] * r
-        qn = x[4 + j] + dt * r + tau_1ma[j] * (w - r)
-        if qn >= q_max[j]:  # end stop: held there, a stalled motor unless it backs off
-            qn = q_max[j]
-            wn = wn if wn < 0.0 or wn != wn else 0.0
-        elif qn <= q_min[j]:
-            qn = q_min[j]
-            wn = wn if wn > 0.0 or wn != wn else 0.0
-        nxt[j] = wn
-        nxt[4 + j] = qn
-        if abs(wanted) > lim:
-            nxt[8 + j] = 1.0
-    return nxt
 
 
 class IdealKinematicPlant(Block):
@@ -303,17 +239,3 @@ class IdealKinematicPlant(Block):
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
         return x + c.dt * u[0]
-
-    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): bit-identical steps.
-    def scalar_ready(self, c: Any) -> bool:
-        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
-        return len(c.q0) == 1
-
-    def scalar_output(self, t: float, x: list[float], c: Any, w_cmd: list[float]) -> tuple:
-        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        return (x,)
-
-    def scalar_update(self, t: float, x: list[float], c: Any, w_cmd: list[float]) -> list[float]:
-        """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""
-        dt = c.dt
-        return [q + dt * w for q, w in zip(x, w_cmd)]

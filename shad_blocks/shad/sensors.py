@@ -24,9 +24,6 @@ from ._blockutil import JOINT_POS, check_vector, is_sign, member_scalar, member_
 
 __all__ = ["Encoder", "EncoderToAbsolute", "FTSensor", "SpeedCommandNoise"]
 
-# Called every tick of the scalar loop: bound once rather than looked up through the module.
-_floor, _isfinite = math.floor, math.isfinite
-
 
 class Encoder(Block):
     """Incremental encoders: joint positions relative to ``th_i``, quantised.
@@ -79,47 +76,12 @@ class Encoder(Block):
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
         counts_per_unit = member_vector(p, "counts_per_rev", 4) * member_vector(p, "transmission", 4) / (2.0 * math.pi)
         th_i = member_vector(p, "th_i", 4)
-        # The run constants of a batch of one as Python floats, for the scalar step (None for a batch).
-        scalar = (th_i[0].tolist(), counts_per_unit[0].tolist()) if len(th_i) == len(counts_per_unit) == 1 else None
-        return SimpleNamespace(th_i=th_i, counts_per_unit=counts_per_unit, scalar=scalar)
+        return SimpleNamespace(th_i=th_i, counts_per_unit=counts_per_unit)
 
     def output(self, t: float, x: np.ndarray | None, u: tuple, c: Any) -> tuple:
-        if c.scalar is not None and u[0].shape == (1, 4):
-            q_enc = self._scalar_counts(u[0].tolist()[0], c)
-            if q_enc is not None:
-                return (np.array([q_enc]),)
-        return (self._vectorised(u[0], c),)
-
-    @staticmethod
-    def _vectorised(q: np.ndarray, c: Any) -> np.ndarray:
         # floor(v + 0.5): round half up, the same way on both sides of zero (np.round rounds half to even).
-        counts = np.floor((q - c.th_i) * c.counts_per_unit + 0.5)
-        return counts / c.counts_per_unit  # type: ignore[no-any-return]
-
-    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): bit-identical steps.
-    @staticmethod
-    def _scalar_counts(q: list[float], c: Any) -> list[float] | None:
-        th, k = c.scalar
-        v0, v1, v2, v3 = (
-            (q[0] - th[0]) * k[0] + 0.5,
-            (q[1] - th[1]) * k[1] + 0.5,
-            (q[2] - th[2]) * k[2] + 0.5,
-            (q[3] - th[3]) * k[3] + 0.5,
-        )
-        if not _isfinite(v0 + v1 + v2 + v3):  # math.floor refuses NaN and inf: numpy handles those
-            return None
-        return [_floor(v0) / k[0], _floor(v1) / k[1], _floor(v2) / k[2], _floor(v3) / k[3]]
-
-    def scalar_ready(self, c: Any) -> bool:
-        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
-        return c.scalar is not None
-
-    def scalar_output(self, t: float, x: None, c: Any, q: list[float]) -> tuple:
-        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        q_enc = self._scalar_counts(q, c)
-        if q_enc is None:
-            q_enc = self._vectorised(np.array([q]), c).tolist()[0]
-        return (q_enc,)
+        counts = np.floor((u[0] - c.th_i) * c.counts_per_unit + 0.5)
+        return (counts / c.counts_per_unit,)
 
 
 class EncoderToAbsolute(Block):
@@ -160,19 +122,6 @@ class EncoderToAbsolute(Block):
 
     def output(self, t: float, x: np.ndarray | None, u: tuple, c: np.ndarray) -> tuple:
         return (c + u[0],)
-
-    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): bit-identical steps.
-    def scalar_ready(self, c: np.ndarray) -> bool:
-        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
-        return len(c) == 1
-
-    def scalar_output(self, t: float, x: None, c: np.ndarray, q_enc: list[float]) -> tuple:
-        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        th_i = self.__dict__.get("_scalar_th_i")
-        if th_i is None or th_i[0] is not c:
-            th_i = self._scalar_th_i = (c, c.tolist()[0])
-        a, b = th_i[1], q_enc
-        return ([a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]],)
 
 
 class FTSensor(Block):
@@ -258,17 +207,6 @@ class FTSensor(Block):
             dt=dt,
             y0=np.clip(bias, -ranges, ranges),
         )
-        # The run constants of a batch of one as Python floats, for the scalar step (None for a batch).
-        consts = (c.std, c.sign, c.bias, c.ranges, c.alpha, c.key)
-        c.scalar = None
-        if all(len(v) == 1 for v in consts):
-            c.scalar = (
-                c.std[0].tolist(),
-                float(c.sign[0, 0]),
-                c.bias[0].tolist(),
-                c.ranges[0].tolist(),
-                float(c.alpha[0, 0]),
-            )
         return c
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
@@ -288,38 +226,9 @@ class FTSensor(Block):
         if cache is None or cache[0] is not c or not 0 <= k - cache[1] < len(cache[2]):
             m = max(1, min(self._NOISE_CHUNK, 2**16 // c.key.size))
             ticks = np.arange(k, k + m, dtype=np.uint64)
-            rows: list[float] = []  # the samples as one flat list, once a batch of one asks for them
-            cache = (c, k, standard_normal(c.key[None], ticks[:, None, None] * np.uint64(3) + c.el), rows)
+            cache = (c, k, standard_normal(c.key[None], ticks[:, None, None] * np.uint64(3) + c.el))
             self._noise_cache = cache
         return cache[2][k - cache[1]]
-
-    def _clipped_scalar(self, t: float, f_true: list[float], c: Any) -> tuple[list[float], list[float]]:
-        """:meth:`_clipped` of a batch of one in Python floats, bit-identical (numpy's min/max semantics)."""
-        k = round(t / c.dt)  # tick_of
-        cache = self.__dict__.get("_noise_cache")
-        if cache is None or cache[0] is not c or not 0 <= k - cache[1] < len(cache[2]):
-            self._noise(k, c)  # draws the chunk holding tick k
-            cache = self._noise_cache
-        z = cache[3]
-        if not z:  # the chunk as one flat list of floats (a list per tick would burden the garbage collector)
-            z.extend(cache[2].reshape(-1).tolist())
-        i = 3 * (k - cache[1])
-        std, sign, bias, ranges, _ = c.scalar
-        raw0 = sign * f_true[0] + bias[0] + std[0] * z[i]
-        raw1 = sign * f_true[1] + bias[1] + std[1] * z[i + 1]
-        raw2 = sign * f_true[2] + bias[2] + std[2] * z[i + 2]
-        r0, r1, r2 = ranges
-        # np.minimum(np.maximum(raw, -r), r): NaN propagates, a tie returns the second operand
-        v0 = raw0 if raw0 > -r0 or raw0 != raw0 else -r0
-        v1 = raw1 if raw1 > -r1 or raw1 != raw1 else -r1
-        v2 = raw2 if raw2 > -r2 or raw2 != raw2 else -r2
-        clipped = [
-            v0 if v0 < r0 or v0 != v0 else r0,
-            v1 if v1 < r1 or v1 != v1 else r1,
-            v2 if v2 < r2 or v2 != v2 else r2,
-        ]
-        sat = [1.0 if abs(raw0) > r0 else 0.0, 1.0 if abs(raw1) > r1 else 0.0, 1.0 if abs(raw2) > r2 else 0.0]
-        return clipped, sat
 
     def _clipped(self, t: float, u: tuple, c: Any) -> tuple[np.ndarray, np.ndarray]:
         noise = c.std * self._noise(tick_of(t, c.dt), c)
@@ -335,38 +244,14 @@ class FTSensor(Block):
         return np.where(c.alpha == 1.0, clipped, x + c.alpha * (clipped - x))
 
     def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
-        if c.scalar is not None and u[0].shape == (1, 3) and x.shape == (1, 3):
-            f_s, sat = self.scalar_output(t, x.tolist()[0], c, u[0].tolist()[0])
-            return (np.array([f_s]), np.array([sat]))
         clipped, sat = self._clipped(t, u, c)
         return (self._filtered(x, clipped, c), sat.astype(float))
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
         if not c.filtered:  # the state is only the filter's memory: nothing to remember
             return x
-        if c.scalar is not None and u[0].shape == (1, 3) and x.shape == (1, 3):
-            return np.array([self.scalar_update(t, x.tolist()[0], c, u[0].tolist()[0])])
         clipped, _ = self._clipped(t, u, c)
         return self._filtered(x, clipped, c)
-
-    # A batch of one in Python floats (the scalar loop of shad_blocks.core.codegen): bit-identical steps.
-    def scalar_ready(self, c: Any) -> bool:
-        """The scalar protocol (:mod:`shad_blocks.core.codegen`): true when ``c`` allows the float path."""
-        return c.scalar is not None
-
-    def scalar_output(self, t: float, x: list[float], c: Any, f_true: list[float]) -> tuple:
-        """The scalar protocol: :meth:`output` on flat lists of floats, same operations in the same order."""
-        clipped, sat = self._clipped_scalar(t, f_true, c)
-        alpha = c.scalar[4]
-        if alpha == 1.0:
-            return (clipped, sat)
-        return ([y + alpha * (v - y) for y, v in zip(x, clipped)], sat)
-
-    def scalar_update(self, t: float, x: list[float], c: Any, f_true: list[float]) -> list[float]:
-        """The scalar protocol: :meth:`update` on flat lists of floats, same operations in the same order."""
-        if not c.filtered:
-            return x
-        return self.scalar_output(t, x, c, f_true)[0]  # type: ignore[no-any-return]
 
 
 class SpeedCommandNoise(WhiteNoise):
