@@ -11,12 +11,10 @@ Prints microseconds per tick (best of a few runs) for:
 5. a batch of 80 tracking runs that differ in Kp only (one settings group), 2 s.
 
 Single runs also print steps/s and the multiple of real time (target of the
-general interpreted path on the admittance loop: >= 50x). A batch of one runs
-the scalar loop (signals as Python floats, see ``shad_blocks.core.codegen``)
-when every block offers it; ``--array-loop`` forces the array loop instead,
-for comparison (the two give bit-identical results).
+interpreted path on the admittance loop: >= 20x). Every block runs its one
+numpy definition, batch of one or not.
 
-Run: python benchmarks/shad_loop.py [--quick] [--array-loop] [--save FILE] [--compare FILE]
+Run: python benchmarks/shad_loop.py [--quick] [--only TEXT] [--save FILE] [--compare FILE]
 
 ``--save`` writes the logged signals of every run to an ``.npz`` file and
 ``--compare`` reports the largest difference against such a file, so a change
@@ -34,7 +32,6 @@ from shad_diagrams.factories import admittance_loop, tracking_loop
 from shad_diagrams.obstacle import LOGGED, ObstacleStudy
 
 import shad_blocks as sb
-from shad_blocks.core import codegen
 from shad_blocks.shad.robot import simulated_robot
 
 N_BATCH = 80
@@ -96,9 +93,7 @@ def main() -> None:
     ap.add_argument("--save", help="write the logged signals to this .npz file")
     ap.add_argument("--compare", help="compare the logged signals against this .npz file")
     ap.add_argument("--only", help="run only the cases whose name contains this text")
-    ap.add_argument("--array-loop", action="store_true", help="never use the scalar loop (batches of one)")
     args = ap.parse_args()
-    codegen.SCALAR_LOOP = not args.array_loop
     saved: dict[str, np.ndarray] = {}
     for name, (run, t_end) in cases(args.quick).items():
         if args.only and args.only not in name:

@@ -9,6 +9,9 @@ from .noise import BandLimitedNoise, WhiteNoise
 from .routing import Demux, Mux
 from .sources import Chirp, Constant, FromArray, Ramp, Sine, Step
 
+# The C emitters of the blocks above, registered with the code generator (last: they use the blocks).
+from . import c_emitters as _c_emitters  # noqa: E402, F401  isort: skip
+
 __all__ = [
     "BandLimitedNoise",
     "Chirp",

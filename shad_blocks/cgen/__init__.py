@@ -2,12 +2,13 @@
 
 The FMU export (``fmus/``) and the compiled execution mode both turn a
 compiled diagram into one C model (``model.h`` / ``model.c``) with this
-package; they differ only in the wrapper around it.
+package; they differ only in the wrapper around it. The emitters live beside
+their blocks and register themselves when their package is imported
+(``shad_blocks.blocks.c_emitters``, ``shad_blocks.shad.c_emitters``): this
+package knows no block.
 
 * :mod:`.emitter` -- the registry of per-block C emitters and what an emitter
   works with (:class:`CBlock`, :class:`Slot`, C text helpers);
-* :mod:`.blocks` -- emitters of the block library;
-* :mod:`.shad` -- emitters of the SHAD robot blocks (:mod:`shad_blocks.shad`);
 * :mod:`.model` -- the whole model: the struct, the schedule, the interface;
 * :mod:`.run` -- the compiled execution mode (``simulate(mode="compiled")``):
   the model with its parameters and run constants as runtime data, one
@@ -26,9 +27,7 @@ package; they differ only in the wrapper around it.
 ['model.c', 'model.h']
 """
 
-from . import blocks as _blocks  # noqa: F401  (registers the library's emitters)
 from . import run as _run  # noqa: F401  (registers the "c" executor)
-from . import shad as _shad  # noqa: F401  (registers the SHAD emitters)
 from .emitter import (
     C_EMITTERS,
     CBlock,

@@ -18,6 +18,9 @@ from .plant import DrivePlant, IdealKinematicPlant
 from .robot import ROBOT_INPUTS, ROBOT_OUTPUTS, simulated_robot
 from .sensors import Encoder, EncoderToAbsolute, FTSensor, SpeedCommandNoise
 
+# The C emitters of the SHAD blocks, registered with the code generator (last: they use the blocks).
+from . import c_emitters as _c_emitters  # noqa: E402, F401  isort: skip
+
 __all__ = [
     "Admittance",
     "DrivePlant",

@@ -231,12 +231,12 @@ def _weighted_normals(w: Any, g: _Clearance) -> NDArray[np.float64]:
     Where the centre lies on the link (or its line) the distance has no
     gradient and ``n_i`` is the left normal ``e_z x d / |d|`` of the link.
     """
+    if np.minimum.reduce(g.dist, axis=None) > 0.0:  # (one reduction instead of a where per call)
+        return (w / g.dist)[..., None, :] * g.v  # type: ignore[no-any-return]
     on = g.dist == 0.0
     wn = (w / np.where(on, 1.0, g.dist))[..., None, :] * g.v
-    if on.any():
-        left = np.stack((-g.d[..., 1, :], g.d[..., 0, :]), axis=-2) / g.length[..., None, :]
-        wn = np.where(on[..., None, :], np.asarray(w)[..., None, :] * left, wn)
-    return wn  # type: ignore[no-any-return]
+    left = np.stack((-g.d[..., 1, :], g.d[..., 0, :]), axis=-2) / g.length[..., None, :]
+    return np.where(on[..., None, :], np.asarray(w)[..., None, :] * left, wn)  # type: ignore[no-any-return]
 
 
 def _gradient_sum(w: Any, g: _Clearance) -> NDArray[np.float64]:
@@ -809,12 +809,12 @@ def _velocity_command(
         nn = np.add.reduce(n * n, axis=-1)  # det(Jp Jp^T), Cauchy-Binet
         _refuse_singular(nn, det, s.threshold)
     # (J J^T)^-1 u by Cramer's rule, in the frame rotated by -90 deg: w_j = r_xj y_0 - r_yj y_1.
-    ux, uy = u[..., 0], u[..., 1]
-    y0 = (Syy * uy + sxy * ux) / det
-    y1 = (Sxx * ux + sxy * uy) / det
-    w = np.empty(np.broadcast_shapes(y0.shape, u.shape[:-1]) + (4,))
+    u2 = u[..., :2]
+    y = (Sd[..., ::-1] * u2[..., ::-1] + sxy[..., None] * u2) / det[..., None]  # (Syy uy + sxy ux, Sxx ux + ..)
+    ry = r * y[..., None]
+    w = np.empty(ry.shape[:-2] + (4,))  # the shape of the batch: y holds every input's
     w[..., 0] = u[..., 2] * s.inv1 if s.damped else u[..., 2]
-    np.subtract(r[..., 0, :] * y0[..., None], r[..., 1, :] * y1[..., None], out=w[..., 1:])
+    np.subtract(ry[..., 0, :], ry[..., 1, :], out=w[..., 1:])
     if not s.clear:
         return w, np.zeros(w.shape), None, None, e
     g = _clearances(pts, start, s.center, s.offset, s.paper)
@@ -844,8 +844,11 @@ def _refuse_singular(nn: NDArray[np.float64], det: NDArray[np.float64], threshol
     positive. The message names the worst member, as :func:`kinematics.pseudo_inverse` does.
     """
     w = np.sqrt(nn)
-    bad = (w < threshold) | (w == 0.0) | ~(det > 0.0)
-    if not np.any(bad):
+    # w - threshold >= 0 exactly when w >= threshold (IEEE subtraction); NaN fails both tests
+    if np.minimum.reduce(w - threshold, axis=None) >= 0.0 and np.minimum.reduce(np.minimum(nn, det), axis=None) > 0.0:
+        return
+    bad = (w < threshold) | (w == 0.0) | (det <= 0.0)  # NaN (a non-finite input) is left to the caller
+    if not bad.any():
         return
     idx = np.unravel_index(np.argmin(np.where(bad, w, np.inf)), bad.shape)
     thr = float(np.broadcast_to(threshold, bad.shape)[idx])

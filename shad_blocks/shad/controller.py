@@ -355,12 +355,10 @@ class VelocityCommand(Block):
         for cx, cy, r, lw in np.unique(obstacles, axis=0).tolist():
             av.Obstacle(center=(cx, cy), radius=r, link_width=lw)
         U = member_vector(p, "U", 3)
+        # A soft-min without weights fails at its first tick, as velocity_command and the C model do.
+        refused = None
         if form == "softmin" and np.any(np.all(U == 0.0, axis=-1)):
-            member = int(np.flatnonzero(np.all(U == 0.0, axis=-1))[0])
-            raise ParameterError(
-                f"{who}: parameter 'U': weights (U_1, U_2, U_3) must have at least one entry > 0 for "
-                f"soft_min_subtask (batch member {member} has none)"
-            )
+            refused = "weights (U_1, U_2, U_3) must have at least one entry > 0 for soft_min_subtask"
         settings = av._settings(
             avoid=v["avoidance"],
             gamma=v["gamma"],
@@ -376,10 +374,12 @@ class VelocityCommand(Block):
             subtask_form=form,
             pinv_method=pinv,
         )
-        return SimpleNamespace(Kp=member_vector(p, "Kp", 3), U=U, a=_links(p), s=settings)
+        return SimpleNamespace(Kp=member_vector(p, "Kp", 3), U=U, a=_links(p), s=settings, refused=refused)
 
     def output(self, t: float, x: np.ndarray | None, u: tuple, c: Any) -> tuple:
         x_d, v_d, q = u
+        if c.refused:
+            raise ValueError(c.refused)
         if not (np.isfinite(q).all() and np.isfinite(x_d).all() and np.isfinite(v_d).all()):
             for name, value, n in (("X_d", x_d, 3), ("V_d", v_d, 3), ("q", q, 4)):
                 kin._as_batch(name, value, n)  # raises, naming the input

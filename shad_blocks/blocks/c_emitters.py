@@ -1,4 +1,4 @@
-"""C emitters of the block library (``shad_blocks.blocks``).
+"""C emitters of the block library (``shad_blocks.blocks``), registered when the library is imported.
 
 Parameters exposed by each emitter (``"<block path>.<name>"``):
 
@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import blocks as sb
 from ..core.rng import fnv1a64, mix64
-from .emitter import CBlock, attr, cfloat, np_sum, register
+from ..cgen.emitter import CBlock, attr, cfloat, np_sum, register
 
 # -- sources ------------------------------------------------------------------------
 TWO_PI = cfloat(2 * math.pi)

@@ -1,4 +1,4 @@
-"""C emitters of the SHAD robot blocks (:mod:`shad_blocks.shad`).
+"""C emitters of the SHAD robot blocks, registered when :mod:`shad_blocks.shad` is imported.
 
 Each emitter mirrors the block's numpy arithmetic operation by operation
 (same association, same constants); the kinematics and the avoidance maths
@@ -52,13 +52,13 @@ from typing import Any
 
 import numpy as np
 
-from ..shad.controller import Admittance, ForwardKinematics, PCompensation, VelocityCommand
-from ..shad.human import SimulatedOperator
-from ..shad.plant import DrivePlant, IdealKinematicPlant
-from ..shad.sensors import Encoder, EncoderToAbsolute, FTSensor, SpeedCommandNoise
-from ..shad.trajectory import WaypointTrajectory
-from .blocks import noise_key
-from .emitter import CBlock, Slot, attr, cfloat, register
+from ..blocks.c_emitters import noise_key
+from .controller import Admittance, ForwardKinematics, PCompensation, VelocityCommand
+from .human import SimulatedOperator
+from .plant import DrivePlant, IdealKinematicPlant
+from .sensors import Encoder, EncoderToAbsolute, FTSensor, SpeedCommandNoise
+from .trajectory import WaypointTrajectory
+from ..cgen.emitter import CBlock, Slot, attr, cfloat, register
 
 TWO_PI = cfloat(2.0 * math.pi)
 
