@@ -33,8 +33,8 @@ import math
 import numpy as np
 
 from .. import blocks as sb
-from ..core.rng import fnv1a64, mix64
 from ..cgen.emitter import CBlock, attr, cfloat, np_sum, register
+from ..core.rng import fnv1a64, mix64
 
 # -- sources ------------------------------------------------------------------------
 TWO_PI = cfloat(2 * math.pi)

@@ -53,12 +53,12 @@ from typing import Any
 import numpy as np
 
 from ..blocks.c_emitters import noise_key
+from ..cgen.emitter import CBlock, Slot, attr, cfloat, register
 from .controller import Admittance, ForwardKinematics, PCompensation, VelocityCommand
 from .human import SimulatedOperator
 from .plant import DrivePlant, IdealKinematicPlant
 from .sensors import Encoder, EncoderToAbsolute, FTSensor, SpeedCommandNoise
 from .trajectory import WaypointTrajectory
-from ..cgen.emitter import CBlock, Slot, attr, cfloat, register
 
 TWO_PI = cfloat(2.0 * math.pi)
 
