@@ -684,6 +684,7 @@ class _Settings:
         "lam2",
         "inv1",
         "threshold",
+        "clear_of",
     )
     paper: bool  # mode == "paper"
     softmin: bool  # subtask_form == "softmin"
@@ -701,6 +702,7 @@ class _Settings:
     lam2: Any  # damping^2 (damped), against (..., 2)
     inv1: Any  # 1 / (1 + damping^2) (damped)
     threshold: Any  # min_manipulability (exact)
+    clear_of: Any  # a det(J J^T) above it is surely not refused: threshold^2 with a relative margin
 
 
 def _member(value: ArrayLike) -> NDArray[np.float64]:
@@ -755,6 +757,7 @@ def _settings(
     s.lam2 = lam2[..., None]
     s.inv1 = 1.0 / (1.0 + lam2)
     s.threshold = _member(min_manipulability)
+    s.clear_of = s.threshold * s.threshold * (1.0 + 1e-9)
     return s
 
 
@@ -807,7 +810,9 @@ def _velocity_command(
         rr = r.take(_ROT, axis=-1)
         n = rr[..., 0, :3] * rr[..., 1, 3:] - rr[..., 1, :3] * rr[..., 0, 3:]  # r_x x r_y: Jp n = 0
         nn = np.add.reduce(n * n, axis=-1)  # det(Jp Jp^T), Cauchy-Binet
-        _refuse_singular(nn, det, s.threshold)
+        # Far enough from the threshold (the common case): one reduction; else the exact verdict.
+        if not np.minimum.reduce(np.minimum(nn - s.clear_of, det), axis=None) > 0.0:
+            _refuse_singular(nn, det, s.threshold)
     # (J J^T)^-1 u by Cramer's rule, in the frame rotated by -90 deg: w_j = r_xj y_0 - r_yj y_1.
     u2 = u[..., :2]
     y = (Sd[..., ::-1] * u2[..., ::-1] + sxy[..., None] * u2) / det[..., None]  # (Syy uy + sxy ux, Sxx ux + ..)
@@ -844,9 +849,6 @@ def _refuse_singular(nn: NDArray[np.float64], det: NDArray[np.float64], threshol
     positive. The message names the worst member, as :func:`kinematics.pseudo_inverse` does.
     """
     w = np.sqrt(nn)
-    # w - threshold >= 0 exactly when w >= threshold (IEEE subtraction); NaN fails both tests
-    if np.minimum.reduce(w - threshold, axis=None) >= 0.0 and np.minimum.reduce(np.minimum(nn, det), axis=None) > 0.0:
-        return
     bad = (w < threshold) | (w == 0.0) | (det <= 0.0)  # NaN (a non-finite input) is left to the caller
     if not bad.any():
         return
