@@ -211,10 +211,10 @@ def test_block_errors_name_the_block_and_the_input() -> None:
     d.connect("vc.w_cmd", "plant.w_cmd")
     d.export_input("x_d", "vc.x_d")
     with pytest.raises(sb.SimulationError, match=r"block 'vc' \(VelocityCommand\) raised SingularConfiguration"):
-        d.simulate(5.0, inputs={"x_d": [3.0, 0.0, 0.5]})
+        d.simulate(5.0, inputs={"x_d": [3.0, 0.0, 0.5]}, mode="interpreted")
     nan_after = {"x_d": lambda t: np.where(np.asarray(t)[..., None] < 0.3, 1.0, np.nan) * [1.0, 1.0, 0.5]}
     with pytest.raises(sb.SimulationError, match=r"block 'vc' .*X_d contains non-finite values .* at tick 300 "):
-        d.simulate(1.0, inputs=nan_after)
+        d.simulate(1.0, inputs=nan_after, mode="interpreted")
     fkb = sb.shad.ForwardKinematics()
     q = np.zeros((3, 4))
     q[1, 2] = np.inf
