@@ -14,7 +14,7 @@ Single runs also print steps/s and the multiple of real time (target of the
 interpreted path on the admittance loop: >= 20x). Every block runs its one
 numpy definition, batch of one or not.
 
-Run: python benchmarks/shad_loop.py [--quick] [--only TEXT] [--save FILE] [--compare FILE]
+Run: python benchmarks/shad_loop.py [--quick] [--only TEXT] [--mode MODE] [--save FILE] [--compare FILE]
 
 ``--save`` writes the logged signals of every run to an ``.npz`` file and
 ``--compare`` reports the largest difference against such a file, so a change
@@ -58,7 +58,7 @@ def f_human(t: np.ndarray) -> np.ndarray:
     return np.stack((4.0 * np.sin(w * t), 4.0 * (1.0 - np.cos(w * t)), 2.0 * np.sin(0.5 * w * t)), axis=-1)
 
 
-def cases(quick: bool) -> dict[str, tuple[Callable[[float], sb.Results], float]]:
+def cases(quick: bool, mode: str = "interpreted") -> dict[str, tuple[Callable[[float], sb.Results], float]]:
     """name -> (run for a given t_end, t_end)."""
     study = ObstacleStudy()
     t_single = 3.0 if quick else study.duration
@@ -72,17 +72,22 @@ def cases(quick: bool) -> dict[str, tuple[Callable[[float], sb.Results], float]]
     }
     kp_params = {"vc.Kp": sb.Batch(np.linspace(3.0, 8.0, N_BATCH))}
     return {
-        "tracking, avoidance, ideal plant": (lambda t: track_on.simulate(t, log=LOGGED), t_single),
-        "tracking, no avoidance, ideal plant": (lambda t: track_off.simulate(t, log=LOGGED), t_single),
+        "tracking, avoidance, ideal plant": (lambda t: track_on.simulate(t, log=LOGGED, mode=mode), t_single),
+        "tracking, no avoidance, ideal plant": (lambda t: track_off.simulate(t, log=LOGGED, mode=mode), t_single),
         "admittance, drive+noise+compensation": (
-            lambda t: adm.simulate(t, inputs={"f_human": f_human}, log=["vc.D", "vc.e", "vc.f", "vc.w_cmd", "q_abs"]),
+            lambda t: adm.simulate(
+                t, mode=mode, inputs={"f_human": f_human}, log=["vc.D", "vc.e", "vc.f", "vc.w_cmd", "q_abs"]
+            ),
             t_single,
         ),
         f"batch of {N_BATCH}, gamma/kg per member": (
-            lambda t: track_on.simulate(t, params=batch_params, log=LOGGED),
+            lambda t: track_on.simulate(t, params=batch_params, log=LOGGED, mode=mode),
             t_batch,
         ),
-        f"batch of {N_BATCH}, Kp per member": (lambda t: track_on.simulate(t, params=kp_params, log=LOGGED), t_batch),
+        f"batch of {N_BATCH}, Kp per member": (
+            lambda t: track_on.simulate(t, params=kp_params, log=LOGGED, mode=mode),
+            t_batch,
+        ),
     }
 
 
@@ -93,9 +98,10 @@ def main() -> None:
     ap.add_argument("--save", help="write the logged signals to this .npz file")
     ap.add_argument("--compare", help="compare the logged signals against this .npz file")
     ap.add_argument("--only", help="run only the cases whose name contains this text")
+    ap.add_argument("--mode", default="interpreted", help="executor of simulate() (default interpreted)")
     args = ap.parse_args()
     saved: dict[str, np.ndarray] = {}
-    for name, (run, t_end) in cases(args.quick).items():
+    for name, (run, t_end) in cases(args.quick, args.mode).items():
         if args.only and args.only not in name:
             continue
         run(0.01)  # warm-up: compiles the runner
