@@ -19,6 +19,7 @@ demo: $(VENV)/.installed
 test: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/lint-imports
 	$(VENV)/bin/mypy
 	$(PY) -m pytest --cov=shad_blocks --cov=shad_diagrams --cov=shad_fmi --cov=shad_hw --cov=shad_station --cov-report=term:skip-covered
 	$(MAKE) docs
@@ -26,6 +27,7 @@ test: $(VENV)/.installed
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/lint-imports
 
 # strict on the framework, the block library and the public API (files and flags: [tool.mypy] in pyproject.toml)
 typecheck: $(VENV)/.installed

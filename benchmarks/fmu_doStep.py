@@ -42,7 +42,7 @@ import numpy as np
 import shad_fmi
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2True, fmi2ValueReference
-from shad_fmi.examples import admittance
+from shad_diagrams.examples import admittance
 
 import shad_blocks as sb
 

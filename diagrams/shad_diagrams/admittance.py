@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from shad_station.metrics import term_records, trial_effort, trial_mse
 
 import shad_blocks as sb
 from shad_blocks.shad import params as P
@@ -28,7 +29,6 @@ from shad_blocks.shad.robot import simulated_robot
 
 from ._io import write_json
 from .factories import admittance_loop, start_position
-from .metrics import trial_effort, trial_mse
 
 
 @dataclass
@@ -154,58 +154,6 @@ def records(study: AdmittanceStudy, res: sb.Results) -> list[dict[str, Any]]:
         rec["min_clearance_mm"] = float(res["vc.D"][sel].min() * 1e3)
         rec["limit_hits"] = int(res["robot.limit"][sel].max())
         rec["subjects"] = subjects
-    return out
-
-
-def term_records(
-    table: Any, experiment: Any, subject: Any, mse: Any, effort: Any, effort_sum: Any
-) -> list[dict[str, Any]]:
-    """Per-term aggregation of trial metrics, shared by the simulated study and the station's report.
-
-    Parameters
-    ----------
-    table : sequence of (M, B)
-        The terms; experiment ``e`` is ``table[e - 1]``.
-    experiment, subject : array_like, shape (N,)
-        Experiment number (1-based) and subject label of each trial.
-    mse, effort, effort_sum : array_like, shape (N,)
-        The trial metrics (:func:`~shad_diagrams.metrics.trial_mse`, :func:`~shad_diagrams.metrics.trial_effort`).
-
-    Returns
-    -------
-    list of dict
-        One per term: mean and sample standard deviation (None with fewer than two trials) and the trials.
-    """
-    experiment = np.asarray(experiment)
-    subject = np.asarray(subject)
-    mse, effort, effort_sum = (np.asarray(v, dtype=float) for v in (mse, effort, effort_sum))
-
-    def std(v: np.ndarray) -> float | None:
-        return float(v.std(ddof=1)) if len(v) > 1 else None
-
-    def label(s: Any) -> Any:
-        return int(s) if isinstance(s, (int, np.integer, float, np.floating)) else str(s)
-
-    out = []
-    for e, (M, B) in enumerate(table, start=1):
-        sel = experiment == e
-        out.append(
-            {
-                "experiment": e,
-                "M": float(M),
-                "B": float(B),
-                "corner_frequency": float(B) / float(M),
-                "mse_mean": float(mse[sel].mean()) if sel.any() else None,
-                "mse_std": std(mse[sel]),
-                "effort_mean": float(effort[sel].mean()) if sel.any() else None,
-                "effort_std": std(effort[sel]),
-                "effort_sample_sum_mean": float(effort_sum[sel].mean()) if sel.any() else None,
-                "subjects": [
-                    {"subject": label(s), "mse": float(a), "effort": float(b), "effort_sample_sum": float(c)}
-                    for s, a, b, c in zip(subject[sel], mse[sel], effort[sel], effort_sum[sel])
-                ],
-            }
-        )
     return out
 
 

@@ -1,10 +1,12 @@
 """The ``shad-blocks`` command line.
 
 ``shad-blocks reproduce STUDY --out DIR`` runs one of the paper's studies
-(or ``all``) with embedded defaults and writes JSON, CSV and PNG files.
+(or ``all``) with embedded defaults (changed by ``--param STUDY.FIELD=VALUE``
+or ``--config FILE.toml``) and writes JSON, CSV and PNG files.
 ``shad-blocks export DIAGRAM --fmi 2|3 -o X.fmu`` exports an example diagram
-as an FMU (:mod:`shad_fmi.cli`); ``shad-blocks live DIAGRAM --backend ...``
-runs one live at 1 kHz (:mod:`shad_hw.cli`).
+as an FMU; ``shad-blocks live DIAGRAM --backend ...`` runs one live at 1 kHz;
+``display`` and ``study`` are the station's. Each front end lives in
+:mod:`shad_diagrams.commands` and finds its diagram in :mod:`shad_diagrams.registry`.
 Errors are reported as one line naming what is wrong, with exit code 2.
 """
 
@@ -12,53 +14,39 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import sys
-import time
-from collections.abc import Callable, Sequence
-from pathlib import Path
+from collections.abc import Sequence
 
-#: study name -> (module, function) running it into an output folder
-STUDIES: dict[str, tuple[str, str]] = {
-    "demo": ("shad_diagrams.demo", "run"),
-    "obstacle": ("shad_diagrams.obstacle", "run"),
-    "admittance": ("shad_diagrams.admittance", "run"),
-    "frequency": ("shad_diagrams.frequency", "run"),
+from .commands.params import UsageError, config_argv
+from .commands.reproduce import add_reproduce_parser
+
+__all__ = ["build_parser", "main"]
+
+#: sub-command -> (module of shad_diagrams.commands, its entry point taking the arguments after the word)
+FRONT_ENDS = {
+    "export": ("export", "main_export"),
+    "live": ("live", "main_live"),
+    "display": ("display", "main_display"),
+    "study": ("study", "main_study"),
 }
 
 
-def _study(name: str) -> Callable[[Path], dict]:
-    module, fn = STUDIES[name]
-    return getattr(importlib.import_module(module), fn)  # type: ignore[no-any-return]
-
-
-def _reproduce(args: argparse.Namespace) -> int:
-    names = list(STUDIES) if args.study == "all" else [args.study]
-    out = Path(args.out)
-    for name in names:
-        t0 = time.perf_counter()
-        summary = _study(name)(out)
-        took = time.perf_counter() - t0
-        print(f"[{name}] done in {took:.1f} s -> {out}")
-        print(json.dumps(summary, indent=2)[:2000])
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (exposed for tests and docs)."""
-    p = argparse.ArgumentParser(prog="shad-blocks", description=__doc__.splitlines()[0])
+    """The argument parser (exposed for tests and docs).
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        ``reproduce`` parsed here; ``export``, ``live``, ``display`` and
+        ``study`` listed for ``--help`` (their own parsers read their arguments).
+    """
+    p = argparse.ArgumentParser(prog="shad-blocks", description=(__doc__ or "").splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("reproduce", help="run a study of the paper with embedded defaults")
-    r.add_argument("study", choices=["all", *STUDIES], help="which study")
-    r.add_argument("--out", default="out", help="output folder (default: out)")
-    r.set_defaults(func=_reproduce)
-    # parsed by shad_fmi.cli.main_export (main() hands it the arguments); listed here for --help
+    add_reproduce_parser(sub)
+    # parsed by the front ends of shad_diagrams.commands (main() hands them the arguments); listed here for --help
     sub.add_parser("export", add_help=False, help="export an example diagram as an FMU (export -h for more)")
-    # parsed by shad_hw.cli.main_live
     sub.add_parser("live", add_help=False, help="run a diagram live at 1 kHz on a backend (live -h for more)")
-    # parsed by shad_station.cli.main_display
     sub.add_parser("display", add_help=False, help="serve the operator display of a simulated or replayed trial")
-    # parsed by shad_station.cli.main_study
     sub.add_parser("study", add_help=False, help="the admittance study on the station: run, simulate, report")
     return p
 
@@ -70,28 +58,32 @@ def main(argv: Sequence[str] | None = None) -> int:
     ----------
     argv : sequence of str, optional
         The arguments after the program name (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit status (0 done; 2 an error, its message on stderr; ``live``
+        and ``study`` also 3: a safety stop, a session not completed).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["export"]:
-        from shad_fmi.cli import main_export
-
-        return main_export(argv[1:])
-    if argv[:1] == ["live"]:
-        from shad_hw.cli import main_live
-
-        return main_live(argv[1:])
-    if argv[:1] == ["display"]:
-        from shad_station.cli import main_display
-
-        return main_display(argv[1:])
-    if argv[:1] == ["study"]:
-        from shad_station.cli import main_study
-
-        return main_study(argv[1:])
-    args = build_parser().parse_args(argv)
+    if argv[:1] and argv[0] in FRONT_ENDS:
+        module, entry = FRONT_ENDS[argv[0]]
+        front_end = getattr(importlib.import_module(f"{__package__}.commands.{module}"), entry)
+        return int(front_end(argv[1:]))
+    full, from_file = argv, {}
+    try:
+        if argv[:1] == ["reproduce"]:  # the file's options go after the word, where reproduce's parser reads them
+            reproduce = add_reproduce_parser(argparse.ArgumentParser().add_subparsers())
+            rest, from_file = config_argv(reproduce, argv[1:])
+            full = ["reproduce", *rest]
+    except UsageError as exc:
+        print(f"shad-blocks: error: {exc}", file=sys.stderr)
+        return 2
+    args = build_parser().parse_args(full)
+    args.config_params = from_file
     try:
         return int(args.func(args))
-    except (ValueError, RuntimeError, OSError) as exc:
+    except (UsageError, ValueError, RuntimeError, OSError) as exc:
         print(f"shad-blocks: error: {exc}", file=sys.stderr)
         return 2
 

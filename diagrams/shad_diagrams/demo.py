@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import control
@@ -36,20 +37,49 @@ def admittance_axis(M: float = 100.0, B: float = 100.0, dt: float = 1e-3) -> sb.
     return d
 
 
-def run(out: Path) -> dict:
+@dataclass
+class DemoStudy:
+    """Configuration of the demo (``shad-blocks reproduce demo --param demo.M=200``).
+
+    Parameters
+    ----------
+    M, B : float
+        Admittance mass (kg) and damping (N s/m), > 0.
+    t_end : float
+        Simulated time, s (> 1: the force steps at 1 s).
+    """
+
+    M: float = 100.0
+    B: float = 100.0
+    t_end: float = 20.0
+
+    def __post_init__(self) -> None:
+        for name in ("M", "B"):
+            if not getattr(self, name) > 0:
+                raise sb.ParameterError(f"DemoStudy: parameter {name!r} must be > 0, got {getattr(self, name)!r}")
+        if not self.t_end > 1.0:
+            raise sb.ParameterError(
+                f"DemoStudy: parameter 't_end' must be > 1 s (the force steps at 1 s), got {self.t_end!r}"
+            )
+
+
+def run(out: Path, study: DemoStudy | None = None) -> dict:
     """Simulate the demo diagram; write ``demo.csv``, ``demo.png`` and ``demo.json`` into ``out``.
 
     Parameters
     ----------
     out : Path
         Output folder.
+    study : DemoStudy, optional
+        M, B and the simulated time (default: Table III experiment 1, 20 s).
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    M, B, t_end = 100.0, 100.0, 20.0
+    study = study or DemoStudy()
+    M, B, t_end = study.M, study.B, study.t_end
     res = admittance_axis(M, B).simulate(t_end)
     t = res.t
     v_exact = np.where(t >= 1.0, 10.0 / B * (1 - np.exp(-(B / M) * (t - 1.0))), 0.0)

@@ -1,12 +1,13 @@
 """Timing figures for the hardware guide (printed, never asserted).
 
-``python -m shad_hw.bench [--seconds S] [--fifo] [--mlock] [--cpu N]`` prints
+``python -m shad_diagrams.bench [--seconds S] [--fifo] [--mlock] [--cpu N]`` prints
 
 1. the per-tick cost of ``CompiledDiagram.advance(ctx, 1, ...)``, of the
    Python stepper (:class:`shad_hw.stepper.TickStepper`) and of the C stepper
    (``stepper(executor="c")``, what live runs use by default) for the live
-   admittance controller with and without null-space avoidance, and for the
-   emulated robot's plant;
+   admittance controller with and without null-space avoidance (the
+   application layer hands them to :func:`main`), and for the emulated
+   robot's plant;
 2. the lateness of an empty 1 kHz loop paced by sleep-then-spin (what the
    runner does without a hardware clock), with the real-time options given.
 """
@@ -17,7 +18,8 @@ import argparse
 import json
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -36,17 +38,22 @@ def _cost(fn: Callable[[], None], n: int) -> dict[str, float]:
     return {"p50": float(np.percentile(us, 50)), "p99": float(np.percentile(us, 99)), "max": float(us.max())}
 
 
-def tick_costs(n: int = 2000) -> dict[str, dict[str, dict[str, float]]]:
+def tick_costs(
+    n: int = 2000, controllers: Mapping[str, Callable[[], Any]] | None = None
+) -> dict[str, dict[str, dict[str, float]]]:
     """Per-tick cost in us of advance() and of TickStepper.step() for the live diagrams.
 
-    The diagrams are the live admittance controller with and without
-    null-space avoidance, and the emulated robot's plant, all with zero
-    inputs; each measurement follows 50 warm-up calls.
+    The diagrams are the ``controllers`` given (the live admittance
+    controller with and without null-space avoidance, from
+    ``python -m shad_diagrams.bench``) and the emulated robot's plant, all
+    with zero inputs; each measurement follows 50 warm-up calls.
 
     Parameters
     ----------
     n : int
         Number of timed calls per measurement.
+    controllers : mapping of str to callable, optional
+        ``{name: factory}`` of the controller diagrams to measure (default: none).
 
     Returns
     -------
@@ -56,7 +63,6 @@ def tick_costs(n: int = 2000) -> dict[str, dict[str, dict[str, float]]]:
     import shad_blocks as sb
     from shad_blocks.shad import simulated_robot
 
-    from .controllers import admittance_controller
     from .stepper import TickStepper
 
     def plant() -> sb.Diagram:
@@ -68,11 +74,7 @@ def tick_costs(n: int = 2000) -> dict[str, dict[str, dict[str, float]]]:
         return d
 
     out = {}
-    for name, make in (
-        ("controller, avoidance", lambda: admittance_controller(avoidance=True)),
-        ("controller, no avoidance", lambda: admittance_controller(avoidance=False)),
-        ("emulated robot plant", plant),
-    ):
+    for name, make in (*dict(controllers or {}).items(), ("emulated robot plant", plant)):
         d = make()
         cd = d.compile()
         ctx = cd.create_context()
@@ -128,7 +130,7 @@ def pacing(seconds: float, options: RealtimeOptions) -> dict[str, object]:
     return {key: s[key] for key in ("ticks", "late_us", "misses", "realtime", "host")}
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, controllers: Mapping[str, Callable[[], Any]] | None = None) -> int:
     """Print the figures as JSON.
 
     Parameters
@@ -136,13 +138,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv : sequence of str, optional
         Command-line arguments (default: ``sys.argv[1:]``): ``--seconds``,
         ``--ticks``, ``--fifo``, ``--mlock``, ``--cpu``, ``--skip-costs``.
+    controllers : mapping of str to callable, optional
+        ``{name: factory}`` of the controller diagrams whose tick cost is
+        measured (:func:`tick_costs`); ``python -m shad_diagrams.bench`` gives
+        the live admittance controllers.
 
     Returns
     -------
     int
         The exit status, 0.
     """
-    p = argparse.ArgumentParser(prog="python -m shad_hw.bench", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m shad_diagrams.bench", description=(__doc__ or "").splitlines()[0])
     p.add_argument("--seconds", type=float, default=20.0, help="length of the pacing test")
     p.add_argument("--ticks", type=int, default=2000, help="ticks per cost measurement")
     p.add_argument("--fifo", action="store_true")
@@ -152,7 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = p.parse_args(argv)
     res: dict[str, object] = {}
     if not a.skip_costs:
-        res["tick_cost_us"] = tick_costs(a.ticks)
+        res["tick_cost_us"] = tick_costs(a.ticks, controllers)
     res["pacing"] = pacing(a.seconds, RealtimeOptions(fifo=a.fifo, mlock=a.mlock, cpu=a.cpu))
     print(json.dumps(res, indent=2))
     return 0

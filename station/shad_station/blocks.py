@@ -1,4 +1,7 @@
-"""The station's controller: the live admittance controller with M and B as input ports.
+"""The admittance block of the station's controller, with M and B as input ports.
+
+The controller itself is :func:`shad_diagrams.controllers.station_controller`
+(the application layer builds diagrams; the station takes them as arguments).
 
 A study session changes the admittance term between trials while the robot
 stays powered and supervised, so M and B must be able to change during one
@@ -19,11 +22,10 @@ from typing import Any
 
 import numpy as np
 
-import shad_blocks as sb
 from shad_blocks.core.block import Block, ParamView
 from shad_blocks.shad import params as P
 
-__all__ = ["ScheduledAdmittance", "station_controller"]
+__all__ = ["ScheduledAdmittance"]
 
 
 class ScheduledAdmittance(Block):
@@ -88,55 +90,3 @@ class ScheduledAdmittance(Block):
         out[:, :3] = a * x[:, :3] + gain * (u[0] - u[1])
         out[:, 3:] = x[:, 3:] + c.dt * x[:, :3]
         return out
-
-
-def station_controller(
-    th_i: Any = P.TH_I,
-    avoidance: bool = True,
-    compensation: bool = True,
-    Kq: Any = P.KQ,
-    links: Any = P.LINKS,
-    dt: float = 1e-3,
-    export_clearance: bool = True,
-    name: str = "station_admittance",
-) -> sb.Diagram:
-    """The live admittance controller of :func:`shad_diagrams.factories.admittance_controller`, M and B as inputs.
-
-    Same blocks and paths (``adm``, ``vc``, ``q_abs``, ``pcomp``), with
-    :class:`ScheduledAdmittance` in place of the fixed-parameter admittance.
-    The P compensation is on by default, as in the simulated study.
-
-    Parameters
-    ----------
-    th_i : array_like, shape (4,)
-        Joint positions where the encoders read zero.
-    avoidance : bool
-        Null-space obstacle avoidance on (eq. 6a) or off (eq. 4).
-    compensation : bool
-        P noise compensation on or off.
-    Kq : array_like, shape (4,)
-        Its gains (1/s).
-    links : array_like, shape (3,)
-        Link lengths.
-    dt : float
-        Base step.
-    export_clearance : bool
-        Also export the clearances ``D`` (for the safety supervisor).
-    name : str
-        Diagram name.
-
-    Returns
-    -------
-    Diagram
-        Inputs ``q_enc`` (4,), ``f_meas`` (3,), ``adm_M`` and ``adm_B`` (scalars);
-        outputs ``w_cmd``, ``x_d`` and (optionally) ``D``.
-    """
-    from shad_diagrams.factories import _live_controller, start_position
-
-    th_i = np.asarray(th_i, dtype=float)
-    d = sb.Diagram(name, dt=dt)
-    adm = ScheduledAdmittance(x_d0=start_position(th_i, links))
-    _live_controller(d, adm, th_i, avoidance, None, compensation, Kq, links, export_clearance)
-    d.export_input("adm_M", "adm.m", description="admittance mass M, kg")
-    d.export_input("adm_B", "adm.b", description="admittance damping B, N s/m")
-    return d

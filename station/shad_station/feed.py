@@ -28,7 +28,7 @@ import os
 import struct
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -629,6 +629,8 @@ def simulate_trial(
     subject: int = 1,
     population_seed: int | None = None,
     mode: str = "interpreted",
+    *,
+    loop: Callable[..., Any],
     **operator: Any,
 ) -> Any:
     """One simulated operator's trial of the admittance study (the full loop), as ``Results``.
@@ -645,6 +647,9 @@ def simulate_trial(
         Seed of the population (the study's by default).
     mode : str
         Simulation mode (``"interpreted"``, ``"compiled"``, ``"auto"``).
+    loop : callable
+        ``loop(robot, M=..., B=..., th_i=..., operator=...) -> Diagram``: the closed
+        admittance loop (:func:`shad_diagrams.factories.admittance_loop`).
     **operator
         Overrides of the subject's parameters (e.g. ``move_time=1.5`` for a short procedure).
 
@@ -653,8 +658,6 @@ def simulate_trial(
     Results
         ``robot.x_handle`` (T, 3) m and ``operator.x_target`` (T,) m, t = 0 at the trial's start.
     """
-    from shad_diagrams.factories import admittance_loop, start_position
-
     from shad_blocks.shad import params as P
     from shad_blocks.shad.human import POPULATION_SEED, SimulatedOperator, operator_population
     from shad_blocks.shad.robot import simulated_robot
@@ -666,10 +669,10 @@ def simulate_trial(
     params = {k: float(v[subject - 1]) for k, v in pop.items()}
     params["move_time"] = min(params["move_time"], procedure.move)
     params.update(operator)
-    x0 = start_position(P.TH_I)
+    x0 = _forward_kinematics(np.asarray(P.TH_I, dtype=float))
     op = SimulatedOperator(B_felt=B, M_felt=M, x_lower=float(x0[0]), procedure=procedure, **params)
     robot = simulated_robot(th_i=P.TH_I, plant="drive", command_noise={"seed": subject}, sensor={"seed": subject + 100})
-    d = admittance_loop(robot, M=M, B=B, th_i=P.TH_I, operator=op)
+    d = loop(robot, M=M, B=B, th_i=P.TH_I, operator=op)
     res = d.simulate(procedure.duration, log=["robot.x_handle", "operator.x_target"], mode=mode)
     res.meta["x_lower"] = float(x0[0])
     res.meta["y"] = float(x0[1])
@@ -711,6 +714,9 @@ class SimulatedTrialFeed(ReplayFeed):
         Frames per second published.
     mode : str
         Simulation mode (``"auto"``: compiled C when a compiler is there, else interpreted).
+    loop : callable
+        ``loop(robot, M=..., B=..., th_i=..., operator=...) -> Diagram``: the closed
+        admittance loop (:func:`shad_diagrams.factories.admittance_loop`).
     **operator
         Overrides of the subjects' parameters.
     """
@@ -728,6 +734,8 @@ class SimulatedTrialFeed(ReplayFeed):
         speed: float = 1.0,
         rate: float = 100.0,
         mode: str = "auto",
+        *,
+        loop: Callable[..., Any],
         **operator: Any,
     ) -> None:
         if not (isinstance(n_trials, int) and n_trials >= 1):
@@ -738,7 +746,7 @@ class SimulatedTrialFeed(ReplayFeed):
         times, xs, trials = [], [], []
         t_next = 0.0
         for i in range(n_trials):
-            res = simulate_trial(procedure, M, B, subject + i, mode=mode, **operator)
+            res = simulate_trial(procedure, M, B, subject + i, mode=mode, loop=loop, **operator)
             x = np.asarray(res["robot.x_handle"], dtype=float)
             if i == 0 and lead_in > 0:  # at rest on the lower target before the first trial
                 times.append(np.array([0.0]))

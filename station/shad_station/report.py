@@ -3,8 +3,8 @@
 Every completed trial of every session folder (live, or simulated by
 :func:`shad_station.study.simulate_subject`) is read back from its telemetry
 log and measured by the functions the simulated study uses
-(:func:`shad_diagrams.metrics.trial_mse`, :func:`~shad_diagrams.metrics.trial_effort`),
-then aggregated per term by :func:`shad_diagrams.admittance.term_records`:
+(:func:`shad_station.metrics.trial_mse`, :func:`~shad_station.metrics.trial_effort`),
+then aggregated per term by :func:`shad_station.metrics.term_records`:
 
 * handle x: forward kinematics of ``th_i + q_enc`` (what a real robot measures);
 * target: the centre of the current target of the procedure at ``t`` since the trial start;
@@ -29,6 +29,7 @@ import numpy as np
 from shad_blocks.core.files import atomic_write
 from shad_blocks.shad.human import TrialProcedure
 
+from .metrics import term_records, trial_effort, trial_mse
 from .study import session_info
 
 __all__ = ["report", "trial_metrics"]
@@ -58,7 +59,6 @@ def trial_metrics(folder: str | Path) -> list[dict[str, Any]]:
         The folder is not a session, a trial's segment folder is missing,
         or its log lacks some of the trial's rows.
     """
-    from shad_diagrams.metrics import trial_effort, trial_mse
     from shad_hw.telemetry import read_log
 
     from shad_blocks.shad.kinematics import forward_kinematics
@@ -148,8 +148,6 @@ def report(folders: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
     dict
         ``terms`` (the per-term records), ``trials`` and ``files``.
     """
-    from shad_diagrams.admittance import term_records
-
     if not folders:
         raise ValueError("study report: no session folders given")
     trials: list[dict[str, Any]] = []

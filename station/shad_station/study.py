@@ -65,6 +65,7 @@ from shad_hw.safety import SafetyConfig, State, Trigger, ee_position
 from shad_blocks.core.files import atomic_write
 from shad_blocks.shad import params as P
 from shad_blocks.shad.human import TrialProcedure, operator_population
+from shad_blocks.shad.kinematics import forward_kinematics
 
 from .order import term_order
 
@@ -167,9 +168,7 @@ class StudyConfig:
     @property
     def x_lower(self) -> float:
         """Centre of the lower target (m): the handle's x at the start pose."""
-        from shad_diagrams.factories import start_position
-
-        return float(start_position(self.th_i)[0])
+        return float(forward_kinematics(np.asarray(self.th_i, dtype=float), P.LINKS)[0])
 
 
 def simulated_operator_spec(config: StudyConfig, seed: int) -> dict[str, Any]:
@@ -579,6 +578,10 @@ class Session:
         Session folder (must not hold a session already).
     make_backend : callable
         ``make_backend(segment) -> Backend``, a fresh robot connection per segment.
+    controller : callable
+        ``controller(th_i=...) -> Diagram``: the live controller of each segment, inputs
+        ``q_enc``, ``f_meas``, ``adm_M``, ``adm_B`` (the station's entry of
+        :mod:`shad_diagrams.registry`, :func:`shad_diagrams.controllers.station_controller`).
     config : StudyConfig
         Timing and thresholds.
     safety : SafetyConfig, optional
@@ -598,6 +601,7 @@ class Session:
     subject: str
     out_dir: Path
     make_backend: Callable[[int], Backend]
+    controller: Callable[..., Any]
     config: StudyConfig = field(default_factory=StudyConfig)
     safety: SafetyConfig | None = None
     backend_name: str = ""
@@ -683,8 +687,6 @@ class Session:
         """One live run from the head of the queue until it stops (normally, or by a trip)."""
         from shad_hw.runner import LiveRun
 
-        from .blocks import station_controller
-
         c = self.config
         folder = self.out_dir / f"segment_{seg:02d}"
         backend = self.make_backend(seg)
@@ -730,7 +732,7 @@ class Session:
         bound = n * (c.procedure.duration + c.rest_s + c.ramp_s + c.lead_s) + c.rest_s + c.rest_timeout_s + 5
         meta = {"study": {"subject": self.subject, "segment": seg, "latin_square_row": self.row, "order": self.order}}
         run = LiveRun(
-            station_controller(th_i=c.th_i),
+            self.controller(th_i=c.th_i),
             StudyBackend(backend, seq),
             bound,
             folder,
@@ -763,13 +765,20 @@ class Session:
 
 
 # -- simulated subjects ----------------------------------------------------------------------------
-def simulate_subject(subject: str, out_dir: str | Path, seed: int = 0, config: StudyConfig | None = None) -> Path:
+def simulate_subject(
+    subject: str,
+    out_dir: str | Path,
+    seed: int = 0,
+    config: StudyConfig | None = None,
+    *,
+    loop: Callable[..., Any],
+) -> Path:
     """A simulated subject in the session layout: the 8 terms, offline, one batched simulation.
 
     The operator is population member ``seed mod 10`` (the simulated study's
     model), the terms run in the subject's counterbalanced order, and each
     trial is the closed loop of the simulated study
-    (:meth:`shad_diagrams.admittance.AdmittanceStudy.diagram` for one
+    (``loop``, as in :meth:`shad_diagrams.admittance.AdmittanceStudy.diagram` for one
     subject). Encoders and measured force go to a ``telemetry.shlog`` with the
     live columns' names, so :mod:`shad_station.report` reads it with the same
     code as a live session. The folder appears complete or not at all.
@@ -786,6 +795,10 @@ def simulate_subject(subject: str, out_dir: str | Path, seed: int = 0, config: S
         and the seeds of the robot's command and sensor noise.
     config : StudyConfig, optional
         Terms, procedure (``trial_scale``) and start pose (default: ``StudyConfig()``).
+    loop : callable
+        ``loop(robot, M=..., B=..., th_i=..., operator=...) -> Diagram``: the
+        closed admittance loop (:func:`shad_diagrams.factories.admittance_loop`,
+        the ``admittance`` entry of the registry for the station).
 
     Returns
     -------
@@ -797,7 +810,6 @@ def simulate_subject(subject: str, out_dir: str | Path, seed: int = 0, config: S
     ValueError
         ``out_dir`` exists and is not empty.
     """
-    from shad_diagrams.factories import admittance_loop
     from shad_hw.telemetry import Column, TelemetryWriter
 
     import shad_blocks as sb
@@ -821,7 +833,7 @@ def simulate_subject(subject: str, out_dir: str | Path, seed: int = 0, config: S
     robot = simulated_robot(
         th_i=c.th_i, plant="drive", command_noise={"seed": member + 1}, sensor={"seed": member + 101}
     )
-    d = admittance_loop(robot, M=sb.Batch(Ms), B=sb.Batch(Bs), th_i=c.th_i, operator=operator)
+    d = loop(robot, M=sb.Batch(Ms), B=sb.Batch(Bs), th_i=c.th_i, operator=operator)
     res = d.simulate(proc.duration, log=["robot.q_enc", "robot.f_meas", "robot.x_handle"], progress=False, mode="auto")
     n = round(proc.duration / 1e-3)
     n_terms = len(order)

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 from shad_diagrams.admittance import AdmittanceStudy, findings, records, run, simulate_study
-from shad_diagrams.metrics import trial_effort, trial_mse
+from shad_station.metrics import trial_effort, trial_mse
 
 import shad_blocks as sb
 from shad_blocks.shad.human import SimulatedOperator, TrialProcedure, operator_population

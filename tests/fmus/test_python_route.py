@@ -23,8 +23,8 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 from fmu_harness import Fmu, run_fmu
-from shad_fmi.cli import main_export
-from shad_fmi.examples import admittance
+from shad_diagrams.commands.export import main_export
+from shad_diagrams.examples import admittance
 
 import shad_blocks as sb
 

@@ -1,4 +1,4 @@
-"""FMU export of the SHAD example diagrams (shad_fmi.examples) and ``shad-blocks export``.
+"""FMU export of the SHAD example diagrams (shad_diagrams.examples) and ``shad-blocks export``.
 
 Every example (the admittance loop driven by an exported force, the Sec. 4.1
 tracking loop with avoidance, the admittance controller alone, the robot
@@ -26,8 +26,8 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 from fmu_harness import Fmu, run_fmu
-from shad_fmi import examples
-from shad_fmi.cli import main_export
+from shad_diagrams.commands.export import main_export
+from shad_diagrams import registry
 
 import shad_blocks as sb
 from shad_blocks import cgen
@@ -196,7 +196,7 @@ def corner_inputs(n: int) -> dict[str, np.ndarray]:
 
 
 BUILDS = {
-    **{(name, v): (lambda name=name: examples.example(name)) for name in examples.EXAMPLES for v in (2, 3)},
+    **{(name, v): (lambda name=name: registry.lookup(name, "export")()) for name in registry.names("export") for v in (2, 3)},
     ("operator", 2): operator_loop,
     ("variants", 2): velocity_variants,
     ("corners", 2): corner_cases,
@@ -234,7 +234,7 @@ def references() -> dict[str, tuple[sb.Diagram, dict[str, np.ndarray], sb.Result
     """simulate() of each example, once for both FMI versions."""
     out = {}
     for name, seconds in SECONDS.items():
-        d = examples.example(name)
+        d = registry.lookup(name, "export")()
         inputs = input_arrays(name, round(seconds / DT))
         out[name] = (d, inputs, d.simulate(seconds, inputs=inputs))
     return out
@@ -351,7 +351,7 @@ TUNED = {
 
 @pytest.mark.parametrize("version", [2, 3])
 def test_tuned_at_initialisation_and_between_steps(fmus: dict, version: int, tmp_path: Path) -> None:
-    d = examples.example("admittance")
+    d = registry.lookup("admittance", "export")()
     cd = d.compile()
     n1, n2 = 500, 500
     inputs = input_arrays("admittance", n1 + n2)
@@ -477,7 +477,7 @@ def test_singular_configuration_is_an_error_naming_the_block(fmus: dict, tmp_pat
 
 def test_one_generator_for_every_route() -> None:
     # the FMU export uses shad_blocks.cgen unchanged; the SHAD emitters are registered there
-    d = examples.example("controller-admittance")
+    d = registry.lookup("controller-admittance", "export")()
     assert shad_fmi.generate_model(d).files == cgen.generate_model(d).files
     assert shad_fmi.C_EMITTERS is cgen.C_EMITTERS
     assert {

@@ -21,9 +21,9 @@ pytest.importorskip("canopen", reason="the 'canopen' extra (python-canopen) is n
 pytest.importorskip("can", reason="the 'canopen' extra (python-can) is not installed")
 
 from hw_rig import check_stop, controller, safety  # noqa: E402
+from shad_diagrams.commands.live import main_live  # noqa: E402
 from shad_hw.canopen_backend import CanopenBackend  # noqa: E402
 from shad_hw.canopen_sim import EMCY_HEARTBEAT, EMCY_OVERCURRENT, EMCY_RPDO_TIMEOUT, SimulatedDrives  # noqa: E402
-from shad_hw.cli import main_live  # noqa: E402
 from shad_hw.device import BackendError  # noqa: E402
 from shad_hw.netft import ConstantForce  # noqa: E402
 from shad_hw.runner import LiveRun, run_live  # noqa: E402

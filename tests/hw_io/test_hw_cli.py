@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 from hw_rig import CAL, HAVE_QUANSER
-from shad_hw.cli import main_live
+from shad_diagrams.commands.live import main_live
 
 FAKE = ["--backend", "fake", "--fake-clock", "virtual", "--duration", "0.2", "--force", "10", "0", "0"]
 
@@ -21,7 +21,7 @@ def test_normal_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 def test_safety_stop_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code = main_live(
         [
-            "shad_hw.controllers:admittance_controller",
+            "shad_diagrams.controllers:admittance_controller",
             *FAKE,
             "--out",
             str(tmp_path),

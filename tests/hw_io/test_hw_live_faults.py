@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pytest
 from hw_rig import Rig, check_stop, controller, make_rig, safety
-from shad_hw.controllers import admittance_controller
+from shad_diagrams.controllers import admittance_controller
 from shad_hw.runner import LiveRun, run_live
 from shad_hw.safety import Trigger
 

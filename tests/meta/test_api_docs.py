@@ -323,16 +323,23 @@ def _diagram() -> sb.Diagram:
 
 # how to call each **kwargs function with a bogus keyword (and valid everything else)
 def _station_feed() -> Any:
+    from shad_diagrams.factories import admittance_loop
     from shad_station.feed import FrameHub, SimulatedTrialFeed
 
-    return SimulatedTrialFeed(FrameHub(), bogus_operator_option=1.0)
+    return SimulatedTrialFeed(FrameHub(), loop=admittance_loop, bogus_operator_option=1.0)
 
 
 KWARGS_CALLS: dict[str, Callable[[], Any]] = {
     "shad_blocks.core.diagram.Diagram.simulate": lambda: _diagram().simulate(1.0, tend=2.0),
-    "shad_hw.controllers.admittance_controller": lambda: importlib.import_module(
-        "shad_hw.controllers"
+    "shad_diagrams.controllers.admittance_controller": lambda: importlib.import_module(
+        "shad_diagrams.controllers"
     ).admittance_controller(bogus_velocity_option=1.0),
+    "shad_diagrams.controllers.admittance_controller_noavoid": lambda: importlib.import_module(
+        "shad_diagrams.controllers"
+    ).admittance_controller_noavoid(bogus_velocity_option=1.0),
+    "shad_hw.backends.make_backend": lambda: importlib.import_module("shad_hw").make_backend(
+        "emulator", bogus_option=1.0
+    ),
     "shad_hw.runner.run_live": lambda: importlib.import_module("shad_hw.runner").run_live(
         _diagram(), None, 1.0, "unused", bogus_option=1.0
     ),

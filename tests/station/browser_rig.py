@@ -93,10 +93,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"browser_rig: {reason}", file=sys.stderr)
         return 2
     from shad_station.display import DisplayServer
+    from shad_diagrams.factories import admittance_loop
     from shad_station.feed import FrameHub, SimulatedTrialFeed
 
     hub = FrameHub()
-    with SimulatedTrialFeed(hub, lead_in=0.0), DisplayServer(hub) as server:
+    with SimulatedTrialFeed(hub, loop=admittance_loop, lead_in=0.0), DisplayServer(hub) as server:
         print(screenshot(server.url, args.png, wait_s=args.at))
     return 0
 

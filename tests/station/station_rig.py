@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from shad_hw.controllers import admittance_controller
+from shad_diagrams.controllers import admittance_controller
 from shad_hw.conversions import FTInput
 from shad_hw.fake_hil import FakeCard, FakePlant, RealClock, VirtualClock, default_calibration, fake_quanser
 from shad_hw.quanser import QuanserBackend

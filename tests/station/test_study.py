@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from shad_diagrams.cli import main as shad_main
-from shad_diagrams.factories import admittance_controller
-from shad_station.blocks import ScheduledAdmittance, station_controller
+from shad_diagrams.controllers import station_controller
+from shad_diagrams.factories import admittance_controller, admittance_loop
+from shad_station.blocks import ScheduledAdmittance
 from shad_station.order import balanced_latin_square, subject_row, term_order
 from shad_station.report import report, trial_metrics
 from shad_station.study import Sequencer, StudyConfig, TrialRecord, simulate_subject
@@ -167,7 +168,9 @@ def independent_metrics(folder: Path) -> dict[int, tuple[float, float]]:
 
 
 def test_simulated_subject_storage_metrics_and_report(tmp_path: Path) -> None:
-    folder = simulate_subject("S02", tmp_path / "S02", seed=3, config=StudyConfig(trial_scale=0.05))
+    folder = simulate_subject(
+        "S02", tmp_path / "S02", seed=3, config=StudyConfig(trial_scale=0.05), loop=admittance_loop
+    )
     info = json.loads((folder / "session.json").read_text())
     assert info["kind"] == "simulated" and info["subject"] == "S02" and info["order"] == term_order("S02")[1]
     assert [t["experiment"] for t in info["trials"]] == info["order"]
@@ -184,7 +187,7 @@ def test_simulated_subject_storage_metrics_and_report(tmp_path: Path) -> None:
         np.testing.assert_allclose(r["mse_mean"], ref[r["experiment"]][0], rtol=1e-12)
     assert (tmp_path / "rep" / "fig10_study.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="exists and is not empty"):
-        simulate_subject("S02", folder)
+        simulate_subject("S02", folder, loop=admittance_loop)
 
 
 # -- command line errors -------------------------------------------------------------------------------

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from shad_diagrams.controllers import station_controller
+from shad_diagrams.factories import admittance_loop
 from shad_hw.emulator import EmulatorBackend
 from shad_hw.safety import SafetyConfig
 from shad_hw.telemetry import read_log
@@ -45,6 +47,7 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, A
         "S03",
         out,
         lambda seg: EmulatorBackend(operator=spec, max_runtime_s=300),
+        station_controller,
         CFG,
         safety=SafetyConfig(disabled={"OVERRUN"}, stale_ticks=100),
         backend_name="emulator",
@@ -167,7 +170,7 @@ def test_abort_and_safety_trip_are_stored_and_repeated(session: tuple[Path, dict
 
 def test_report_mixes_a_live_and_a_simulated_subject(session: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
     out, _ = session
-    sim = simulate_subject("S04", tmp_path / "S04", seed=4, config=CFG)
+    sim = simulate_subject("S04", tmp_path / "S04", seed=4, config=CFG, loop=admittance_loop)
     summary = report([out, sim], tmp_path / "report")
     rep = tmp_path / "report"
     assert (rep / "fig10_study.png").read_bytes()[:4] == b"\x89PNG"

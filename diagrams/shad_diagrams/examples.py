@@ -1,4 +1,4 @@
-"""The SHAD example diagrams that ``shad-blocks export`` turns into FMUs.
+"""The SHAD example diagrams that ``shad-blocks export`` turns into FMUs (names in :mod:`shad_diagrams.registry`).
 
 =========================  ====================================  ==========================================
 name                       inputs                                outputs
@@ -38,11 +38,12 @@ joints held at a limit (0/1).
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import shad_blocks as sb
 from shad_blocks.shad import params as P
 from shad_blocks.shad.robot import simulated_robot
+
+from .factories import admittance_controller, admittance_loop, tracking_loop
+from .obstacle import ObstacleStudy
 
 
 def _export_outputs(d: sb.Diagram, outputs: dict[str, str]) -> sb.Diagram:
@@ -64,8 +65,6 @@ def admittance(dt: float = 1e-3) -> sb.Diagram:
     shad_blocks.Diagram
         The ``admittance`` diagram, its outputs exported (see the module's table).
     """
-    from shad_diagrams.factories import admittance_loop
-
     d = admittance_loop(simulated_robot(th_i=P.TH_I), M=P.M, B=P.B, th_i=P.TH_I, dt=dt, name="admittance")
     return _export_outputs(
         d,
@@ -94,9 +93,6 @@ def tracking(dt: float = 1e-3) -> sb.Diagram:
     shad_blocks.Diagram
         The ``tracking`` diagram, its outputs exported (see the module's table).
     """
-    from shad_diagrams.factories import tracking_loop
-    from shad_diagrams.obstacle import ObstacleStudy
-
     study = ObstacleStudy()
     study.validate()
     robot = simulated_robot(th_i=study.th_i, plant="ideal", encoder=False)
@@ -136,8 +132,6 @@ def controller_admittance(dt: float = 1e-3) -> sb.Diagram:
     shad_blocks.Diagram
         The ``controller_admittance`` diagram.
     """
-    from shad_diagrams.factories import admittance_controller
-
     return admittance_controller(th_i=P.TH_I, M=P.M, B=P.B, export_clearance=False, dt=dt, name="controller_admittance")
 
 
@@ -164,41 +158,4 @@ def plant(dt: float = 1e-3) -> sb.Diagram:
     return d
 
 
-#: name -> factory of the example diagram (``shad-blocks export NAME``)
-EXAMPLES: dict[str, Callable[..., sb.Diagram]] = {
-    "admittance": admittance,
-    "tracking": tracking,
-    "controller-admittance": controller_admittance,
-    "plant": plant,
-}
-
-
-def example(name: str, dt: float = 1e-3) -> sb.Diagram:
-    """The example diagram ``name`` (one of :data:`EXAMPLES`).
-
-    Parameters
-    ----------
-    name : str
-        Which example: a key of :data:`EXAMPLES` (``admittance``,
-        ``tracking``, ``controller-admittance``, ``plant``).
-    dt : float
-        Base step of the diagram, s.
-
-    Returns
-    -------
-    shad_blocks.Diagram
-        A new diagram built by the example's factory.
-
-    Raises
-    ------
-    shad_blocks.DiagramError
-        ``name`` is not an example.
-    """
-    try:
-        factory = EXAMPLES[name]
-    except KeyError:
-        raise sb.DiagramError(f"no example diagram {name!r}; choose one of {', '.join(EXAMPLES)}") from None
-    return factory(dt=dt)
-
-
-__all__ = ["EXAMPLES", "admittance", "controller_admittance", "example", "plant", "tracking"]
+__all__ = ["admittance", "controller_admittance", "plant", "tracking"]

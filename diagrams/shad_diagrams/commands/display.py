@@ -1,8 +1,9 @@
-"""Command-line entries of the experiment station.
+"""``shad-blocks display --simulated | --replay RUN_DIR``: the station's operator display.
 
-``shad-blocks display --simulated | --replay RUN_DIR`` serves the operator
-display (Fig. 9a) of a simulated operator's trials or of a recorded run, on
-127.0.0.1, until Ctrl-C (:func:`main_display`).
+Serves the operator display (Fig. 9a, :class:`shad_station.display.DisplayServer`)
+of a simulated operator's trials (the registry's closed ``admittance`` loop
+for the station) or of a recorded run, on 127.0.0.1, until Ctrl-C
+(:func:`main_display`).
 """
 
 from __future__ import annotations
@@ -12,11 +13,24 @@ import sys
 import time
 from collections.abc import Sequence
 
+from shad_station.display import DisplayServer
+from shad_station.feed import FrameHub, ReplayFeed, SimulatedTrialFeed
+
+from shad_blocks.shad.human import TrialProcedure
+
+from .. import registry
+
 __all__ = ["build_display_parser", "main_display"]
 
 
 def build_display_parser() -> argparse.ArgumentParser:
-    """The parser of ``shad-blocks display``."""
+    """The parser of ``shad-blocks display``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser (the source, the server's address and the simulated trials' options).
+    """
     p = argparse.ArgumentParser(
         prog="shad-blocks display", description="Serve the operator display of a simulated trial or a recorded run."
     )
@@ -72,11 +86,6 @@ def main_display(argv: Sequence[str] | None = None) -> int:
         argv = argv[1:]
     args = build_display_parser().parse_args(argv)
     try:
-        from shad_blocks.shad.human import TrialProcedure
-
-        from .display import DisplayServer
-        from .feed import FrameHub, ReplayFeed, SimulatedTrialFeed
-
         hub = FrameHub()
         if args.simulated:
             if not args.target_diameter > 0:
@@ -91,6 +100,7 @@ def main_display(argv: Sequence[str] | None = None) -> int:
                 rest=args.rest,
                 speed=args.speed,
                 procedure=TrialProcedure(target_diameter=args.target_diameter / 1e3),
+                loop=registry.lookup("admittance", "station"),
             )
         else:
             feed = ReplayFeed(hub, args.replay, speed=args.speed)
@@ -115,10 +125,3 @@ def main_display(argv: Sequence[str] | None = None) -> int:
         feed.stop()
         server.stop()
     return 0
-
-
-def main_study(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``shad-blocks study`` (the study runner lives in :mod:`shad_station.study_cli`)."""
-    from .study_cli import main_study as study
-
-    return study(argv)

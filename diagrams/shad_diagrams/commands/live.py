@@ -4,39 +4,52 @@
 
     shad-blocks live DIAGRAM --backend quanser|fake|emulator|canopen --duration S --out DIR [options]
 
-DIAGRAM is a name (``admittance``, ``admittance-noavoid``) or
-``module:function`` naming a factory that returns the controller diagram
-(exported inputs ``q_enc``, ``f_meas``; output ``w_cmd``). The command prints
+DIAGRAM is a name of :mod:`shad_diagrams.registry` that ``live`` may use
+(``admittance``, ``admittance-noavoid``) or ``module:function`` naming a
+factory that returns the controller diagram (exported inputs ``q_enc``,
+``f_meas``; output ``w_cmd``). The backend comes from
+:func:`shad_hw.make_backend`, the run from :func:`shad_hw.runner.run_live`.
+``--param`` is read as ``export`` reads it
+(:func:`shad_diagrams.commands.params.parse_value`: ``vc.Kp=5,5,5``), and
+``--config FILE.toml`` holds ``[params]`` and the options (``backend =
+"fake"``, ``duration = 2``); the command line wins. The command prints
 how the run stopped (a normal end, or which safety trigger) and whether the
 outputs reached the safe state. Exit status: 0 normal end, 3 safety stop,
 2 error (bad arguments, missing package, device not found).
 
 :func:`main_live` takes the arguments after ``live``; the ``shad-blocks``
-command forwards to it. ``python -m shad_hw live ...`` works too.
+command forwards to it. ``python -m shad_diagrams live ...`` works too.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-__all__ = ["build_live_parser", "main_live", "resolve_diagram"]
+from shad_hw import BACKENDS, make_backend
+from shad_hw.realtime import RealtimeOptions
+from shad_hw.runner import run_live
+from shad_hw.safety import SafetyConfig
+
+from .. import registry
+from .params import UsageError, add_config_option, add_param_option, check_names, config_argv, merge_params
+
+__all__ = ["backend_options", "build_live_parser", "main_live", "resolve_diagram"]
 
 
 def resolve_diagram(spec: str) -> Callable[..., Any]:
-    """A diagram factory from a name in :data:`shad_hw.controllers.DIAGRAMS` or ``module:function``.
+    """A diagram factory from a name of the registry (command ``live``) or ``module:function``.
 
     Parameters
     ----------
     spec : str
-        A key of :data:`shad_hw.controllers.DIAGRAMS` (``admittance``,
-        ``admittance-noavoid``), or ``module:function`` naming an importable
-        callable that returns the controller diagram.
+        A name :func:`shad_diagrams.registry.names` lists for ``live``
+        (``admittance``, ``admittance-noavoid``), or ``module:function``
+        naming an importable callable that returns the controller diagram.
 
     Returns
     -------
@@ -49,10 +62,9 @@ def resolve_diagram(spec: str) -> Callable[..., Any]:
         An unknown name, a module or function that cannot be loaded, or a
         ``function`` that is not callable.
     """
-    from .controllers import DIAGRAMS
-
-    if spec in DIAGRAMS:
-        return DIAGRAMS[spec]
+    live = registry.names("live")
+    if spec in live:
+        return registry.lookup(spec, "live")
     if ":" in spec:
         mod, _, fn = spec.partition(":")
         try:
@@ -62,17 +74,7 @@ def resolve_diagram(spec: str) -> Callable[..., Any]:
         if not callable(factory):
             raise ValueError(f"diagram {spec!r}: {fn!r} is not callable")
         return factory  # type: ignore[no-any-return]
-    raise ValueError(f"unknown diagram {spec!r}: use one of {sorted(DIAGRAMS)} or module:function")
-
-
-def _param(text: str) -> tuple[str, Any]:
-    key, sep, value = text.partition("=")
-    if not sep or not key:
-        raise argparse.ArgumentTypeError(f"--param wants block.param=VALUE, got {text!r}")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
+    raise ValueError(f"unknown diagram {spec!r}: use one of {sorted(live)} or module:function")
 
 
 def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser:
@@ -91,17 +93,11 @@ def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser
     """
     p = argparse.ArgumentParser(prog=prog, description="Run a controller diagram live at 1 kHz on a backend.")
     p.add_argument("diagram", help="admittance, admittance-noavoid, or module:function returning a Diagram")
-    p.add_argument("--backend", choices=["quanser", "fake", "emulator", "canopen"], required=True)
+    p.add_argument("--backend", choices=list(BACKENDS), required=True)
     p.add_argument("--duration", type=float, required=True, help="seconds of operation before the normal stop")
     p.add_argument("--out", required=True, help="output folder (telemetry.shlog, events.jsonl, timing.json, run.json)")
-    p.add_argument(
-        "--param",
-        type=_param,
-        action="append",
-        default=[],
-        metavar="BLOCK.PARAM=VALUE",
-        help="diagram parameter override (JSON value), repeatable",
-    )
+    add_param_option(p, "set a block parameter, e.g. adm.M=200 or vc.Kp=5,5,5 (repeatable)")
+    add_config_option(p)
     p.add_argument("--log", action="append", default=None, metavar="SIGNAL", help="diagram signal to log, repeatable")
     g = p.add_argument_group("quanser")
     g.add_argument("--card", default="q8_usb", help="card type (q8_usb, q8)")
@@ -179,78 +175,41 @@ def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser
     return p
 
 
-def _canopen_backend(args: argparse.Namespace) -> tuple[Any, list[Any]]:
-    """The CANopen backend and what must be closed after the run (simulated drives, fake Net F/T)."""
-    from .canopen_backend import CanopenBackend, load_canopen
-    from .netft import ConstantForce, FakeNetFT, NetFTSource
+def backend_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The options of :func:`shad_hw.make_backend` that the ``live`` command line sets.
 
-    load_canopen()  # a missing extra is reported before anything starts
-    extras: list[Any] = []
-    if args.simulate_drives:
-        if args.can_interface != "virtual":
-            raise ValueError("--simulate-drives runs the drives in this process: use it with --can-interface virtual")
-        from .canopen_sim import SimulatedDrives
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed ``live`` arguments.
 
-        extras.append(SimulatedDrives(args.node_ids, channel=args.can_channel, interface="virtual", eds=args.eds))
-    force: Any
-    if args.netft == "fake":
-        fake = FakeNetFT(args.netft_cpf, args.netft_cpt, rate_hz=1000.0)
-        fake.force[:] = args.force
-        extras.append(fake)
-        force = NetFTSource("127.0.0.1", fake.port, args.netft_cpf, args.netft_cpt)
-    elif args.netft:
-        force = NetFTSource(args.netft, counts_per_force=args.netft_cpf, counts_per_torque=args.netft_cpt)
-    else:
-        force = ConstantForce(args.force)
-    be = CanopenBackend(
-        force,
-        node_ids=args.node_ids,
-        interface=args.can_interface,
-        channel=args.can_channel,
-        bitrate=args.can_bitrate,
-        eds=args.eds,
-        rpdo_timeout=args.drive_watchdog,
-        heartbeat_timeout=args.drive_watchdog,
-        heartbeat_period=args.drive_watchdog / 5,
-    )
-    return be, extras
-
-
-def _backend(args: argparse.Namespace) -> Any:
-    if args.backend == "emulator":
-        from .emulator import EmulatorBackend
-
+    Returns
+    -------
+    dict
+        ``{option: value}`` for every key of :data:`shad_hw.BACKEND_OPTIONS` the command has.
+    """
+    return {
+        "card": args.card,
+        "card_id": args.card_id,
+        "cal": args.cal,
+        "watchdog": args.watchdog,
+        "samples_in_buffer": args.samples_in_buffer,
+        "force": args.force,
+        "fake_card": args.fake_card,
+        "fake_clock": args.fake_clock,
         # with --fifo the emulator runs real-time too, just below the loop
-        return EmulatorBackend(force=args.force, fifo_priority=max(1, args.priority - 10) if args.fifo else 0)
-    from .conversions import FTInput, load_calibration
-    from .quanser import QuanserBackend
-
-    if args.backend == "quanser":
-        if not args.cal:
-            raise ValueError("--backend quanser needs --cal FILE (the F/T sensor's ATI calibration file)")
-        return QuanserBackend(
-            args.card,
-            args.card_id,
-            calibration=load_calibration(args.cal),
-            watchdog_timeout=args.watchdog,
-            samples_in_buffer=args.samples_in_buffer,
-        )
-    from .fake_hil import FakeCard, FakePlant, RealClock, VirtualClock, default_calibration, fake_quanser
-
-    cal = load_calibration(args.cal) if args.cal else default_calibration()
-    plant = FakePlant(ft=FTInput(cal))
-    plant.force[:] = args.force
-    clock = RealClock() if args.fake_clock == "real" else VirtualClock()
-    card = FakeCard(args.card, path=args.fake_card, clock=clock, plant=plant)
-    return QuanserBackend(
-        args.card,
-        args.card_id,
-        ft=FTInput(cal),
-        watchdog_timeout=args.watchdog,
-        samples_in_buffer=args.samples_in_buffer,
-        hil_module=fake_quanser((args.card, args.card_id, card)),
-        clock_ns=clock.now_ns,
-    )
+        "fifo_priority": max(1, args.priority - 10) if args.fifo else 0,
+        "can_interface": args.can_interface,
+        "can_channel": args.can_channel,
+        "can_bitrate": args.can_bitrate,
+        "node_ids": args.node_ids,
+        "eds": args.eds,
+        "drive_watchdog": args.drive_watchdog,
+        "simulate_drives": args.simulate_drives,
+        "netft": args.netft,
+        "netft_cpf": args.netft_cpf,
+        "netft_cpt": args.netft_cpt,
+    }
 
 
 def main_live(argv: Sequence[str] | None = None) -> int:
@@ -272,13 +231,17 @@ def main_live(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["live"]:
         argv = argv[1:]
-    args = build_live_parser().parse_args(argv)
+    parser = build_live_parser()
     try:
-        from .realtime import RealtimeOptions
-        from .runner import run_live
-        from .safety import SafetyConfig
-
-        factory = resolve_diagram(args.diagram)
+        full, from_file = config_argv(parser, argv)
+    except UsageError as exc:
+        print(f"shad-blocks live: error: {exc}", file=sys.stderr)
+        return 2
+    args = parser.parse_args(full)
+    try:
+        params = merge_params(from_file, args.param)
+        diagram = resolve_diagram(args.diagram)()
+        check_names(diagram, params)
         safety_kw: dict[str, Any] = {"disabled": {d.upper() for d in args.disable}}
         if args.max_overruns is not None:
             safety_kw["max_overruns"] = args.max_overruns
@@ -288,11 +251,7 @@ def main_live(argv: Sequence[str] | None = None) -> int:
             safety_kw["ramp_s"] = args.ramp
         safety = SafetyConfig(**safety_kw)
         rt = RealtimeOptions(fifo=args.fifo, priority=args.priority, mlock=args.mlock, gc=args.gc, cpu=args.cpu)
-        extras: list[Any] = []
-        if args.backend == "canopen":
-            backend, extras = _canopen_backend(args)
-        else:
-            backend = _backend(args)
+        backend, extras = make_backend(args.backend, **backend_options(args))
         if args.tare:
             if args.backend in ("emulator", "canopen"):
                 raise ValueError("--tare applies to the quanser and fake backends")
@@ -302,11 +261,11 @@ def main_live(argv: Sequence[str] | None = None) -> int:
             backend.close()
         try:
             result = run_live(
-                factory,
+                diagram,
                 backend,
                 args.duration,
                 Path(args.out),
-                params=dict(args.param),
+                params=params,
                 safety=safety,
                 realtime=rt,
                 log=args.log,
@@ -315,7 +274,7 @@ def main_live(argv: Sequence[str] | None = None) -> int:
         finally:
             for extra in extras:
                 extra.close()
-    except (ValueError, RuntimeError, OSError, ImportError) as exc:
+    except (UsageError, ValueError, RuntimeError, OSError, ImportError) as exc:
         print(f"shad-blocks live: error: {exc}", file=sys.stderr)
         return 2
     print(result.message())

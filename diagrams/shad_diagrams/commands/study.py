@@ -10,7 +10,11 @@
 During ``run``, type ``a`` + Enter to abort the trial in progress (it is
 repeated after the reset) and ``q`` + Enter to stop the session. Exit status:
 0 session completed / files written, 3 session not completed, 2 error.
-:func:`main_study` takes the arguments after ``study`` (``shad_station.cli.main_study`` forwards here).
+:func:`main_study` takes the arguments after ``study``. The session runs
+:class:`shad_station.study.Session` with the registry's ``station``
+controller and backends from :func:`shad_hw.make_backend`; ``simulate`` runs
+:func:`shad_station.study.simulate_subject` on the registry's closed
+``admittance`` loop.
 """
 
 from __future__ import annotations
@@ -21,6 +25,13 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from shad_hw import make_backend
+from shad_hw.safety import SafetyConfig
+from shad_station.report import report
+from shad_station.study import Session, StudyConfig, simulate_subject, simulated_operator_spec
+
+from .. import registry
 
 __all__ = ["build_study_parser", "main_study"]
 
@@ -94,21 +105,16 @@ def build_study_parser(prog: str = "shad-blocks study") -> argparse.ArgumentPars
     return p
 
 
-def _robot(args: argparse.Namespace, spec: dict[str, Any] | None, extras: list[Any]) -> Any:
+def _robot(args: argparse.Namespace, spec: dict[str, Any] | None, helpers: list[Any]) -> Any:
     """A fresh robot connection per segment (the live command's backends, with its defaults)."""
     if args.backend == "emulator":
-        from shad_hw.emulator import EmulatorBackend
-
-        return EmulatorBackend(operator=spec, max_runtime_s=3600.0)
-    from shad_hw.cli import _backend, _canopen_backend, build_live_parser
-
-    ns = build_live_parser().parse_args(["admittance", "--backend", args.backend, "--duration", "1", "--out", "-"])
-    ns.cal, ns.can_interface, ns.can_channel, ns.netft = args.cal, args.can_interface, args.can_channel, args.netft
-    if args.backend == "canopen":
-        backend, more = _canopen_backend(ns)
-        extras += more
-        return backend
-    return _backend(ns)
+        backend, more = make_backend("emulator", operator=spec, max_runtime_s=3600.0)
+    else:
+        backend, more = make_backend(
+            args.backend, cal=args.cal, can_interface=args.can_interface, can_channel=args.can_channel, netft=args.netft
+        )
+    helpers += more
+    return backend
 
 
 def _keys(session: Any) -> None:
@@ -124,10 +130,6 @@ def _keys(session: Any) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from shad_hw.safety import SafetyConfig
-
-    from .study import Session, StudyConfig, simulated_operator_spec
-
     if args.simulated_operator and args.backend != "emulator":
         raise ValueError("--simulated-operator needs --backend emulator (the operator runs inside the emulator)")
     if args.backend == "quanser" and not args.cal:
@@ -137,8 +139,8 @@ def _run(args: argparse.Namespace) -> int:
     safety = SafetyConfig(disabled={d.upper() for d in args.disable})
     feed = server = None
     if args.display:
-        from .feed import TelemetryFeed
-        from .remote import DisplayProcess
+        from shad_station.feed import TelemetryFeed
+        from shad_station.remote import DisplayProcess
 
         # the HTTP server runs in its own process: browsers' requests never share the loop's interpreter
         server = DisplayProcess(port=args.port).start()
@@ -161,6 +163,7 @@ def _run(args: argparse.Namespace) -> int:
         args.subject,
         Path(args.out),
         lambda seg: _robot(args, spec, extras),
+        registry.lookup("station", "station"),
         cfg,
         safety=safety,
         backend_name=args.backend,
@@ -189,16 +192,18 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from .study import StudyConfig, simulate_subject
-
-    out = simulate_subject(args.subject, args.out, seed=args.seed, config=StudyConfig(trial_scale=args.trial_scale))
+    out = simulate_subject(
+        args.subject,
+        args.out,
+        seed=args.seed,
+        config=StudyConfig(trial_scale=args.trial_scale),
+        loop=registry.lookup("admittance", "station"),
+    )
     print(f"simulated subject {args.subject} -> {out}")
     return 0
 
 
 def _report(args: argparse.Namespace) -> int:
-    from .report import report
-
     summary = report(args.sessions, args.out)
     print(
         f"{len(summary['trials'])} trials of {len(args.sessions)} sessions -> "

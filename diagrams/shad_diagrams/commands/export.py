@@ -1,0 +1,142 @@
+"""``shad-blocks export``: an example diagram as an FMU.
+
+::
+
+    shad-blocks export DIAGRAM --fmi 2|3 [--route native|python] -o X.fmu [--param NAME=VALUE ...]
+
+``DIAGRAM`` is a name of :mod:`shad_diagrams.registry` that ``export`` may
+use (``admittance``, ``tracking``, ``controller-admittance``, ``plant``; see
+:mod:`shad_diagrams.examples` for their ports); :func:`shad_fmi.export_fmu`
+writes the FMU. ``--param`` sets a block parameter before the export, as
+``simulate(params=...)`` does (its value becomes the FMU parameter's start
+value): ``NAME`` is ``"<block path>.<param>"`` (``adm.M``, ``vc.Kp``,
+``robot/plant.tau``) and ``VALUE`` as :func:`shad_diagrams.commands.params.parse_value`
+reads it. ``--config FILE.toml`` holds ``[params]`` and the options
+(``fmi = 3``, ``output = "x.fmu"``); the command line wins.
+
+Errors are one line ``shad-blocks export: error: ...`` naming what is at
+fault, with exit code 2; nothing is written then (the FMU appears only when
+complete).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from shad_fmi import export_fmu
+
+from .. import registry
+from .params import (
+    OneLineParser,
+    UsageError,
+    add_config_option,
+    add_param_option,
+    check_names,
+    config_argv,
+    merge_params,
+)
+
+__all__ = ["build_parser", "main_export"]
+
+PROG = "shad-blocks export"
+
+ROUTE_PYTHON_FMI3_MESSAGE = (
+    "--route python makes FMI 2.0 FMUs only (pythonfmu supports FMI 2.0 co-simulation, not FMI 3.0): "
+    "use --fmi 2 --route python, or --fmi 3 --route native"
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``shad-blocks export``.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        Its errors raise :class:`~shad_diagrams.commands.params.UsageError`.
+    """
+    examples = registry.names("export")
+    p = OneLineParser(prog=PROG, description="Export a SHAD example diagram as an FMI co-simulation FMU.")
+    p.add_argument("diagram", metavar="DIAGRAM", choices=examples, help="which diagram: " + ", ".join(examples))
+    p.add_argument("--fmi", required=True, choices=["2", "3"], help="FMI version of the FMU (2.0 or 3.0)")
+    p.add_argument(
+        "--route",
+        default="native",
+        choices=["native", "python"],
+        help="native: generated C, compiled with gcc (default); python: a pythonfmu FMI 2.0 FMU that runs "
+        "the Python diagram (needs Python and shad-blocks at the importer)",
+    )
+    p.add_argument("-o", "--output", required=True, metavar="X.fmu", help="the FMU file to write")
+    add_param_option(p, "set a block parameter, e.g. adm.M=200 or vc.Kp=5,5,5 (repeatable)")
+    add_config_option(p)
+    p.add_argument("--dt", type=float, default=1e-3, help="base step of the diagram in s (default 0.001)")
+    return p
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    return text.splitlines()[0]
+
+
+def main_export(argv: Sequence[str] | None = None) -> int:
+    """Run ``shad-blocks export`` with ``argv`` (without the ``export`` word); return the exit code.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        The command-line arguments after ``export`` (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 when the FMU is written (or for ``--help``), 2 on an error (a
+        one-line message ``shad-blocks export: error: ...`` on stderr).
+    """
+    try:
+        parser = build_parser()
+        full, from_file = config_argv(parser, list(sys.argv[1:] if argv is None else argv))
+        args = parser.parse_args(full)
+        return _export(args, from_file)
+    except UsageError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except SystemExit as exc:  # --help
+        return exc.code if isinstance(exc.code, int) else 0
+    except (ValueError, RuntimeError, OSError) as exc:  # diagram, parameter, export and build errors
+        print(f"{PROG}: error: {_first_line(exc)}", file=sys.stderr)
+        return 2
+
+
+def _export(args: argparse.Namespace, from_file: dict[str, Any]) -> int:
+    if args.route == "python" and args.fmi != "2":
+        raise UsageError(ROUTE_PYTHON_FMI3_MESSAGE)
+    out = Path(args.output)
+    if out.suffix != ".fmu":
+        raise UsageError(f"-o {args.output}: the output file must end in .fmu")
+    if out.is_dir():
+        raise UsageError(f"-o {args.output}: is a directory; give the .fmu file to write")
+    if out.parent.exists() and not out.parent.is_dir():
+        raise UsageError(f"-o {args.output}: {out.parent} is not a directory")
+    if not (args.dt > 0):
+        raise UsageError(f"--dt {args.dt!r}: the base step must be > 0")
+    params = merge_params(from_file, args.param)
+    diagram = registry.lookup(args.diagram, "export")(dt=args.dt)
+    check_names(diagram, params)
+    version = int(args.fmi)
+    route = "python" if args.route == "python" else "c"
+    path = export_fmu(diagram, out, version, params=params, route=route)
+    ins = ", ".join(diagram.inputs) or "none"
+    outs = ", ".join(diagram.outputs) or "none"
+    needs = "; python route: the importer needs Python and shad-blocks" if route == "python" else ""
+    print(
+        f"wrote {path} (FMI {version}.0 co-simulation of {args.diagram!r}, dt = {args.dt:g} s; "
+        f"inputs: {ins}; outputs: {outs}{needs})"
+    )
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main_export())
