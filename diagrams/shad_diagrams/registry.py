@@ -21,7 +21,7 @@ command         factory
 
 >>> sorted(names("live"))
 ['admittance', 'admittance-noavoid']
->>> lookup("plant", "export")().inputs
+>>> list(lookup("plant", "export")().inputs)
 ['w_cmd', 'f_human']
 """
 

@@ -26,8 +26,8 @@ from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 from fmu_harness import Fmu, run_fmu
-from shad_diagrams.commands.export import main_export
 from shad_diagrams import registry
+from shad_diagrams.commands.export import main_export
 
 import shad_blocks as sb
 from shad_blocks import cgen
@@ -196,7 +196,11 @@ def corner_inputs(n: int) -> dict[str, np.ndarray]:
 
 
 BUILDS = {
-    **{(name, v): (lambda name=name: registry.lookup(name, "export")()) for name in registry.names("export") for v in (2, 3)},
+    **{
+        (name, v): (lambda name=name: registry.lookup(name, "export")())
+        for name in registry.names("export")
+        for v in (2, 3)
+    },
     ("operator", 2): operator_loop,
     ("variants", 2): velocity_variants,
     ("corners", 2): corner_cases,

@@ -92,8 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     if reason:
         print(f"browser_rig: {reason}", file=sys.stderr)
         return 2
-    from shad_station.display import DisplayServer
     from shad_diagrams.factories import admittance_loop
+    from shad_station.display import DisplayServer
     from shad_station.feed import FrameHub, SimulatedTrialFeed
 
     hub = FrameHub()

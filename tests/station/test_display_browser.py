@@ -12,8 +12,8 @@ import time
 import numpy as np
 import pytest
 from browser_rig import browser_missing, chromium_page, screenshot
-from shad_station.display import DisplayServer
 from shad_diagrams.factories import admittance_loop
+from shad_station.display import DisplayServer
 from shad_station.feed import FrameHub, SimulatedTrialFeed
 
 from shad_blocks.shad.human import TrialProcedure
@@ -48,7 +48,9 @@ SNAPSHOT = """() => {
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     hub = FrameHub()
-    feed = SimulatedTrialFeed(hub, loop=admittance_loop, n_trials=2, procedure=PROC, M=100.0, B=200.0, rest=REST, lead_in=1.0, move_time=2.0)
+    feed = SimulatedTrialFeed(
+        hub, loop=admittance_loop, n_trials=2, procedure=PROC, M=100.0, B=200.0, rest=REST, lead_in=1.0, move_time=2.0
+    )
     trial2 = feed.trials[1].start
     samples, restart = [], {}
     server = DisplayServer(hub).start()
@@ -148,6 +150,9 @@ def test_page_recovers_after_the_server_restarts(recording) -> None:
 
 def test_screenshot_helper_writes_a_png(tmp_path) -> None:
     hub = FrameHub()
-    with SimulatedTrialFeed(hub, loop=admittance_loop, procedure=PROC, lead_in=0.0, move_time=2.0), DisplayServer(hub) as server:
+    with (
+        SimulatedTrialFeed(hub, loop=admittance_loop, procedure=PROC, lead_in=0.0, move_time=2.0),
+        DisplayServer(hub) as server,
+    ):
         png = screenshot(server.url, tmp_path / "page.png", wait_s=0.2)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and not (tmp_path / "page.png.part").exists()
