@@ -48,7 +48,7 @@ nitpicky = True
 nitpick_ignore_regex = [
     (r"py:.*", r"(np|numpy|control|fmpy|pandas|matplotlib|scipy|dask|distributed|canopen|can|pythonfmu)(\..*)?"),
     (r"py:.*", r"(abc|functools|pathlib|os|collections|typing|concurrent|threading|socket|ctypes|enum|types)(\..*)?"),
-    (r"py:.*", r"(http|pickle)(\..*)?"),
+    (r"py:.*", r"(http|pickle|argparse)(\..*)?"),
     # C names of the generated code
     (r"c:.*", r".*"),
     # private base classes (show-inheritance) and helpers are not documented on purpose

@@ -8,7 +8,7 @@ encoders. One operator model and one seeded population serve every
 experiment (see :mod:`shad_blocks.shad.human`); nothing is tuned per
 experiment.
 
-Metrics per run (:mod:`shad_diagrams.metrics`): MSE of the handle's x
+Metrics per run (:mod:`shad_station.metrics`): MSE of the handle's x
 against the current target centre, and effort as the integral of ``|F|`` (and
 the plain sample sum, as the paper states it).
 """

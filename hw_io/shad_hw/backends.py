@@ -1,4 +1,4 @@
-"""One way to create a robot backend: :func:`make_backend`.
+"""One way to create a robot backend: :func:`~shad_hw.backends.make_backend`.
 
 The command line (``shad-blocks live``, ``shad-blocks study run``) and the
 station's session call it with a backend name and keyword options; the

@@ -9,7 +9,7 @@ active for every tick, and the encoders are never re-zeroed between trials.
 **Changing M and B.** The live runner's ``params=`` are run constants
 (``setup`` discretises the admittance once), and restarting the run between
 trials would disable the drives and re-zero the encoders every time. So the
-controller (:func:`shad_station.blocks.station_controller`) takes M and B as
+controller (:func:`shad_diagrams.controllers.station_controller`) takes M and B as
 input ports (:class:`~shad_station.blocks.ScheduledAdmittance`, equal to the
 fixed-parameter admittance to 1e-12 when they are constant), and the values
 come with the sample: :class:`StudyBackend` wraps the robot's backend and adds
