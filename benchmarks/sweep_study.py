@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 from shad_diagrams.admittance import AdmittanceStudy
-from shad_diagrams.metrics import trial_effort, trial_mse
+from shad_station.metrics import trial_effort, trial_mse
 
 import shad_blocks as sb
 

@@ -145,7 +145,7 @@ def _planar_x(q_abs: np.ndarray) -> np.ndarray:
 
 
 def independent_metrics(folder: Path) -> dict[int, tuple[float, float]]:
-    """Experiment -> (MSE, effort) recomputed from the raw log rows, without shad_diagrams.metrics."""
+    """Experiment -> (MSE, effort) recomputed from the raw log rows, without shad_station.metrics."""
     from shad_hw.telemetry import read_log
 
     info = json.loads((folder / "session.json").read_text())
