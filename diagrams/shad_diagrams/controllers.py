@@ -6,8 +6,8 @@ output ``w_cmd`` (4,). :func:`admittance_controller` builds Fig. 3-4:
 ``EncoderToAbsolute(q_enc) -> q``, ``Admittance(F_D = 0, F_S = f_meas) ->
 (V_d, X_d)``, ``VelocityCommand(X_d, V_d, q) -> w_cmd`` (eq. 4, or eq. 6a
 with the null-space avoidance), optionally through ``PCompensation``.
-:func:`station_controller` is the same controller with M and B as input
-ports (the station's session changes them between trials).
+:func:`station_controller` is the same controller with the P compensation
+on; the station's session retunes its M and B between trials.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from shad_station.blocks import ScheduledAdmittance
 
 import shad_blocks as sb
+from shad_blocks.shad import Admittance
 from shad_blocks.shad import params as P
 
 from .factories import _live_controller, start_position
@@ -98,12 +98,17 @@ def station_controller(
     dt: float = 1e-3,
     export_clearance: bool = True,
     name: str = "station_admittance",
+    M: Any = P.M,
+    B: Any = P.B,
 ) -> sb.Diagram:
-    """The live admittance controller of :func:`shad_diagrams.factories.admittance_controller`, M and B as inputs.
+    """The live admittance controller of the station: the session retunes ``adm.M`` and ``adm.B`` between trials.
 
-    Same blocks and paths (``adm``, ``vc``, ``q_abs``, ``pcomp``), with
-    :class:`ScheduledAdmittance` in place of the fixed-parameter admittance.
-    The P compensation is on by default, as in the simulated study.
+    The blocks and paths of :func:`shad_diagrams.factories.admittance_controller`
+    (``adm``, ``vc``, ``q_abs``, ``pcomp``) with the P compensation on by
+    default, as in the simulated study. M and B are parameters of the one
+    :class:`~shad_blocks.shad.Admittance` block; the session changes them
+    during the live run through the stepper (the admittance keeps its
+    velocity across a change, ``Admittance.retune_state``).
 
     Parameters
     ----------
@@ -123,17 +128,16 @@ def station_controller(
         Also export the clearances ``D`` (for the safety supervisor).
     name : str
         Diagram name.
+    M, B : float
+        The first term (kg, N s/m); the session sets each trial's.
 
     Returns
     -------
     Diagram
-        Inputs ``q_enc`` (4,), ``f_meas`` (3,), ``adm_M`` and ``adm_B`` (scalars);
-        outputs ``w_cmd``, ``x_d`` and (optionally) ``D``.
+        Inputs ``q_enc`` (4,), ``f_meas`` (3,); outputs ``w_cmd``, ``x_d`` and (optionally) ``D``.
     """
     th_i = np.asarray(th_i, dtype=float)
     d = sb.Diagram(name, dt=dt)
-    adm = ScheduledAdmittance(x_d0=start_position(th_i, links))
+    adm = Admittance(M=M, B=B, x_d0=start_position(th_i, links))
     _live_controller(d, adm, th_i, avoidance, None, compensation, Kq, links, export_clearance)
-    d.export_input("adm_M", "adm.m", description="admittance mass M, kg")
-    d.export_input("adm_B", "adm.b", description="admittance damping B, N s/m")
     return d

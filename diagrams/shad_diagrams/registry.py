@@ -14,7 +14,7 @@ command         factory
 ``export``      ``factory(dt=...) -> Diagram`` (an FMU's diagram, ports exported)
 ``live``        ``factory() -> Diagram``, inputs ``q_enc``, ``f_meas``; output ``w_cmd``
 ``station``     ``station``: ``factory(th_i=...) -> Diagram``, the controller of a live
-                session (M and B as inputs ``adm_M``, ``adm_B``); ``admittance``:
+                session (M and B retuned between trials); ``admittance``:
                 ``factory(robot, M=..., B=..., th_i=..., operator=...) -> Diagram``,
                 the closed loop of the simulated trials and subjects
 ==============  ========================================================================
@@ -125,7 +125,7 @@ REGISTRY: dict[str, NamedDiagram] = _entries(
     ),
     NamedDiagram(
         "station",
-        "the station's live admittance controller, M and B as inputs (changed between trials)",
+        "the station's live admittance controller (the session retunes adm.M and adm.B between trials)",
         {"station": controllers.station_controller},
     ),
 )

@@ -334,6 +334,19 @@ class LiveRun:
             vals.append(v)
         return vals
 
+    def set_params(self, values: Mapping[str, Any]) -> None:
+        """Change tunable parameters of the controller between ticks (from ``on_tick`` or the backend's read).
+
+        The stepper recomputes the constants derived from them once; a structural parameter or a
+        refused value raises :class:`~shad_blocks.core.errors.ParameterError` and changes nothing.
+
+        Parameters
+        ----------
+        values : mapping
+            ``{"block path.parameter": value}``.
+        """
+        self.stepper.set_params(values)
+
     def _on_signal(self, signum: int, frame: Any) -> None:
         self._signal = signum
 

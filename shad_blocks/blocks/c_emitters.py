@@ -254,7 +254,7 @@ def _demux(b: CBlock) -> None:
 # -- memory -------------------------------------------------------------------------
 @register(sb.Integrator)
 def _integrator(b: CBlock) -> None:
-    x0 = b.param("x0", variability="fixed")
+    x0 = b.param("x0")
     gain = b.param("gain", scalar=True)
     assert b.x is not None
     u, y, x = b.u[0], b.y[0], b.x
@@ -273,7 +273,7 @@ def _integrator(b: CBlock) -> None:
 
 @register(sb.UnitDelay)
 def _unit_delay(b: CBlock) -> None:
-    x0 = b.param("x0", variability="fixed")
+    x0 = b.param("x0")
     assert b.x is not None
     b.state_init_from(x0)
     for i in range(b.x.size):
@@ -291,7 +291,7 @@ def _zoh(b: CBlock) -> None:
 def _rate_limiter(b: CBlock) -> None:
     rising = b.param("rising", scalar=True)
     falling = b.param("falling", scalar=True)
-    x0 = b.param("x0", variability="fixed", scalar=True)
+    x0 = b.param("x0", scalar=True)
     assert b.x is not None
     b.state_init_from(x0)
     up, down = b.const(), b.const()
@@ -317,7 +317,7 @@ def _state_space(b: CBlock) -> None:
     if nx == 0 or b.x is None:
         raise b.error("a system without states (a static gain) is not supported; use a Gain block")
     x = b.x
-    x0 = b.param("x0", variability="fixed")
+    x0 = b.param("x0")
     if x0.size != nx:
         raise b.error(f"x0 must have {nx} elements, got {x0.size}")
     b.state_init_from(x0)

@@ -69,7 +69,7 @@ class Integrator(Block):
         sh = as_shape(shape) if shape is not None else value_shape(x0)
         self.shape = sh
         check_fits("Integrator", sh, x0=x0, gain=gain)
-        self.declare_parameter("x0", x0)
+        self.declare_parameter("x0", x0, tunable=False)
         self.declare_parameter("gain", gain)
         self.declare_input("u", sh, unit_in)
         self.declare_output("y", sh, unit_out, feedthrough=("u",) if self.c else ())
@@ -129,7 +129,7 @@ class UnitDelay(Block):
         sh = as_shape(shape) if shape is not None else value_shape(x0)
         self.shape = sh
         check_fits("UnitDelay", sh, x0=x0)
-        self.declare_parameter("x0", x0)
+        self.declare_parameter("x0", x0, tunable=False)
         self.declare_input("u", sh, unit)
         self.declare_output("y", sh, unit, feedthrough=())
         self.declare_state(_flat_size(sh))
@@ -212,7 +212,7 @@ class RateLimiter(Block):
         super().__init__()
         self.declare_parameter("rising", rising, check=lambda v: None if np.all(v > 0) else "must be > 0")
         self.declare_parameter("falling", falling, check=lambda v: None if np.all(v < 0) else "must be < 0")
-        self.declare_parameter("x0", x0)
+        self.declare_parameter("x0", x0, tunable=False)
         self.shape = as_shape(shape)
         check_fits("RateLimiter", self.shape, rising=rising, falling=falling, x0=x0)
         self.declare_input("u", self.shape, unit)

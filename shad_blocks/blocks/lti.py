@@ -129,7 +129,7 @@ class StateSpace(Block):
         self.declare_parameter("sys", sys, numeric=False)
         if x0 is not None and _x0_size(x0) != nx:  # fail where it is written, not at run time
             raise ParameterError(f"{who}: x0 must have {nx} elements (the number of states), got {_x0_size(x0)}")
-        self.declare_parameter("x0", np.zeros(nx) if x0 is None else x0)
+        self.declare_parameter("x0", np.zeros(nx) if x0 is None else x0, tunable=False)
         self.declare_input("u", () if m == 1 else (m,), unit_in)
         has_d = any(np.any(np.asarray(s.D) != 0) for s in sss)
         # A continuous system discretised by zoh or euler keeps D; tustin/foh/backward_diff may add one,

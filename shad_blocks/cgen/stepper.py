@@ -88,6 +88,11 @@ class CStepper:
             size = int(np.prod(sig.shape)) if sig.shape else 1
             self._views.append(S[off : off + size].reshape(sig.shape))
         self._in_views = [self._views[plan.ext_sig[n]] for n in self.inputs]
+        X = np.ndarray((max(lay["nx"], 1),), dtype=np.float64, buffer=self._buf, offset=lay["X"])
+        self._x_views: list[np.ndarray | None] = [
+            X[off : off + e.block.num_states] if off >= 0 and e.block.num_states else None
+            for e, off in zip(plan.entries, self.gm.state_offsets)
+        ]
         for name in watch:  # the same errors as the Python stepper for an unknown name
             plan.signal_index(name)
 
@@ -116,11 +121,30 @@ class CStepper:
         value : Any
             The new value (same shape as the old one).
         """
-        self.plan.set_parameter(self.ctx, key, value)  # validates, refuses structural ones, Python constants
+        self.set_params({key: value})
+
+    def set_params(self, values: Mapping[str, Any]) -> None:
+        """Change several tunable parameters between ticks (each block's constants recomputed once).
+
+        Parameters
+        ----------
+        values : mapping
+            ``{"block path.parameter": value}``.
+        """
+        views = {}
+        for key in values:
+            path, _ = self.plan.split_key(key, where="set_param")
+            i = self.plan.const_index[path]
+            x = self._x_views[i] if i < len(self._x_views) else None
+            if x is not None:  # the block's state lives in the struct: retune_state sees it there
+                self.ctx.states[i] = x.reshape(1, -1).copy()
+                views[i] = x
+        self.plan.set_parameters(self.ctx, values)  # validates, refuses structural ones, Python constants
+        for i, x in views.items():
+            x[...] = self.ctx.states[i].reshape(-1)
         self._run.fill(self.ctx)
-        bad = int(self._retune(self._ptr, 1))
-        if bad >= 0:
-            raise SimulationError(f"set_param({key!r}): {self._run.message(0)}")
+        if int(self._retune(self._ptr, 1)) >= 0:
+            raise SimulationError(f"set_params({sorted(values)}): {self._run.message(0)}")
 
     def get_param(self, key: str) -> Any:
         """The value of parameter ``key`` in this run.

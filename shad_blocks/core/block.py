@@ -16,6 +16,13 @@ Block authors implement
 * ``update(t, x, u, c) -> x_next`` for blocks with state.
 * ``source_output(ticks, dt, c) -> tuple`` instead of ``output`` for source
   blocks (no inputs, no state): evaluated vectorised over a chunk of ticks.
+* optionally ``retune_state(x, old, new) -> x``: the state after a tunable
+  parameter changed during a run (default: unchanged).
+
+A parameter is *tunable* unless declared ``tunable=False``: tunable ones may
+change between ticks of a running context (``Plan.set_parameter``, a
+stepper's ``set_param``, an FMU's setter), structural ones (shapes, the
+initial state, a noise seed) only between runs.
 
 ``B`` is the batch size N, or 1 where nothing in the block is batched;
 numpy broadcasting between 1 and N is relied upon everywhere.
@@ -368,6 +375,15 @@ class Block:
     def update(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
         """Next state x[k+1] from x[k] and u[k]."""
         raise NotImplementedError(f"{type(self).__name__} does not implement update()")
+
+    def retune_state(self, x: np.ndarray, old: Any, new: Any) -> np.ndarray:
+        """The state after a tunable parameter changed during a run, from the run constants before and after.
+
+        Called once per change (``Plan.set_parameter``), never per tick. The default keeps the state;
+        a block whose realisation depends on a parameter maps it so that its outputs continue (the
+        admittance keeps its velocity when M changes).
+        """
+        return x
 
     def source_output(self, ticks: np.ndarray, dt: float, c: Any) -> tuple[np.ndarray, ...]:
         """Outputs of a source block over ``ticks``: each ``(len(ticks), B, *shape)``.

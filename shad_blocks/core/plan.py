@@ -237,6 +237,8 @@ single_output, aliases
     def set_parameter(self, ctx: Context, key: str, value: Any) -> None:
         """Change a tunable parameter of a running context; its block's constants are recomputed once.
 
+        The block's ``retune_state`` maps its state to the new constants (by default it is kept).
+
         Parameters
         ----------
         ctx : Context
@@ -253,7 +255,43 @@ single_output, aliases
             Unknown block or parameter, a structural parameter (declared ``tunable=False``), a value
             the block refuses, or a value of another shape.
         """
-        path, pname = self.split_key(key, where="set_parameter")
+        self.set_parameters(ctx, {key: value})
+
+    def set_parameters(self, ctx: Context, values: Mapping[str, Any]) -> None:
+        """Change several tunable parameters at once: each block's constants are recomputed once.
+
+        Every value is checked before anything changes, so a refused one leaves the run as it was.
+
+        Parameters
+        ----------
+        ctx : Context
+            A context of this plan.
+        values : mapping
+            ``{"block path.parameter": value}`` (see :meth:`set_parameter`).
+        """
+        by_block: dict[str, dict[str, Any]] = {}
+        for key, value in values.items():
+            path, pname = self.split_key(key, where="set_parameter")
+            self._check_change(ctx, path, pname, value)
+            by_block.setdefault(path, dict(ctx.params[path]))[pname] = value
+        changed = []
+        for path, new_values in by_block.items():  # constants of every block first: a failure changes nothing
+            changed.append((path, new_values, self.block_constants(path, new_values, ctx.n_batch)))
+        for path, new_values, consts in changed:
+            block, i = self.leaves[path], self.const_index[path]
+            if block.num_states:
+                x = np.asarray(block.retune_state(ctx.states[i], ctx.consts[i], consts), dtype=float)
+                if x.shape != ctx.states[i].shape:
+                    raise ParameterError(
+                        f"block {path!r} ({type(block).__name__}): retune_state returned shape {x.shape}, "
+                        f"expected {ctx.states[i].shape}"
+                    )
+                ctx.states[i] = x
+            ctx.params[path] = new_values
+            ctx.consts[i] = consts
+        ctx.param_version += 1
+
+    def _check_change(self, ctx: Context, path: str, pname: str, value: Any) -> None:
         block = self.leaves[path]
         spec = block.params[pname]
         who = f"block {path!r} ({type(block).__name__})"
@@ -263,22 +301,16 @@ single_output, aliases
                 "noise stream): it cannot change during a run; pass it as params= of a new run"
             )
         validate_param_value(spec, value, where=f"block {path!r}")
-        old = ctx.params[path][pname]
         if isinstance(value, Batch) and len(value) != ctx.n_batch:
             raise BatchSizeError(f"{who}: parameter {pname!r}: a batch of {len(value)} for a run of {ctx.n_batch}")
         if isinstance(value, Batch) and not ctx.batched:
             raise BatchSizeError(f"{who}: parameter {pname!r}: a Batch for an unbatched run")
+        old = ctx.params[path][pname]
         if spec.numeric and _member_shape(old) != _member_shape(value):
             raise ParameterError(
                 f"{who}: parameter {pname!r} has shape {_member_shape(old)} in this run; got {_member_shape(value)} "
                 "(a change of shape is structural: start a new run)"
             )
-        values = dict(ctx.params[path])
-        values[pname] = value
-        consts = self.block_constants(path, values, ctx.n_batch)
-        ctx.params[path] = values
-        ctx.consts[self.const_index[path]] = consts
-        ctx.param_version += 1
 
     def get_parameter(self, ctx: Context, key: str) -> Any:
         """The value of parameter ``key`` (``"block path.parameter"``) in the run of ``ctx``.

@@ -142,6 +142,16 @@ class TickStepper:
         """
         self.cd.set_parameter(self.ctx, key, value)
 
+    def set_params(self, values: Mapping[str, Any]) -> None:
+        """Change several tunable parameters between ticks (each block's constants recomputed once).
+
+        Parameters
+        ----------
+        values : mapping
+            ``{"block path.parameter": value}``.
+        """
+        self.cd.set_parameters(self.ctx, values)
+
     def get_param(self, key: str) -> Any:
         """The value of parameter ``key`` (``"block path.parameter"``) in this run.
 

@@ -324,7 +324,7 @@ def _forward_kinematics(b: CBlock) -> None:
 @register(Admittance)
 def _admittance(b: CBlock) -> None:
     assert b.x is not None
-    _, x_d0 = _vec(b, "x_d0", 3, variability="fixed")
+    _, x_d0 = _vec(b, "x_d0", 3)
     z, xd = [b.x[i] for i in range(3)], [b.x[3 + i] for i in range(3)]
     for i in range(3):
         b.init += [f"{z[i]} = 0.0;", f"{xd[i]} = {x_d0[i]};"]
@@ -441,7 +441,7 @@ def _velocity_command(b: CBlock) -> None:
 @register(PCompensation)
 def _p_compensation(b: CBlock) -> None:
     assert b.x is not None
-    _, th_i = _vec(b, "th_i", 4, variability="fixed")
+    _, th_i = _vec(b, "th_i", 4)
     _, Kq = _vec(b, "Kq", 4)
     w, q = b.u
     y = b.y[0]
@@ -456,7 +456,7 @@ def _p_compensation(b: CBlock) -> None:
 @register(DrivePlant)
 def _drive_plant(b: CBlock) -> None:
     assert b.x is not None
-    _, q0 = _vec(b, "q0", 4, variability="fixed")
+    _, q0 = _vec(b, "q0", 4)
     v = {
         n: _vec(b, n, 4)[1]
         for n in ("tau", "transmission", "rated_speed", "volts_at_rated", "v_limit", "q_min", "q_max")
@@ -516,7 +516,7 @@ def _drive_plant(b: CBlock) -> None:
 @register(IdealKinematicPlant)
 def _ideal_plant(b: CBlock) -> None:
     assert b.x is not None
-    _, q0 = _vec(b, "q0", 4, variability="fixed")
+    _, q0 = _vec(b, "q0", 4)
     dt = cfloat(b.dt_block)
     for j in range(4):
         b.init.append(f"{b.x[j]} = {q0[j]};")

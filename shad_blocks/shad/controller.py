@@ -162,7 +162,7 @@ class Admittance(Block):
             check_vector(who, name, value, 3)
         self.declare_parameter("M", M, check=positive, doc="virtual mass per axis, kg")
         self.declare_parameter("B", B, check=positive, doc="virtual damping per axis, N s/m")
-        self.declare_parameter("x_d0", x_d0, doc="initial desired position, m")
+        self.declare_parameter("x_d0", x_d0, doc="initial desired position, m", tunable=False)
         self.declare_input("f_d", 3, "N", "force set point F_D")
         self.declare_input("f_s", 3, "N", "measured force F_S")
         # Whether the discretised 1/(Ms+B) has a direct term depends on the method
@@ -197,6 +197,16 @@ class Admittance(Block):
 
     def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
         return (self._velocity(x, u, c), x[:, 3:])
+
+    def retune_state(self, x: np.ndarray, old: Any, new: Any) -> np.ndarray:
+        """M or B changed during a run: rescale the admittance states so that ``V_d`` continues.
+
+        The realisation's output row ``c`` depends on M (``V_d = c z``); ``z' = z c_old / c_new``
+        keeps the velocity, and ``X_d`` is kept. (The station ramps M and B this way between trials.)
+        """
+        out = x.copy()
+        out[:, :3] = x[:, :3] * (old.c / new.c)
+        return out
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
         dF = u[0] - u[1]
@@ -420,7 +430,7 @@ class PCompensation(Block):
         who = type(self).__name__
         check_vector(who, "th_i", th_i, 4)
         check_vector(who, "Kq", Kq, 4)
-        self.declare_parameter("th_i", th_i, doc="initial joint positions, m and rad")
+        self.declare_parameter("th_i", th_i, doc="initial joint positions, m and rad", tunable=False)
         self.declare_parameter("Kq", Kq, check=non_negative, doc="compensation gains, 1/s")
         self.declare_input("w_cmd", 4, JOINT_VEL, "joint speed command")
         self.declare_input("q", 4, JOINT_POS, "measured joint positions")

@@ -137,7 +137,9 @@ class DrivePlant(Block):
         }
         for name, value in vectors.items():
             check_vector(who, name, value, 4)
-            self.declare_parameter(name, value, check=None if name in ("q0", "q_min", "q_max") else positive)
+            self.declare_parameter(
+                name, value, check=None if name in ("q0", "q_min", "q_max") else positive, tunable=name != "q0"
+            )
         self.noise_input = bool(noise_input)
         self.declare_input("w_cmd", 4, JOINT_VEL, "joint speed command")
         if self.noise_input:
@@ -223,7 +225,7 @@ class IdealKinematicPlant(Block):
     def __init__(self, q0: Any = P.TH_I) -> None:
         super().__init__()
         check_vector(type(self).__name__, "q0", q0, 4)
-        self.declare_parameter("q0", q0, doc="initial joint positions, m and rad")
+        self.declare_parameter("q0", q0, doc="initial joint positions, m and rad", tunable=False)
         self.declare_input("w_cmd", 4, JOINT_VEL, "joint speed command")
         self.declare_output("q", 4, JOINT_POS, "joint positions", feedthrough=())
         self.declare_state(4)

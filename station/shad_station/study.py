@@ -6,20 +6,20 @@ enabled between trials (at the command the controller gives with no force
 on the handle: rest), the safety supervisor of :mod:`shad_hw.runner` is
 active for every tick, and the encoders are never re-zeroed between trials.
 
-**Changing M and B.** The live runner's ``params=`` are run constants
-(``setup`` discretises the admittance once), and restarting the run between
-trials would disable the drives and re-zero the encoders every time. So the
-controller (:func:`shad_diagrams.controllers.station_controller`) takes M and B as
-input ports (:class:`~shad_station.blocks.ScheduledAdmittance`, equal to the
-fixed-parameter admittance to 1e-12 when they are constant), and the values
-come with the sample: :class:`StudyBackend` wraps the robot's backend and adds
-``adm_M``, ``adm_B`` to every sample from the :class:`Sequencer`. The
-sequencer changes them only after the handle has been at rest (speed below
+**Changing M and B.** M and B are parameters of the one admittance block
+of the controller (:func:`shad_diagrams.controllers.station_controller`),
+and parameters live in the run's context: the session changes them during
+the live run, between ticks (``LiveRun.set_params``: the admittance's
+constants are recomputed once per change and its velocity is kept,
+``Admittance.retune_state``), so the drives stay enabled and the encoders
+are never re-zeroed between trials. The values come from the
+:class:`Sequencer`, which :class:`StudyBackend` steps with every sample: it
+changes them only after the handle has been at rest (speed below
 ``rest_speed``, from the forward kinematics of the encoders over a 0.1 s
-window) for ``rest_s``, as a linear ramp
-over ``ramp_s``, paused whenever the handle moves. Every value the
-controller used is logged with the tick, so all of this can be checked from
-the log.
+window) for ``rest_s``, as a linear ramp over ``ramp_s``, paused whenever
+the handle moves. Every value the controller used is logged with the tick
+(``backend.study.M``, ``backend.study.B``), so all of this can be checked
+from the log.
 
 **Abort and repeat.** An abort by the experimenter (a key in the command
 line, :meth:`Session.request_abort` in code) trips the supervisor
@@ -438,7 +438,7 @@ STUDY_CHANNELS: dict[str, tuple[int, ...]] = {
 
 
 class StudyBackend(Backend):
-    """A robot backend with the study's M and B added to every sample (see the module docstring).
+    """A robot backend that steps the study's sequencer with every sample (see the module docstring).
 
     Parameters
     ----------
@@ -446,17 +446,25 @@ class StudyBackend(Backend):
         The robot (Quanser, fake card, emulator, ...).
     sequencer : Sequencer
         Decides M and B from the encoders, tick by tick.
+    retune : callable, optional
+        ``retune(M, B)`` when the sequencer's term changes, before the controller runs the tick
+        (the session passes the live run's ``set_params`` of ``adm.M``, ``adm.B``); set it later
+        through the attribute of the same name.
     """
 
-    def __init__(self, inner: Backend, sequencer: Sequencer) -> None:
+    def __init__(
+        self, inner: Backend, sequencer: Sequencer, retune: Callable[[float, float], None] | None = None
+    ) -> None:
         self.inner = inner
         self.seq = sequencer
+        self.retune = retune
         self.name = inner.name
         self.dt = inner.dt
         self.hardware_clock = inner.hardware_clock
-        self.extra_fields = {**getattr(inner, "extra_fields", {}), "adm_M": (), "adm_B": ()}
+        self.extra_fields = dict(getattr(inner, "extra_fields", {}))
         self.telemetry_channels = {**inner.telemetry_channels, **STUDY_CHANNELS}
         self.k = 0
+        self._applied = (float(sequencer.M), float(sequencer.B))
 
     def open(self) -> None:
         """Open the robot."""
@@ -467,15 +475,16 @@ class StudyBackend(Backend):
         self.inner.start()
 
     def read(self) -> Sample:
-        """The robot's sample with ``adm_M``, ``adm_B`` of this tick."""
+        """The robot's sample; the sequencer's term of this tick goes to the controller (``retune``)."""
         s = self.inner.read()
         q = np.asarray(s.q_enc, dtype=float)
         if np.all(np.isfinite(q)):  # a NaN reading trips the supervisor; M, B just hold
             self.seq.step(self.k, q)
-        extra = dict(s.extra)
-        extra["adm_M"] = np.asarray(self.seq.M)
-        extra["adm_B"] = np.asarray(self.seq.B)
-        return Sample(s.q_enc, s.f_meas, s.f_saturated, s.stale, s.seq, extra)
+        term = (float(self.seq.M), float(self.seq.B))
+        if term != self._applied and self.retune is not None:
+            self.retune(*term)  # a refused value raises here: the runner trips (IO_ERROR) and stops safely
+            self._applied = term
+        return s
 
     def write(self, w_cmd: np.ndarray, enable: bool) -> None:
         """Send the command to the robot."""
@@ -579,9 +588,10 @@ class Session:
     make_backend : callable
         ``make_backend(segment) -> Backend``, a fresh robot connection per segment.
     controller : callable
-        ``controller(th_i=...) -> Diagram``: the live controller of each segment, inputs
-        ``q_enc``, ``f_meas``, ``adm_M``, ``adm_B`` (the station's entry of
-        :mod:`shad_diagrams.registry`, :func:`shad_diagrams.controllers.station_controller`).
+        ``controller(th_i=..., M=..., B=...) -> Diagram``: the live controller of each segment, inputs
+        ``q_enc``, ``f_meas``, with one admittance block ``adm`` whose ``M`` and ``B`` the session
+        retunes (the station's entry of :mod:`shad_diagrams.registry`,
+        :func:`shad_diagrams.controllers.station_controller`).
     config : StudyConfig
         Timing and thresholds.
     safety : SafetyConfig, optional
@@ -731,9 +741,10 @@ class Session:
         n = len(self.queue)
         bound = n * (c.procedure.duration + c.rest_s + c.ramp_s + c.lead_s) + c.rest_s + c.rest_timeout_s + 5
         meta = {"study": {"subject": self.subject, "segment": seg, "latin_square_row": self.row, "order": self.order}}
+        study_backend = StudyBackend(backend, seq)
         run = LiveRun(
-            self.controller(th_i=c.th_i),
-            StudyBackend(backend, seq),
+            self.controller(th_i=c.th_i, M=first.M, B=first.B),
+            study_backend,
             bound,
             folder,
             safety=self.safety,
@@ -742,6 +753,7 @@ class Session:
             meta=meta,
         )
         holder["run"] = run
+        study_backend.retune = lambda M, B: run.set_params({"adm.M": M, "adm.B": B})
         if self.feed is not None:
             self.feed.attach(run.writer)
         t0 = time.time()

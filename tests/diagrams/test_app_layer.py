@@ -31,7 +31,7 @@ def test_one_registry_serves_every_command() -> None:
     # controller the robot's ports
     assert list(registry.lookup("admittance", "export")().inputs) == ["f_human"]
     assert list(registry.lookup("admittance", "live")().inputs) == ["q_enc", "f_meas"]
-    assert list(registry.lookup("station", "station")().inputs) == ["q_enc", "f_meas", "adm_M", "adm_B"]
+    assert list(registry.lookup("station", "station")().inputs) == ["q_enc", "f_meas"]
     assert all(e.description and "\n" not in e.description for e in registry.REGISTRY.values())
 
 

@@ -1,4 +1,4 @@
-"""The study runner's parts without a live loop: order, time-varying admittance, sequencer, simulated subject, CLI."""
+"""The study runner's parts without a live loop: order, the retuned admittance, sequencer, simulated subject, CLI."""
 
 from __future__ import annotations
 
@@ -11,12 +11,12 @@ import pytest
 from shad_diagrams.cli import main as shad_main
 from shad_diagrams.controllers import station_controller
 from shad_diagrams.factories import admittance_controller, admittance_loop
-from shad_station.blocks import ScheduledAdmittance
 from shad_station.order import balanced_latin_square, subject_row, term_order
 from shad_station.report import report, trial_metrics
 from shad_station.study import Sequencer, StudyConfig, TrialRecord, simulate_subject
 
 import shad_blocks as sb
+from shad_blocks.shad import Admittance
 from shad_blocks.shad import params as P
 
 
@@ -48,45 +48,61 @@ def test_subject_rows_are_deterministic() -> None:
         balanced_latin_square(7)
 
 
-# -- the time-varying admittance ---------------------------------------------------------------------
-def test_station_controller_with_flat_parameters_equals_the_fixed_admittance() -> None:
+# -- the retuned admittance ----------------------------------------------------------------------------
+def test_station_controller_is_the_admittance_controller_at_the_first_term() -> None:
     def f(t: np.ndarray) -> np.ndarray:
         return np.stack([20 * np.sin(2 * t), 5 * np.cos(3 * t), 0 * t], axis=-1)
 
     def q(t: np.ndarray) -> np.ndarray:
         return np.stack([0 * t, 0.01 * np.sin(t), 0 * t, 0 * t], axis=-1)
 
+    assert list(station_controller().inputs) == ["q_enc", "f_meas"]  # M and B are parameters, not inputs
     for M, B in ((200.0, 100.0), (100.0, 200.0)):
-        ref = admittance_controller(M=M, B=B).simulate(1.5, inputs={"f_meas": f, "q_enc": q}, log=["w_cmd", "x_d"])
-        st = station_controller().simulate(
-            1.5, inputs={"f_meas": f, "q_enc": q, "adm_M": M, "adm_B": B}, log=["w_cmd", "x_d"]
-        )
+        kw = {"inputs": {"f_meas": f, "q_enc": q}, "log": ["w_cmd", "x_d"], "mode": "interpreted"}
+        ref = admittance_controller(M=M, B=B).simulate(1.5, **kw)
+        st = station_controller(M=M, B=B).simulate(1.5, **kw)
         assert np.abs(ref["w_cmd"]).max() > 0.01
         np.testing.assert_allclose(st["w_cmd"], ref["w_cmd"], rtol=0, atol=1e-12)
         np.testing.assert_allclose(st["x_d"], ref["x_d"], rtol=0, atol=1e-12)
 
 
-def test_scheduled_admittance_step_response_and_ramp() -> None:
+@pytest.mark.parametrize("executor", ["python", "c"])
+def test_admittance_retuned_between_ticks_step_response_and_ramp(executor: str) -> None:
+    """The session's way of changing the term: adm.M set between ticks, V_d continuous (no jump)."""
     F, dt = 10.0, 1e-3
     d = sb.Diagram("adm", dt=dt)
     d.add("fd", sb.Constant(np.zeros(3)))
     d.add("fs", sb.Constant([F, 0.0, 0.0]))
-    d.add("adm", ScheduledAdmittance(x_d0=np.zeros(3)))
+    d.add("adm", Admittance(M=200.0, B=100.0, x_d0=np.zeros(3)))
     d.connect("fd", "adm.f_d")
     d.connect("fs", "adm.f_s")
-    d.export_input("m", "adm.m")
-    d.export_input("b", "adm.b")
+    d.export_output("v_d", "adm.v_d")
+    d.export_output("x_d", "adm.x_d")
     n = 3000
     t = np.arange(n + 1) * dt
+
+    def run(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        st = d.compile().stepper(executor=executor)
+        jv, jx = st.signal_index("v_d"), st.signal_index("x_d")
+        v, x = [], []
+        for k in range(n + 1):
+            if k and m[k] != m[k - 1]:
+                st.set_param("adm.M", float(m[k]))
+            st.step([])
+            v.append(float(st.signal(jv)[0]))
+            x.append(float(st.signal(jx)[0]))
+        return np.array(v), np.array(x)
+
     # constant M, B: the zero-order hold is exact for a constant force, v = -F/B (1 - exp(-B t / M))
-    res = d.simulate(n * dt, inputs={"m": 200.0, "b": 100.0}, log=["adm.v_d"])
-    np.testing.assert_allclose(res["adm.v_d"][:, 0], -F / 100 * (1 - np.exp(-100 * t / 200)), atol=1e-13)
-    # M ramped 100 -> 400: an independent recursion of the exact per-step solution
+    v, _ = run(np.full(n + 1, 200.0))
+    np.testing.assert_allclose(v, -F / 100 * (1 - np.exp(-100 * t / 200)), atol=1e-13)
+    # M ramped 100 -> 400 over a second: an independent recursion of the exact per-step solution
     m = np.interp(t, [0.5, 1.5], [100.0, 400.0])
-    res = d.simulate(n * dt, inputs={"m": m, "b": 100.0}, log=["adm.v_d", "adm.x_d"])
+    m[0] = 200.0  # the built value
+    v_got, x_got = run(m)
     v, x = 0.0, 0.0
     for k in range(n):
-        assert abs(res["adm.v_d"][k, 0] - v) < 1e-12 and abs(res["adm.x_d"][k, 0] - x) < 1e-12
+        assert abs(v_got[k] - v) < 1e-12 and abs(x_got[k] - x) < 1e-12, k
         a = np.exp(-100 * dt / m[k])
         v, x = a * v + (1 - a) / 100 * (-F), x + dt * v
 
