@@ -31,7 +31,8 @@ from shad_blocks.cgen import (  # noqa: E402
     supported_types,
 )
 
-from .build import ExportError, export_fmu, generate_model  # noqa: E402
+from .build import export_fmu, generate_model  # noqa: E402
+from .errors import ExportError  # noqa: E402
 
 __all__ = [
     "C_EMITTERS",

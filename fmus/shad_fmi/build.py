@@ -1,4 +1,11 @@
-"""Export a diagram as an FMU: generate C, compile with gcc, zip atomically."""
+"""Export a diagram as an FMU: generate C, compile with gcc, zip atomically.
+
+The steps are the modules of this package: :mod:`shad_blocks.cgen` generates
+the model's C, :mod:`shad_fmi.sources` writes it with the shipped wrapper,
+:mod:`shad_fmi.model_description` writes the XML; here the binary is
+compiled and the FMU zipped. ``route="python"`` hands over to
+:mod:`shad_fmi.python_route`.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +13,6 @@ import os
 import shutil
 import subprocess
 import tempfile
-import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -14,14 +20,17 @@ from typing import Any
 import shad_blocks as sb
 from shad_blocks import cgen
 from shad_blocks.cgen import GeneratedModel
-from shad_blocks.core.files import atomic_write
 
-from . import fmi2, fmi3
+from .archive import write_fmu_zip
+from .errors import ExportError
+from .model_description import build_description, model_description
+from .python_route import FMI3_REFUSAL, export_python_fmu
+from .sources import write_sources
 
-#: Errors of the export: the code generator's (a block that cannot be exported, a bad
-#: parameter for it) and the build's (no compiler, a failed compile). An alias of
-#: :class:`shad_blocks.cgen.CodegenError`, so one ``except`` catches both.
-ExportError = cgen.CodegenError
+__all__ = ["CFLAGS", "PLATFORMS", "UNSUPPORTED_HINT", "ExportError", "compile_binary", "export_fmu", "generate_model"]
+
+#: The binaries' platform folder under binaries/ (Linux x86_64 only), by FMI version
+PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
 
 #: gcc flags: no FMA contraction and no fast-math, so the C arithmetic is numpy's
 CFLAGS = ("-O2", "-shared", "-fPIC", "-fvisibility=hidden", "-ffp-contract=off")
@@ -78,64 +87,6 @@ def generate_model(
         purpose="export as a C FMU the",
         unsupported_hint=UNSUPPORTED_HINT,
     )
-
-
-def fmi_headers_dir() -> Path:
-    """The FMI 2 / 3 headers shipped with fmpy (copied into every FMU's sources/)."""
-    try:
-        import fmpy
-    except ImportError as exc:  # pragma: no cover - fmpy is a dependency of shad-blocks
-        raise ExportError("shad_fmi needs fmpy (for the FMI headers): pip install fmpy") from exc
-    d = Path(fmpy.__file__).parent / "c-code"
-    if not (d / "fmi2Functions.h").is_file() or not (d / "fmi3Functions.h").is_file():
-        raise ExportError(f"FMI headers not found in {d}")
-    return d
-
-
-_HEADERS = {
-    2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
-    3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"),
-}
-
-
-def write_sources(gm: GeneratedModel, fmi_version: int, dest: Path, arrays: bool = True) -> list[str]:
-    """Write the C sources (model, wrapper, FMI headers) into ``dest``; return the .c files.
-
-    Parameters
-    ----------
-    gm : shad_blocks.cgen.GeneratedModel
-        The generated C model (its ``files`` are written as they are).
-    fmi_version : {2, 3}
-        FMI version of the wrapper ``fmi<version>_wrapper.c`` and of the
-        headers copied from fmpy.
-    dest : pathlib.Path
-        The folder to write into (created if missing; existing files of the
-        same names are overwritten).
-    arrays : bool
-        FMI 3 only: vector ports and parameters as arrays (default) or as
-        scalars ``f[0]``, ``f[1]``, ...; ignored for FMI 2.
-
-    Returns
-    -------
-    list of str
-        Names, relative to ``dest``, of the ``.c`` files to compile
-        (``model.c`` and the wrapper).
-
-    Raises
-    ------
-    ExportError
-        The FMI headers are not found in the fmpy installation.
-    """
-    dest.mkdir(parents=True, exist_ok=True)
-    for name, text in gm.files.items():
-        (dest / name).write_text(text)
-    wrapper = f"fmi{fmi_version}_wrapper.c"
-    text = fmi2.wrapper_c(gm) if fmi_version == 2 else fmi3.wrapper_c(gm, arrays)
-    (dest / wrapper).write_text(text)
-    hdr = fmi_headers_dir()
-    for h in _HEADERS[fmi_version]:
-        shutil.copyfile(hdr / h, dest / h)
-    return ["model.c", wrapper]
 
 
 def compile_binary(
@@ -229,8 +180,6 @@ def export_fmu(
     if fmi_version not in (2, 3):
         raise ValueError(f"fmi_version must be 2 or 3, got {fmi_version!r}")
     if route == "python":
-        from .python_route import FMI3_REFUSAL, export_python_fmu
-
         if fmi_version != 2:
             raise ExportError(FMI3_REFUSAL)
         if expose_signals:
@@ -245,37 +194,10 @@ def export_fmu(
     with tempfile.TemporaryDirectory(prefix="shad_fmi-") as tmp:
         root = Path(tmp) / "fmu"
         c_files = write_sources(gm, fmi_version, root / "sources", fmi3_arrays)
-        platform = fmi2.PLATFORM if fmi_version == 2 else fmi3.PLATFORM
-        binary = root / "binaries" / platform / f"{gm.identifier}.so"
+        binary = root / "binaries" / PLATFORMS[fmi_version] / f"{gm.identifier}.so"
         compile_binary(root / "sources", c_files, binary, cc, extra_cflags)
-        if fmi_version == 2:
-            md = fmi2.model_description(gm, c_files)
-        else:
-            md = fmi3.model_description(gm, fmi3_arrays)
-            (root / "sources" / "buildDescription.xml").write_text(fmi3.build_description(gm, c_files))
-        (root / "modelDescription.xml").write_text(md)
+        (root / "modelDescription.xml").write_text(model_description(gm, fmi_version, c_files, fmi3_arrays))
+        if fmi_version == 3:
+            (root / "sources" / "buildDescription.xml").write_text(build_description(gm, c_files))
         write_fmu_zip(root, out)
     return out
-
-
-def write_fmu_zip(root: Path, out: Path) -> None:
-    """Zip the FMU folder ``root`` into ``out`` atomically (a temporary file renamed when complete).
-
-    Parameters
-    ----------
-    root : pathlib.Path
-        The FMU folder (``modelDescription.xml``, ``binaries/``,
-        ``sources/``); every file under it is stored under its path
-        relative to ``root``.
-    out : pathlib.Path
-        The ``.fmu`` file to write; its folder must exist. On an error the
-        temporary file is removed and ``out`` is left as it was.
-    """
-
-    def pack(fh: Any) -> None:
-        with zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as zf:
-            for f in sorted(root.rglob("*")):
-                if f.is_file():
-                    zf.write(f, f.relative_to(root).as_posix())
-
-    atomic_write(out, pack, binary=True)

@@ -48,7 +48,10 @@ from shad_blocks.cgen.model import c_identifier
 from shad_blocks.core.block import Batch
 from shad_blocks.core.compile import CompiledDiagram
 
-from . import __version__, fmi2
+from . import __version__
+from .archive import write_fmu_zip
+from .errors import ExportError
+from .model_description import model_description
 
 #: pythonfmu produces FMI 2.0 only (pythonfmu3, a separate package, would be needed for FMI 3)
 FMI3_REFUSAL = (
@@ -120,8 +123,6 @@ def pickle_diagram(cd: CompiledDiagram) -> tuple[bytes, set[str]]:
         A block cannot be pickled, or refers to something defined in
         ``__main__``.
     """
-    from .build import ExportError
-
     for path, block in cd.leaves.items():
         try:
             _, modules = _pickle(block)
@@ -158,8 +159,6 @@ def load_diagram(data: bytes) -> sb.Diagram:
 
 def _split_modules(modules: set[str]) -> tuple[dict[str, str], dict[str, Path]]:
     """Top-level modules: installed ones ``{name: distribution}`` and the user's own ``{name: source path}``."""
-    from .build import ExportError
-
     dists = importlib.metadata.packages_distributions()
     installed: dict[str, str] = {}
     shipped: dict[str, Path] = {}
@@ -231,7 +230,7 @@ def _readme(gm: GeneratedModel, requirements: list[str], shipped: Mapping[str, P
 
 
 def _model_description(gm: GeneratedModel) -> str:
-    root = ET.fromstring(fmi2.model_description(gm, []))
+    root = ET.fromstring(model_description(gm, 2, []))
     root.set("generationTool", f"shad_fmi {__version__} (python route, pythonfmu)")
     cs = root.find("CoSimulation")
     assert cs is not None
@@ -269,7 +268,6 @@ def export_python_fmu(
     pathlib.Path
         ``path``.
     """
-    from .build import ExportError, write_fmu_zip
     from .python_slave import BUNDLE_FILE, BUNDLE_FORMAT, MODULES_DIR, interface
 
     try:

@@ -1,0 +1,318 @@
+/* The part of the shad_fmi co-simulation wrappers that FMI 2 and FMI 3 share (see fmu_common.h). */
+#include "fmu_common.h"
+
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* -- the instance ---------------------------------------------------------------------------- */
+
+int sbw_init_instance(sbw_inst *c, const sbw_flavour *flavour, const char *name, int logging) {
+    const size_t n = strlen(name ? name : "") + 1;
+    c->flavour = flavour;
+    c->name = (char *)malloc(n); /* strdup is POSIX, not C99 */
+    if (!c->name) return 0;
+    memcpy(c->name, name ? name : "", n);
+    c->logging = logging ? 1 : 0;
+    c->mode = SBW_INSTANTIATED;
+    sb_init(&c->m);
+    return 1;
+}
+
+void sbw_free_instance(sbw_inst *c) {
+    if (!c) return;
+    free(c->name);
+    c->name = NULL;
+}
+
+void sbw_log(const sbw_inst *c, sbw_status status, const char *fmt, ...) {
+    char buf[1536];
+    va_list ap;
+    if (!c || !c->flavour) return;
+    if (status == SBW_OK && !c->logging) return;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof buf, fmt, ap);
+    va_end(ap);
+    c->flavour->emit(c, status, status == SBW_OK ? "logAll" : "logStatusError", buf);
+}
+
+int sbw_token_ok(const sbw_inst *c, const char *fn, const char *what, const char *token) {
+    if (token && strcmp(token, SB_GUID) == 0) return 1;
+    sbw_log(c, SBW_ERROR, "%s: %s %s does not match the FMU's %s", fn, what, token ? token : "(null)", SB_GUID);
+    return 0;
+}
+
+static sbw_status sbw_model_failed(const sbw_inst *c, const char *fn) {
+    sbw_log(c, SBW_ERROR, "%s: %s", fn, c->m.msg);
+    return SBW_ERROR;
+}
+
+/* -- modes and stepping ------------------------------------------------------------------------ */
+
+/* t = n * dt for a whole n >= 0, to within max(1e-9 * max(|n dt|, |t|), 1e-12), as shad_blocks'
+ * t_end check: masters that accumulate time hand over steps such as 0.0010000000028735911 */
+static int sbw_ticks_of(double t, int64_t *n) {
+    if (!isfinite(t) || t < 0.0) return 0;
+    const double q = nearbyint(t / SB_DT);
+    const double tq = q * SB_DT;
+    const double tol = fmax(1e-9 * fmax(fabs(tq), fabs(t)), 1e-12);
+    if (fabs(tq - t) > tol) return 0;
+    *n = (int64_t)q;
+    return 1;
+}
+
+double sbw_time(const sbw_inst *c) { return (double)c->m.tick * SB_DT; }
+
+sbw_status sbw_set_start_time(sbw_inst *c, const char *fn, double start_time) {
+    int64_t n;
+    if (!sbw_ticks_of(start_time, &n)) {
+        sbw_log(c, SBW_ERROR,
+                "%s: start time %.17g s is not a non-negative integer multiple of the diagram step dt = %.17g s", fn,
+                start_time, SB_DT);
+        return SBW_ERROR;
+    }
+    c->m.tick = n;
+    c->m.dirty = 1;
+    return SBW_OK;
+}
+
+sbw_status sbw_exit_initialization(sbw_inst *c, const char *fn) {
+    if (!c) return SBW_ERROR;
+    if (c->mode != SBW_INIT) {
+        sbw_log(c, SBW_ERROR, "%s: not in initialization mode", fn);
+        return SBW_ERROR;
+    }
+    /* parameters and initial state only: the outputs wait for the inputs (a get or doStep) */
+    if (sb_configure(&c->m)) return sbw_model_failed(c, fn);
+    c->mode = SBW_STEP;
+    return SBW_OK;
+}
+
+sbw_status sbw_terminate(sbw_inst *c) {
+    if (!c) return SBW_ERROR;
+    c->mode = SBW_TERMINATED;
+    return SBW_OK;
+}
+
+sbw_status sbw_reset(sbw_inst *c) {
+    if (!c) return SBW_ERROR;
+    sb_init(&c->m);
+    c->mode = SBW_INSTANTIATED;
+    return SBW_OK;
+}
+
+sbw_status sbw_do_step(sbw_inst *c, const char *fn, double t, double h) {
+    int64_t n;
+    if (!c) return SBW_ERROR;
+    if (c->mode != SBW_STEP) {
+        sbw_log(c, SBW_ERROR, "%s: call %sExitInitializationMode first", fn, c->flavour->prefix);
+        return SBW_ERROR;
+    }
+    if (!sbw_ticks_of(h, &n)) {
+        sbw_log(c, SBW_ERROR,
+                "%s: communication step size %.17g s is not a non-negative integer multiple of the diagram step "
+                "dt = %.17g s (this FMU has a fixed internal step)",
+                fn, h, SB_DT);
+        return SBW_ERROR;
+    }
+    if (!(fabs(t / SB_DT - (double)c->m.tick) <= 1e-3)) {
+        sbw_log(c, SBW_ERROR,
+                "%s: currentCommunicationPoint %.17g s does not match the FMU's time %.17g s (tick %lld of dt = "
+                "%.17g s)",
+                fn, t, sbw_time(c), (long long)c->m.tick, SB_DT);
+        return SBW_ERROR;
+    }
+    if (sb_advance(&c->m, n)) return sbw_model_failed(c, fn);
+    return SBW_OK;
+}
+
+/* -- variables --------------------------------------------------------------------------------- */
+
+sbw_status sbw_get(sbw_inst *c, const char *fn, const unsigned int vr[], size_t nvr, double values[], size_t nvalues) {
+    size_t pos = 0;
+    int prepared = 0;
+    if (!c) return SBW_ERROR;
+    if (nvr && (!vr || !values)) return SBW_ERROR;
+    for (size_t i = 0; i < nvr; i++) {
+        if (vr[i] >= SBW_NREFS) {
+            sbw_log(c, SBW_ERROR, "%s: unknown value reference %u", fn, vr[i]);
+            return SBW_ERROR;
+        }
+        const sbw_ref r = SBW_REFS[vr[i]];
+        if (pos + (size_t)r.size > nvalues) {
+            sbw_log(c, SBW_ERROR, "%s: nValues = %zu is too small (%s has %d elements)", fn, nvalues, SBW_NAMES[vr[i]],
+                    r.size);
+            return SBW_ERROR;
+        }
+        const double *src;
+        switch (r.kind) {
+        case SBW_TIME: values[pos++] = sbw_time(c); continue;
+        case SBW_INPUT: src = c->m.S; break;
+        case SBW_OUTPUT:
+            /* outputs (and locals) are recomputed once per call if an input or parameter changed */
+            if (!prepared) {
+                if (sb_prepare(&c->m)) return sbw_model_failed(c, fn);
+                prepared = 1;
+            }
+            src = c->m.S;
+            break;
+        default: src = c->m.P; break;
+        }
+        memcpy(values + pos, src + r.offset, (size_t)r.size * sizeof(double));
+        pos += (size_t)r.size;
+    }
+    if (pos != nvalues) {
+        sbw_log(c, SBW_ERROR, "%s: nValues = %zu but the variables have %zu elements", fn, nvalues, pos);
+        return SBW_ERROR;
+    }
+    return SBW_OK;
+}
+
+sbw_status sbw_set(sbw_inst *c, const char *fn, const unsigned int vr[], size_t nvr, const double values[],
+                   size_t nvalues) {
+    size_t pos = 0;
+    if (!c) return SBW_ERROR;
+    if (nvr && (!vr || !values)) return SBW_ERROR;
+    /* check everything first: a failed call changes nothing */
+    for (size_t i = 0; i < nvr; i++) {
+        if (vr[i] >= SBW_NREFS) {
+            sbw_log(c, SBW_ERROR, "%s: unknown value reference %u", fn, vr[i]);
+            return SBW_ERROR;
+        }
+        const sbw_ref r = SBW_REFS[vr[i]];
+        if (r.kind == SBW_TIME || r.kind == SBW_OUTPUT) {
+            sbw_log(c, SBW_ERROR, "%s: %s cannot be set (it is %s)", fn, SBW_NAMES[vr[i]],
+                    r.kind == SBW_TIME ? "the independent variable" : "computed by the FMU");
+            return SBW_ERROR;
+        }
+        if (r.kind == SBW_FIXED && c->mode != SBW_INSTANTIATED && c->mode != SBW_INIT) {
+            sbw_log(c, SBW_ERROR, "%s: %s is a fixed parameter: set it before %sExitInitializationMode", fn,
+                    SBW_NAMES[vr[i]], c->flavour->prefix);
+            return SBW_ERROR;
+        }
+        pos += (size_t)r.size;
+    }
+    if (pos != nvalues) {
+        sbw_log(c, SBW_ERROR, "%s: nValues = %zu but the variables have %zu elements", fn, nvalues, pos);
+        return SBW_ERROR;
+    }
+    pos = 0;
+    for (size_t i = 0; i < nvr; i++) {
+        const sbw_ref r = SBW_REFS[vr[i]];
+        double *dst = r.kind == SBW_INPUT ? c->m.S : c->m.P;
+        memcpy(dst + r.offset, values + pos, (size_t)r.size * sizeof(double));
+        pos += (size_t)r.size;
+        c->m.dirty = 1;
+        if (r.kind == SBW_INPUT) continue;
+        c->m.kdirty = 1;
+        /* a fixed parameter, or any parameter before the first step, may shape the initial state */
+        if (r.kind == SBW_FIXED || !c->m.started) c->m.xdirty = 1;
+    }
+    return SBW_OK;
+}
+
+sbw_status sbw_no_variables(const sbw_inst *c, const char *fn, size_t nvr) {
+    if (!c) return SBW_ERROR;
+    if (nvr == 0) return SBW_OK;
+    sbw_log(c, SBW_ERROR, "%s: this FMU has only %s variables", fn, c->flavour->real_type);
+    return SBW_ERROR;
+}
+
+sbw_status sbw_n_dependencies(const sbw_inst *c, const char *fn, unsigned int vr, size_t *n) {
+    if (!c || !n) return SBW_ERROR;
+    if (vr >= SBW_NREFS || SBW_REFS[vr].kind != SBW_OUTPUT) {
+        sbw_log(c, SBW_ERROR, "%s: value reference %u is not an output", fn, vr);
+        return SBW_ERROR;
+    }
+    *n = (size_t)(SBW_DEPSTART[vr + 1] - SBW_DEPSTART[vr]);
+    return SBW_OK;
+}
+
+unsigned int sbw_dependency(unsigned int vr, size_t i) { return SBW_DEPVRS[(size_t)SBW_DEPSTART[vr] + i]; }
+
+/* -- FMU state ----------------------------------------------------------------------------------- */
+
+typedef struct {
+    uint64_t magic;
+    uint64_t size;
+    char guid[48];
+    sb_model m;
+} sbw_state;
+
+static int sbw_state_ok(const sbw_inst *c, const sbw_state *st) {
+    return st && st->magic == c->flavour->state_magic && st->size == sizeof(sb_model) &&
+           strncmp(st->guid, SB_GUID, sizeof st->guid) == 0;
+}
+
+sbw_status sbw_get_state(const sbw_inst *c, void **state) {
+    if (!c || !state) return SBW_ERROR;
+    sbw_state *st = (sbw_state *)*state;
+    if (!st) {
+        st = (sbw_state *)calloc(1, sizeof(sbw_state));
+        if (!st) return SBW_ERROR;
+    }
+    st->magic = c->flavour->state_magic;
+    st->size = sizeof(sb_model);
+    strncpy(st->guid, SB_GUID, sizeof st->guid - 1);
+    st->m = c->m;
+    *state = st;
+    return SBW_OK;
+}
+
+sbw_status sbw_set_state(sbw_inst *c, const char *fn, const void *state) {
+    if (!c) return SBW_ERROR;
+    if (!sbw_state_ok(c, (const sbw_state *)state)) {
+        sbw_log(c, SBW_ERROR, "%s: not a state of this FMU", fn);
+        return SBW_ERROR;
+    }
+    c->m = ((const sbw_state *)state)->m;
+    return SBW_OK;
+}
+
+sbw_status sbw_free_state(void **state) {
+    if (state && *state) {
+        free(*state);
+        *state = NULL;
+    }
+    return SBW_OK;
+}
+
+sbw_status sbw_serialized_size(size_t *size) {
+    if (!size) return SBW_ERROR;
+    *size = sizeof(sbw_state);
+    return SBW_OK;
+}
+
+sbw_status sbw_serialize(const sbw_inst *c, const char *fn, const void *state, unsigned char bytes[], size_t size) {
+    if (!c) return SBW_ERROR;
+    if (!sbw_state_ok(c, (const sbw_state *)state) || size < sizeof(sbw_state) || !bytes) {
+        sbw_log(c, SBW_ERROR, "%s: bad state or buffer of %zu bytes (need %zu)", fn, size, sizeof(sbw_state));
+        return SBW_ERROR;
+    }
+    memcpy(bytes, state, sizeof(sbw_state));
+    return SBW_OK;
+}
+
+sbw_status sbw_deserialize(const sbw_inst *c, const char *fn, const unsigned char bytes[], size_t size, void **state) {
+    sbw_state tmp;
+    if (!c) return SBW_ERROR;
+    if (!state || !bytes || size != sizeof(sbw_state)) {
+        sbw_log(c, SBW_ERROR, "%s: expected %zu bytes, got %zu", fn, sizeof(sbw_state), size);
+        return SBW_ERROR;
+    }
+    memcpy(&tmp, bytes, sizeof tmp);
+    if (!sbw_state_ok(c, &tmp)) {
+        sbw_log(c, SBW_ERROR, "%s: not a state of this FMU (different model or version)", fn);
+        return SBW_ERROR;
+    }
+    sbw_state *st = (sbw_state *)*state;
+    if (!st) {
+        st = (sbw_state *)calloc(1, sizeof(sbw_state));
+        if (!st) return SBW_ERROR;
+    }
+    *st = tmp;
+    *state = st;
+    return SBW_OK;
+}

@@ -1,0 +1,203 @@
+"""The XML of an FMU: ``modelDescription.xml`` (FMI 2.0 and 3.0) and FMI 3's ``buildDescription.xml``.
+
+Both versions describe the same variables (:mod:`shad_fmi.variables`): value
+reference 0 is ``time``, every other variable is a ``Real`` (FMI 2) or
+``Float64`` (FMI 3, arrays with ``<Dimension>`` elements, row-major), and the
+outputs' dependencies are their direct-feedthrough inputs.
+"""
+
+from __future__ import annotations
+
+import datetime
+import xml.etree.ElementTree as ET
+
+from shad_blocks.cgen import GeneratedModel
+
+from . import __version__
+from .variables import FmuVariable, feedthrough_references, fmu_variables
+
+
+def model_description(gm: GeneratedModel, fmi_version: int, source_files: list[str], arrays: bool = True) -> str:
+    """The ``modelDescription.xml`` of the FMI 2.0 or 3.0 co-simulation FMU of ``gm``.
+
+    Parameters
+    ----------
+    gm : shad_blocks.cgen.GeneratedModel
+        The generated C model: its name, GUID (FMI 3: instantiation token),
+        identifier, base step (the default experiment's step size, s) and
+        variables.
+    fmi_version : {2, 3}
+        The FMI version.
+    source_files : list of str
+        FMI 2: the C files listed under ``<SourceFiles>`` (relative to the
+        FMU's ``sources/``); FMI 3 lists them in ``buildDescription.xml``
+        (:func:`build_description`) instead.
+    arrays : bool
+        FMI 3: vector ports and parameters as ``Float64`` arrays (True) or as
+        scalars ``f[0]``, ``f[1]``, ... (False); see
+        :func:`shad_fmi.variables.fmu_variables`.
+
+    Returns
+    -------
+    str
+        The XML document (UTF-8 declaration included).
+    """
+    fvs = fmu_variables(gm, fmi_version, arrays)
+    root = ET.Element(
+        "fmiModelDescription",
+        {
+            "fmiVersion": f"{fmi_version}.0",
+            "modelName": gm.diagram_name,
+            ("guid" if fmi_version == 2 else "instantiationToken"): gm.guid,
+            "description": gm.description,
+            "generationTool": f"shad_fmi {__version__}",
+            "generationDateAndTime": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+            "variableNamingConvention": "flat",
+        },
+    )
+    if fmi_version == 2:
+        root.set("numberOfEventIndicators", "0")
+        cs = ET.SubElement(root, "CoSimulation", {"modelIdentifier": gm.identifier, **_FMI2_CAPABILITIES})
+        files = ET.SubElement(cs, "SourceFiles")
+        for f in source_files:
+            ET.SubElement(files, "File", {"name": f})
+    else:
+        ET.SubElement(root, "CoSimulation", _fmi3_capabilities(gm))
+    units = sorted({v.unit for v in gm.variables if v.unit})
+    if units:
+        ud = ET.SubElement(root, "UnitDefinitions")
+        for u in units:
+            ET.SubElement(ud, "Unit", {"name": u})
+    lc = ET.SubElement(root, "LogCategories")
+    ET.SubElement(lc, "Category", {"name": "logStatusError", "description": "errors"})
+    ET.SubElement(lc, "Category", {"name": "logAll", "description": "everything"})
+    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stepSize": repr(float(gm.dt))})
+    mv = ET.SubElement(root, "ModelVariables")
+    time = {
+        "name": gm.time_name,
+        "valueReference": "0",
+        "causality": "independent",
+        "variability": "continuous",
+        "description": "time = tick * dt",
+    }
+    if fmi_version == 2:
+        _fmi2_variables(root, mv, time, fvs)
+    else:
+        _fmi3_variables(root, mv, time, fvs)
+    ET.indent(root, "  ")
+    return _document(root)
+
+
+def build_description(gm: GeneratedModel, source_files: list[str]) -> str:
+    """The ``sources/buildDescription.xml`` of the FMI 3.0 FMU of ``gm``.
+
+    Parameters
+    ----------
+    gm : shad_blocks.cgen.GeneratedModel
+        The generated C model (its identifier names the build configuration).
+    source_files : list of str
+        The C99 files of the source file set (relative to ``sources/``); the
+        build links ``libm``.
+
+    Returns
+    -------
+    str
+        The XML document (UTF-8 declaration included).
+    """
+    root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
+    bc = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": gm.identifier})
+    sfs = ET.SubElement(bc, "SourceFileSet", {"language": "C99"})
+    for f in source_files:
+        ET.SubElement(sfs, "SourceFile", {"name": f})
+    ET.SubElement(bc, "Library", {"name": "m"})
+    ET.indent(root, "  ")
+    return _document(root)
+
+
+_FMI2_CAPABILITIES = {
+    "canHandleVariableCommunicationStepSize": "true",
+    "canInterpolateInputs": "false",
+    "maxOutputDerivativeOrder": "0",
+    "canNotUseMemoryManagementFunctions": "true",
+    "canGetAndSetFMUstate": "true",
+    "canSerializeFMUstate": "true",
+    "providesDirectionalDerivative": "false",
+}
+
+
+def _fmi3_capabilities(gm: GeneratedModel) -> dict[str, str]:
+    return {
+        "modelIdentifier": gm.identifier,
+        "canGetAndSetFMUState": "true",
+        "canSerializeFMUState": "true",
+        "canHandleVariableCommunicationStepSize": "true",
+        "fixedInternalStepSize": repr(float(gm.dt)),
+        "hasEventMode": "false",
+        "providesIntermediateUpdate": "false",
+    }
+
+
+def _document(root: ET.Element) -> str:
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def _attributes(fv: FmuVariable, vr: int) -> dict[str, str]:
+    """The attributes both versions give a variable (name, value reference, causality, ...)."""
+    v = fv.var
+    attrs = {"name": fv.name, "valueReference": str(vr)}
+    if v.description:
+        attrs["description"] = v.description
+    attrs["causality"] = v.causality
+    attrs["variability"] = v.variability
+    if v.causality == "parameter":
+        attrs["initial"] = "exact"
+    elif v.causality in ("output", "local"):
+        attrs["initial"] = "calculated"
+    return attrs
+
+
+def _fmi2_variables(root: ET.Element, mv: ET.Element, time: dict[str, str], fvs: list[FmuVariable]) -> None:
+    """FMI 2: ``ScalarVariable`` elements with a ``Real`` child; ModelStructure by 1-based index."""
+    ET.SubElement(ET.SubElement(mv, "ScalarVariable", time), "Real")
+    index_of: dict[str, int] = {}  # scalar name -> 1-based index in ModelVariables (time is index 1)
+    for vr, fv in enumerate(fvs, start=1):
+        el = ET.SubElement(mv, "ScalarVariable", _attributes(fv, vr))
+        real: dict[str, str] = {}
+        if fv.start is not None:
+            real["start"] = fv.start
+        if fv.var.unit:
+            real["unit"] = fv.var.unit
+        ET.SubElement(el, "Real", real)
+        index_of[fv.name] = vr + 1
+    ms = ET.SubElement(root, "ModelStructure")
+    outs = [fv for fv in fvs if fv.var.causality == "output"]
+    if outs:
+        eo = ET.SubElement(ms, "Outputs")
+        for fv in outs:
+            deps = [index_of[d.name] for d in fvs if d.var.name in fv.var.depends_on]
+            ET.SubElement(
+                eo, "Unknown", {"index": str(index_of[fv.name]), "dependencies": " ".join(str(d) for d in deps)}
+            )
+        iu = ET.SubElement(ms, "InitialUnknowns")
+        for fv in outs:  # no dependencies attribute: depends on every known (inputs, parameters)
+            ET.SubElement(iu, "Unknown", {"index": str(index_of[fv.name])})
+
+
+def _fmi3_variables(root: ET.Element, mv: ET.Element, time: dict[str, str], fvs: list[FmuVariable]) -> None:
+    """FMI 3: ``Float64`` elements (``start`` and ``unit`` as attributes); ModelStructure by value reference."""
+    ET.SubElement(mv, "Float64", time)
+    for vr, fv in enumerate(fvs, start=1):
+        attrs = _attributes(fv, vr)
+        if fv.start is not None:
+            attrs["start"] = fv.start
+        if fv.var.unit:
+            attrs["unit"] = fv.var.unit
+        el = ET.SubElement(mv, "Float64", attrs)
+        for d in fv.shape:
+            ET.SubElement(el, "Dimension", {"start": str(d)})
+    ms = ET.SubElement(root, "ModelStructure")
+    deps = feedthrough_references(fvs)
+    for vr, refs in deps.items():
+        ET.SubElement(ms, "Output", {"valueReference": str(vr), "dependencies": " ".join(map(str, refs))})
+    for vr in deps:
+        ET.SubElement(ms, "InitialUnknown", {"valueReference": str(vr)})
