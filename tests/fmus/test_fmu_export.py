@@ -14,7 +14,10 @@ import ast
 import json
 import re
 import subprocess
+import tomllib
+import xml.etree.ElementTree as ET
 import zipfile
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -354,7 +357,8 @@ def test_fmu_layout_and_binary(fmus: dict, tmp_path: Path) -> None:
         with zipfile.ZipFile(fmus[("admittance", version)]) as zf:
             names = set(zf.namelist())
             so = f"binaries/{platform}/admittance.so"
-            assert {"modelDescription.xml", so, "sources/model.c", "sources/model.h", f"sources/{wrapper}"} <= names
+            sources = {f"sources/{f}" for f in ("model.c", "model.h", "fmu_variables.c", "fmu_common.h", "fmu_common.c")}
+            assert {"modelDescription.xml", so, f"sources/{wrapper}", *sources} <= names
             zf.extract(so, tmp_path)
         syms = subprocess.run(["nm", "-D", "--defined-only", str(tmp_path / so)], capture_output=True, text=True)
         exported = {ln.split()[-1] for ln in syms.stdout.splitlines() if ln.strip()}
@@ -363,6 +367,45 @@ def test_fmu_layout_and_binary(fmus: dict, tmp_path: Path) -> None:
         }
     md3 = zipfile.ZipFile(fmus[("admittance", 3)]).read("sources/buildDescription.xml").decode()
     assert 'modelIdentifier="admittance"' in md3
+
+
+def _listed_sources(zf: zipfile.ZipFile, version: int) -> list[str]:
+    """The C files the FMU's XML lists (FMI 2: modelDescription's SourceFiles; FMI 3: buildDescription)."""
+    if version == 2:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+        return [f.attrib["name"] for f in root.iter("File")]
+    root = ET.fromstring(zf.read("sources/buildDescription.xml"))
+    return [f.attrib["name"] for f in root.iter("SourceFile")]
+
+
+def test_fmu_sources_are_the_shipped_c_and_rebuild_the_binary(fmus: dict, tmp_path: Path) -> None:
+    # the wrapper is package data copied as it is; what the XML lists is C99 that links on its own
+    shipped = resources.files("shad_fmi") / "c"
+    for version in (2, 3):
+        with zipfile.ZipFile(fmus[("admittance", version)]) as zf:
+            for name in ("fmu_common.h", "fmu_common.c", f"fmi{version}_wrapper.c"):
+                assert zf.read(f"sources/{name}") == (shipped / name).read_bytes(), name
+            listed = _listed_sources(zf, version)
+            zf.extractall(tmp_path / str(version))
+        assert listed == ["model.c", "fmu_variables.c", "fmu_common.c", f"fmi{version}_wrapper.c"]
+        src = tmp_path / str(version) / "sources"
+        so = tmp_path / f"rebuilt{version}.so"
+        flags = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC", "-Wl,--no-undefined"]
+        cmd = ["gcc", *flags, "-I", str(src), *(str(src / f) for f in listed), "-o", str(so), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        syms = subprocess.run(["nm", "-D", "--defined-only", str(so)], capture_output=True, text=True).stdout
+        assert f"fmi{version}DoStep" in syms
+
+
+def test_the_shipped_c_is_package_data() -> None:
+    # an installed wheel has what the export copies: pyproject's package-data globs cover every file in c/
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[2] / "pyproject.toml").read_text())
+    globs = pyproject["tool"]["setuptools"]["package-data"]["shad_fmi"]
+    folder = Path(shad_fmi.__file__).parent
+    covered = {p for g in globs for p in folder.glob(g)}
+    files = {p for p in (folder / "c").iterdir() if p.is_file()}
+    assert files and files <= covered, files - covered
 
 
 def test_generated_c_is_deterministic() -> None:
