@@ -2,7 +2,7 @@
 
 Value reference 0 is the independent variable ``time``; the model's
 variables follow (inputs, outputs, locals, parameters, in the order of
-:attr:`shad_blocks.cgen.GeneratedModel.variables`). FMI 2 has only scalars,
+``GeneratedModel.variables``). FMI 2 has only scalars,
 so a (3,) port ``f`` is ``f[0]``, ``f[1]``, ``f[2]`` and a (2, 3) parameter
 ``g.k`` is ``g.k[0,0]`` .. ``g.k[1,2]`` (0-based, C order). FMI 3 exposes
 each model variable whole, a vector as an array, unless asked for FMI 2's

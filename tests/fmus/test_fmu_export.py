@@ -357,7 +357,9 @@ def test_fmu_layout_and_binary(fmus: dict, tmp_path: Path) -> None:
         with zipfile.ZipFile(fmus[("admittance", version)]) as zf:
             names = set(zf.namelist())
             so = f"binaries/{platform}/admittance.so"
-            sources = {f"sources/{f}" for f in ("model.c", "model.h", "fmu_variables.c", "fmu_common.h", "fmu_common.c")}
+            sources = {
+                f"sources/{f}" for f in ("model.c", "model.h", "fmu_variables.c", "fmu_common.h", "fmu_common.c")
+            }
             assert {"modelDescription.xml", so, f"sources/{wrapper}", *sources} <= names
             zf.extract(so, tmp_path)
         syms = subprocess.run(["nm", "-D", "--defined-only", str(tmp_path / so)], capture_output=True, text=True)
