@@ -19,7 +19,7 @@ def _start(tmp: Path, card: Path | None = None, watchdog: float = 0.5) -> subpro
     cmd = [
         sys.executable,
         "-m",
-        "shad_hw",
+        "shad_diagrams",
         "live",
         "admittance-noavoid",
         "--backend",
