@@ -43,8 +43,7 @@ from pathlib import Path
 from typing import Any
 
 import shad_blocks as sb
-from shad_blocks.cgen import GeneratedModel
-from shad_blocks.cgen.model import c_identifier
+from shad_blocks.cgen import GeneratedModel, c_identifier
 from shad_blocks.core.block import Batch
 from shad_blocks.core.compile import CompiledDiagram
 

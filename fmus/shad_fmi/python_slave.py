@@ -27,7 +27,7 @@ import numpy as np
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
 
-from shad_blocks.cgen.model import K_FIXED, K_INPUT, K_OUTPUT, K_TUNABLE, Variable, feedthrough_inputs
+from shad_blocks.cgen import K_FIXED, K_INPUT, K_OUTPUT, K_TUNABLE, Variable, feedthrough_inputs
 from shad_blocks.core.block import Batch
 from shad_blocks.core.compile import CompiledDiagram
 

@@ -586,7 +586,7 @@ def test_sections_split_into_parts_give_the_same_run(monkeypatch: pytest.MonkeyP
     Forced on small diagrams: the run, a run-time error raised inside a part and the FMU built from the
     same model must not change.
     """
-    from shad_blocks.cgen import model as cmodel
+    from shad_blocks.cgen import source as cmodel
 
     monkeypatch.setattr(cmodel, "SPLIT_CHARS", 0)
     monkeypatch.setattr(cmodel, "PART_CHARS", 300)
