@@ -7,11 +7,10 @@ get-outputs cycle):
 
 * ``FMU2Slave high level``: ``setReal([vr], [u]); doStep(t, h); getReal([vr])``
   in a plain Python loop (what a hand-written fmpy master does);
-* ``sb.FMU block, calls=...``: the FMU inside a diagram (a Sine source
-  driving it), minus the same diagram with a native Integrator in its place:
-  the block's overhead over a native block. ``"direct"`` calls the C
-  functions with preallocated ctypes arguments, ``"fmpy"`` goes through
-  fmpy's low-level wrappers (``fmi2SetReal(c, vr, n, values)`` ...).
+* ``sb.FMU block``: the FMU inside a diagram (a Sine source driving it),
+  minus the same diagram with a native Integrator in its place: the block's
+  overhead over a native block (its one call path: the C functions fmpy
+  declared, with preallocated ctypes arguments, every status checked).
 
 Run: python benchmarks/fmu_import.py [--steps N] [--repeats R]
 """
@@ -110,14 +109,13 @@ def main() -> None:
             hl = high_level(path, version, n, r, tmp)
             name = "FMU2Slave" if version == 2 else "FMU3Slave"
             print(f"FMI {version}: {name} high level loop:      {hl:7.2f} us/step")
-            for calls in ("direct", "fmpy"):
-                d = around(sb.FMU(path, calls=calls))
-                d.compile()
-                total = best(lambda d=d: d.simulate(t_end, log=["b.y"], mode="interpreted"), r) / (n + 1) * 1e6
-                print(
-                    f"FMI {version}: sb.FMU block, calls={calls!r:9}  {total:7.2f} us/step in the diagram, "
-                    f"{total - t_native:5.2f} us/step over the native block"
-                )
+            d = around(sb.FMU(path))
+            d.compile()
+            total = best(lambda d=d: d.simulate(t_end, log=["b.y"], mode="interpreted"), r) / (n + 1) * 1e6
+            print(
+                f"FMI {version}: sb.FMU block                  {total:7.2f} us/step in the diagram, "
+                f"{total - t_native:5.2f} us/step over the native block"
+            )
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
 The FMUs are exported here with ``shad_fmi.export_fmu`` (FMI 2 and 3); the
 bad ones are built from good ones with ``zipfile``.
 
-Timing convention under test (see ``shad_blocks/blocks/fmu.py``): at a
+Timing convention under test (see ``shad_blocks/blocks/fmu/__init__.py``): at a
 communication point t_k the FMU block outputs what the FMU reported after
 its previous doStep (computed with the inputs of t_(k-1)), then sets the
 inputs of t_k and calls doStep(t_k, h). For an FMU exported from a diagram
@@ -156,13 +156,12 @@ def leftovers(d: Path) -> list[str]:
 
 
 # -- round trip and the timing convention -----------------------------------------------------
-@pytest.mark.parametrize("calls", ["direct", "fmpy"])
 @pytest.mark.parametrize("version", VERSIONS)
-def test_reimported_loop_benchmark_reproduces_simulate(fmus: dict, version: int, calls: str) -> None:
+def test_reimported_loop_benchmark_reproduces_simulate(fmus: dict, version: int) -> None:
     path = fmus[("lb", version)]
     assert validate_fmu(str(path)) == []
     ref = loop_benchmark().simulate(lb.T_END)  # the original diagram, force from its own sources
-    blk = sb.FMU(path, calls=calls)
+    blk = sb.FMU(path)
     assert blk.sample_period == lb.DT  # DefaultExperiment stepSize
     assert all(p.feedthrough == () for p in blk.outputs.values())
     res = with_sources(blk).simulate(lb.T_END)
@@ -475,12 +474,11 @@ def test_path_traversal_refused_before_extracting(fmus: dict, tmp_path: Path, pr
     assert not (tmp_path / "evil.txt").exists() and not Path("/tmp/evil_abs.txt").exists()
 
 
-@pytest.mark.parametrize("calls", ["direct", "fmpy"])
 @pytest.mark.parametrize("version", VERSIONS)
-def test_failing_do_step_names_fmu_call_and_time(fmus: dict, version: int, calls: str) -> None:
+def test_failing_do_step_names_fmu_call_and_time(fmus: dict, version: int) -> None:
     d = sb.Diagram("d", dt=1e-3)
     d.add("u", sb.Constant(0.0))
-    d.add("fmu", sb.FMU(fmus[("fail", version)], calls=calls))
+    d.add("fmu", sb.FMU(fmus[("fail", version)]))
     d.connect("u", "fmu.u")
     call = "fmi2DoStep" if version == 2 else "fmi3DoStep"
     # doStep(0.5, h) runs tick 500 and then computes the outputs of t = 0.501 s: past the table

@@ -1,0 +1,103 @@
+"""Import FMI 2.0 / 3.0 co-simulation FMUs as blocks (fmpy underneath).
+
+``sb.FMU("plant.fmu")`` is a block whose ports are the FMU's ``Real``
+(FMI 2) / ``Float64`` (FMI 3) inputs and outputs, and whose parameters are
+the FMU's parameters. A diagram that mixes native blocks and FMU blocks runs
+as one fixed-step co-simulation: every FMU advances with one ``doStep`` per
+communication step, its block's ``sample_period``.
+
+Timing convention (the one-step delay)
+--------------------------------------
+An FMU block runs at the communication points ``t_k = k h`` (``h`` its
+sample period, a multiple of the diagram step). At each of them, in the
+diagram's usual order (all outputs first, then all updates):
+
+1. **output(t_k)** returns what the FMU reported at the end of its previous
+   ``doStep(t_k - h, h)``: values computed with the inputs *held at their
+   values of t_k - h*. At t = 0 they are the values after initialisation,
+   computed with the inputs at their ``start`` values.
+2. **update(t_k)** sets the inputs to their values at t_k, calls
+   ``doStep(t_k, h)`` and reads the outputs at t_k + h for the next tick.
+
+So the FMU's *state* follows its inputs exactly like a native block
+(``x[k+1] = f(x[k], u[k])``), but its outputs see the inputs one
+communication step late on **direct-feedthrough paths**:
+``y[k] = g(x[k], u[k-1])`` instead of ``g(x[k], u[k])``. The outputs are
+therefore declared *without* feedthrough, which is what lets FMUs be wired
+in loops. An FMU whose outputs depend on its inputs only through its state
+(no dependencies in its ``ModelStructure``) is reproduced exactly.
+Between communication points the outputs are held and the inputs are
+sampled only at the points (zero-order hold on both sides).
+
+``feedthrough=True`` removes the delay for FMUs whose ``ModelStructure``
+declares input -> output dependencies: output(t_k) first sets the inputs of
+t_k and then reads the outputs (FMI allows get-after-set at the same
+communication point). Those outputs are then declared to feed through from
+the inputs they depend on, so they are sorted like any direct-feedthrough
+block (and a loop of them is an algebraic loop).
+
+Names
+-----
+Ports and parameters are named after the FMU's variables. A name that is not
+a valid port name (letters, digits, ``_``, not starting with a digit) is
+mapped by replacing every other character by ``_`` and prefixing ``_`` when
+it starts with a digit: ``"kp.k" -> "kp_k"``, ``"plant/ss.x0" ->
+"plant_ss_x0"``, ``"der(x)" -> "der_x_"``. A clash gets ``_2``, ``_3``, ...
+(in modelDescription order). :attr:`FMU.variables` keeps the table
+(port/parameter name -> original FMI names and value references), and
+``params=`` accepts either name.
+
+With ``group_vectors=True`` (the default) scalar variables named like
+``f[0], f[1], f[2]`` (or ``K[0,0] .. K[2,2]``, 0- or 1-based, a complete
+rectangular grid, same causality and type) become one port or parameter
+``f`` of shape (3,) (``K``: (3, 3)), elements in row-major index order: the
+FMI 2 form of the vector ports of FMUs exported by ``shad_fmi``. FMI 3 array
+variables (``<Dimension>``) are vector ports anyway.
+
+State, batching, snapshots
+--------------------------
+The FMU instances of a run live in the run's constants (the
+:class:`FMURun` that :meth:`FMU.setup` returns, kept in ``Context.consts``): each context has
+its own instances, created when the context is created and freed (``fmi*
+Terminate``/``FreeInstance``) when it is garbage-collected or when the
+block is closed. A batched context (N members) gets one instance per member,
+all loaded from one library; FMUs declaring
+``canBeInstantiatedOnlyOncePerProcess`` refuse batching and a second live
+context. The block's one state is a step counter, so a context restored with
+the plain ``Context.restore`` (which cannot rewind an FMU) is detected; use
+:meth:`FMU.snapshot` / :meth:`FMU.restore`, which add the FMU states
+(``fmi2GetFMUstate`` / ``fmi3GetFMUState``; an FMU without
+``canGetAndSetFMUstate`` gets a clear error).
+
+Files
+-----
+The FMU is checked (a zip archive, a ``modelDescription.xml``, no member that
+would escape the extraction folder, co-simulation, a binary for this
+platform) and extracted into a private temporary folder that is removed when
+the block is garbage-collected, at interpreter exit, or by :meth:`FMU.close`
+/ the ``with`` statement, also when a run failed.
+
+Modules
+-------
+One job each: :mod:`.archive` (safe extraction), :mod:`.variables` (FMI
+variables to named ports and parameters), :mod:`.description` (the checked
+modelDescription), :mod:`.instance` (the instances and the one checked call
+path into the FMU), :mod:`.block` (the block, its runs and snapshots),
+:mod:`.errors`.
+"""
+
+from .archive import MAX_UNPACKED_BYTES
+from .block import FMU, FMURun, FMUSnapshot
+from .errors import FMUError, FMUSimulationError
+from .variables import FMUVariable, port_name
+
+__all__ = [
+    "FMU",
+    "FMUError",
+    "FMURun",
+    "FMUSimulationError",
+    "FMUSnapshot",
+    "FMUVariable",
+    "MAX_UNPACKED_BYTES",
+    "port_name",
+]

@@ -1,0 +1,606 @@
+"""The ``sb.FMU`` block: ports and parameters named after the FMU's variables, one run per context.
+
+The block reads the FMU once (:func:`.description.read_description`) and
+declares its ports and parameters. :meth:`FMU.setup` makes the run of one
+context, a :class:`FMURun`: the FMU's instances for every batch member
+(:class:`.instance.FMUInstances`) and the step counter that detects a
+context restored without its FMU states. :meth:`FMU.snapshot` /
+:meth:`FMU.restore` add those states to a context snapshot.
+"""
+
+from __future__ import annotations
+
+import os
+import weakref
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ...core.block import Batch, Block, ParamView
+from ...core.context import Context
+from ...core.errors import BatchSizeError, ParameterError, SampleTimeError, suggest
+from .description import read_description
+from .errors import FMUError, FMUSimulationError
+from .instance import FMUInstances
+from .variables import FMUVariable, param_check
+
+__all__ = ["FMU", "FMURun", "FMUSnapshot"]
+
+
+class FMU(Block):
+    """An FMI 2.0 or 3.0 co-simulation FMU as a block (through fmpy).
+
+    The FMU advances with one ``doStep(t, h)`` per communication step ``h``
+    (the block's ``sample_period``). Its outputs at ``t`` are those of the
+    end of the previous ``doStep``, so they do **not** feed through from the
+    inputs: on a direct-feedthrough path of the FMU the outputs see the
+    inputs one communication step late (see :mod:`shad_blocks.blocks.fmu`
+    for the exact timing; ``feedthrough=True`` removes the delay when the
+    FMU's ModelStructure declares the dependencies).
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.fmu`` file (FMI 2.0 or 3.0, with a co-simulation interface
+        and a binary for this platform).
+    params : mapping, optional
+        Parameter values set before initialisation, keyed by the parameter's
+        block name or its FMI name (also an element name such as
+        ``"K.k[0,1]"`` of a grouped array). Each becomes the default of a
+        block parameter, so the diagram's ``params={"block.name": value}``
+        (also a :class:`~shad_blocks.Batch`) overrides it per run.
+    sample_period : float, optional
+        Communication step in seconds, a multiple of the diagram step.
+        Default: the FMU's ``DefaultExperiment stepSize`` when it has one,
+        else the diagram step.
+    feedthrough : bool
+        ``False`` (default): outputs without feedthrough (one-step delay on
+        the FMU's feedthrough paths). ``True``: set the inputs and read the
+        outputs at the same communication point; outputs feed through from
+        the inputs their ModelStructure lists.
+    group_vectors : bool
+        Group scalars ``f[0], f[1], ...`` into one vector port/parameter
+        ``f`` (default True).
+    validate : bool
+        Validate the modelDescription against the FMI schema (fmpy).
+    name : str, optional
+        Label used in messages and instance names (default: the file name).
+
+    Ports
+    -----
+    One input port per ``Real``/``Float64`` input and one output port per
+    ``Real``/``Float64`` output of the FMU, named after the variable (see
+    :attr:`variables`; shape () for scalars, the array shape for FMI 3
+    arrays and grouped scalars). Outputs feed through only with
+    ``feedthrough=True`` and only from the inputs their ModelStructure
+    lists. Variables of other types are not ports (:attr:`ignored`).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        params: Mapping[str, Any] | None = None,
+        sample_period: float | None = None,
+        feedthrough: bool = False,
+        group_vectors: bool = True,
+        validate: bool = True,
+        name: str | None = None,
+    ) -> None:
+        super().__init__()
+        if not isinstance(feedthrough, bool):
+            raise ParameterError(f"FMU: feedthrough must be True or False, got {feedthrough!r}")
+        self.path = Path(path)
+        self.label = name or self.path.name
+        self.feedthrough = feedthrough
+        self._live: weakref.WeakSet[FMURun] = weakref.WeakSet()
+        self.description = desc = read_description(self.path, validate, group_vectors)
+        self._unpacked = desc.unpacked
+        self.md = desc.md
+        self.fmi_version = desc.fmi_version
+        self.model_identifier = desc.model_identifier
+        self.library = desc.library
+        self.guid = desc.guid
+        self.can_get_set_state = desc.can_get_set_state
+        self.once_per_process = desc.once_per_process
+        self.default_step = desc.default_step
+        self.fixed_internal_step = desc.fixed_internal_step
+        #: FMI variables that are not ports or parameters: (name, reason)
+        self.ignored: list[tuple[str, str]] = desc.variables.ignored
+        #: block-side name -> FMUVariable, keyed ``"kind:name"`` for inputs, outputs and parameters
+        self.variables: dict[str, FMUVariable] = {}
+        try:
+            self._declare()
+            if sample_period is None and self.default_step is not None:
+                sample_period = self.default_step
+            self.sample_period = sample_period
+            for key, value in (params or {}).items():
+                self._set_initial(key, value)
+        except BaseException:
+            self._unpacked.cleanup()
+            raise
+
+    def _declare(self) -> None:
+        """Ports, parameters and the step counter from the FMU's variables."""
+        table = self.description.variables
+        for kind, vs in table.by_kind.items():
+            for var in vs:
+                self.variables[f"{kind}:{var.name}"] = var
+                desc = var.description or f"FMU {kind} {var.fmi_name}"
+                if kind == "input":
+                    self.declare_input(var.name, var.shape, description=desc)
+                elif kind == "output":
+                    ft = table.depends_on[var.name] if self.feedthrough else ()
+                    self.declare_output(var.name, var.shape, description=desc, feedthrough=ft)
+                else:
+                    default = var.start if var.start is not None else np.zeros(var.shape)
+                    self.declare_parameter(
+                        var.name,
+                        default if var.shape else float(default),
+                        check=param_check(var.shape, var.type),
+                        doc=f"FMU parameter {var.fmi_name}",
+                        tunable=False,
+                    )
+        self.declare_state(1)  # the step counter (see FMURun.resync)
+
+    def _validate_param(self, param: Any, value: Any, where: str) -> None:
+        super()._validate_param(param, value, where)
+        var = self.variables.get(f"parameter:{param.name}")
+        if var is not None and not isinstance(value, Batch):  # without a batch axis the shape is exact
+            shape = np.shape(value)
+            if shape not in ((), var.shape):
+                raise ParameterError(
+                    f"FMU {self.label!r}: parameter {param.name!r} ({var.fmi_name}) must be a scalar or have shape "
+                    f"{var.shape}, got shape {shape}"
+                )
+
+    def _variable(self, kind: str, name: str) -> FMUVariable:
+        return self.variables[f"{kind}:{name}"]
+
+    @property
+    def parameter_names(self) -> dict[str, str]:
+        """Block parameter name -> FMI name."""
+        return {v.name: v.fmi_name for v in self.variables.values() if v.kind == "parameter"}
+
+    def _set_initial(self, key: str, value: Any) -> None:
+        """``params=`` at construction: by block name, FMI name or FMI element name."""
+        params = [v for v in self.variables.values() if v.kind == "parameter"]
+        for v in params:
+            if key in (v.name, v.fmi_name) or (len(v.elements) == 1 and key == v.elements[0]):
+                self.set_param(v.name, value)
+                return
+        for v in params:
+            if key in v.elements:
+                arr = np.array(self.get_param(v.name), dtype=float).reshape(v.shape)
+                arr.flat[v.elements.index(key)] = float(value)
+                self.set_param(v.name, arr)
+                return
+        known = [v.name for v in params] + [v.fmi_name for v in params]
+        raise ParameterError(f"FMU {self.label!r} has no parameter {key!r}." + suggest(key, known))
+
+    def table(self) -> list[tuple[str, str, str, tuple[int, ...]]]:
+        """The name table: (kind, block name, FMI name(s), shape) per port and parameter."""
+        rows = []
+        for v in self.variables.values():
+            fmi = v.fmi_name if len(v.elements) == 1 else f"{v.elements[0]} .. {v.elements[-1]}"
+            rows.append((v.kind, v.name, fmi, v.shape))
+        return rows
+
+    def __repr__(self) -> str:
+        return (
+            f"FMU({self.label!r}, FMI {self.fmi_version}, inputs={list(self._inputs)}, "
+            f"outputs={list(self._outputs)}, parameters={list(self._params)})"
+        )
+
+    # -- lifetime --------------------------------------------------------------------
+    def close(self) -> None:
+        """Free every live instance of this block and remove the extraction folder.
+
+        Contexts created before stay valid objects, but running them raises
+        :class:`FMUError`; creating a new one does too.
+        """
+        for run in list(self._live):
+            run.free()
+        self._unpacked.cleanup()
+
+    def __enter__(self) -> FMU:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def extraction_dir(self) -> str | None:
+        """The private folder the FMU was extracted to (None once removed)."""
+        return self._unpacked.dir if self._unpacked.alive else None
+
+    # -- the block API -------------------------------------------------------------
+    def _parameter_rows(self, p: ParamView) -> tuple[dict[str, np.ndarray], bool]:
+        """Each parameter as an array ``(1 or N, *shape)``, and whether any is batched."""
+        values: dict[str, np.ndarray] = {}
+        batched = False
+        for name in self._params:
+            var = self._variable("parameter", name)
+            arr = np.asarray(getattr(p, name), dtype=float)
+            rows = arr.shape[0]
+            if arr.ndim == 1 and var.shape:  # a scalar for an array parameter
+                arr = arr.reshape(rows, *(1,) * len(var.shape))
+            try:
+                arr = np.broadcast_to(arr, (rows, *var.shape)).copy()
+            except ValueError:
+                raise ParameterError(
+                    f"parameter {name!r} of shape {arr.shape[1:]} does not fit the FMU variable "
+                    f"{var.fmi_name!r} of shape {var.shape}"
+                ) from None
+            values[name] = arr
+            batched = batched or p.is_batched(name)
+        return values, batched
+
+    def _check_run(self, members: int, dt: float) -> None:
+        """Refuse a run the FMU cannot take: too many instances, a step its internal step does not divide."""
+        if members > 1 and self.once_per_process:
+            raise BatchSizeError(
+                f"FMU {self.label!r} declares canBeInstantiatedOnlyOncePerProcess: a batched run needs one "
+                f"instance per member ({members}); run the members one after another"
+            )
+        if self.once_per_process and len(self._live):
+            raise FMUError(
+                f"FMU {self.label!r} declares canBeInstantiatedOnlyOncePerProcess and another context still "
+                "holds an instance: drop that context (or call .close()) first"
+            )
+        if self.fixed_internal_step is not None:
+            n = dt / self.fixed_internal_step
+            if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
+                raise SampleTimeError(
+                    f"FMU {self.label!r}: communication step {dt!r} s is not a multiple of the FMU's "
+                    f"fixedInternalStepSize {self.fixed_internal_step!r} s (set sample_period=)"
+                )
+
+    def setup(self, p: ParamView, n_batch: int, dt: float) -> FMURun:
+        """The run of one context: instantiate and initialise the FMU (one instance per batch member).
+
+        Parameters
+        ----------
+        p : ParamView
+            The resolved parameters (set on the instances before initialisation).
+        n_batch : int
+            The context's batch size; one instance serves every member when
+            neither the inputs nor the parameters vary across the batch.
+        dt : float
+            The communication step (the block's sample period), s.
+
+        Returns
+        -------
+        FMURun
+            The instances and the step counter, kept in ``Context.consts``.
+        """
+        if not self._unpacked.alive:
+            raise FMUError(f"FMU {self.label!r} was closed")
+        values, batched = self._parameter_rows(p)
+        members = n_batch if n_batch > 1 and (self._inputs or batched) else 1
+        self._check_run(members, dt)
+        run = FMURun(self, p.path, members, n_batch, dt, values)
+        self._live.add(run)
+        return run
+
+    def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
+        """The step counter, 0.
+
+        Parameters
+        ----------
+        c : FMURun
+            The run (unused).
+        n_batch : int
+            The batch size (one counter serves every member).
+
+        Returns
+        -------
+        ndarray
+            ``[[0.0]]``.
+        """
+        return np.zeros((1, 1))
+
+    def output(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
+        """The FMU's outputs at ``t`` (see the class docstring for which inputs they saw).
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : ndarray
+            The step counter.
+        u : tuple of ndarray
+            The inputs at ``t`` (used with ``feedthrough=True`` only).
+        c : FMURun
+            The run.
+
+        Returns
+        -------
+        tuple of ndarray
+            One array per output port.
+        """
+        if self.feedthrough:
+            return c.output_now(t, x, u)
+        if x is not c.x_last:
+            c.resync(x)
+        return c.y
+
+    def update(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
+        """Set the inputs of ``t``, ``doStep(t, h)``, read the outputs of ``t + h``.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : ndarray
+            The step counter.
+        u : tuple of ndarray
+            The inputs at ``t``.
+        c : FMURun
+            The run.
+
+        Returns
+        -------
+        ndarray
+            The step counter advanced by one.
+        """
+        return c.step(t, x, u)
+
+    # -- snapshots ---------------------------------------------------------------------
+    @staticmethod
+    def snapshot(ctx: Context) -> FMUSnapshot:
+        """Snapshot a context including the internal state of every FMU instance in it.
+
+        Parameters
+        ----------
+        ctx : Context
+            A context of a compiled diagram holding FMU blocks.
+
+        Returns
+        -------
+        FMUSnapshot
+            The context snapshot and the FMU states; give it to :meth:`restore`.
+
+        Raises
+        ------
+        FMUError
+            When an FMU in the context cannot get and set its state
+            (``canGetAndSetFMUstate`` false).
+        """
+        runs = [c for c in ctx.consts if isinstance(c, FMURun)]
+        for r in runs:
+            if not r.block.can_get_set_state:
+                raise FMUError(
+                    f"FMU {r.block.label!r} (block {r.path!r}) does not support getting and setting its state "
+                    "(canGetAndSetFMUstate is false): a context holding it cannot be snapshotted"
+                )
+        return FMUSnapshot(ctx.snapshot(), [r.get_state() for r in runs])
+
+    @staticmethod
+    def restore(ctx: Context, snap: FMUSnapshot) -> None:
+        """Restore a context and its FMU instances from :meth:`snapshot` (same context only).
+
+        Parameters
+        ----------
+        ctx : Context
+            The context the snapshot was taken from.
+        snap : FMUSnapshot
+            From :meth:`snapshot`; it can be restored more than once.
+        """
+        runs = [c for c in ctx.consts if isinstance(c, FMURun)]
+        if [s.run for s in snap.states] != runs:
+            raise FMUError("FMU.restore: the snapshot was taken from another context (FMU instances differ)")
+        for s in snap.states:
+            s.run.set_state(s)
+        ctx.restore(snap.context)
+
+    @staticmethod
+    def instances(ctx: Context) -> dict[str, FMURun]:
+        """The FMU runs of a context by block path (``run.components``: the FMI instance pointers, one per member).
+
+        Parameters
+        ----------
+        ctx : Context
+            A context of a compiled diagram.
+
+        Returns
+        -------
+        dict
+            Block path -> :class:`FMURun`.
+        """
+        return {c.path: c for c in ctx.consts if isinstance(c, FMURun)}
+
+
+@dataclass
+class _RunState:
+    """One run's part of an :class:`FMUSnapshot`."""
+
+    run: FMURun
+    count: int
+    y: tuple[np.ndarray, ...]
+    states: list[Any]
+
+
+class FMUSnapshot:
+    """A context snapshot plus the FMU states of its FMU blocks (from :meth:`FMU.snapshot`).
+
+    Parameters
+    ----------
+    context : Context
+        The context snapshot (``Context.snapshot()``).
+    states : list
+        Each FMU run's step count, outputs and FMU states.
+    """
+
+    def __init__(self, context: Context, states: list[_RunState]) -> None:
+        self.context = context
+        self.states = states
+        self._finalizer = weakref.finalize(self, _free_states, states)
+
+    def free(self) -> None:
+        """Release the FMU states now (otherwise when the snapshot is garbage-collected)."""
+        self._finalizer()
+
+
+def _free_states(states: list[_RunState]) -> None:
+    for s in states:
+        s.run.instances.free_states(s.states)
+
+
+class FMURun:
+    """The FMU instances of one context and the step counter that keeps the context and them in step.
+
+    The block's one state is the number of ``doStep`` calls made. Each step
+    returns one of two buffers alternately; a state array that is not the
+    one returned last means the context was changed behind the FMU's back,
+    and :meth:`resync` refuses it unless the count agrees.
+
+    Parameters
+    ----------
+    block : FMU
+        The block.
+    path : str
+        The block's path in the diagram (names the instances and messages).
+    members : int
+        Number of FMU instances (1, or the batch size).
+    n_batch : int
+        The context's batch size.
+    h : float
+        Communication step, s.
+    values : dict
+        Parameter name -> array ``(1 or members, *shape)``.
+    """
+
+    def __init__(
+        self, block: FMU, path: str, members: int, n_batch: int, h: float, values: dict[str, np.ndarray]
+    ) -> None:
+        self.block = block
+        self.path = path
+        self.label = f"FMU {block.label!r} (block {path!r})"
+        self.feedthrough = block.feedthrough
+        self.count = 0
+        self.inputs_at: float | None = None
+        self.x_last: np.ndarray | None = None
+        self._xbufs = (np.zeros((n_batch, 1)), np.zeros((n_batch, 1)))
+        self.y: tuple[np.ndarray, ...] = ()
+        self.instances = FMUInstances(
+            block.description,
+            self.label,
+            path,
+            members,
+            h,
+            [block._variable("input", n) for n in block._inputs],
+            [block._variable("output", n) for n in block._outputs],
+            [(block._variable("parameter", n), v) for n, v in values.items()],
+        )
+        if not block.feedthrough:
+            try:
+                self.instances.read_outputs(0.0, "after initialisation")
+            except BaseException:
+                self.instances.free()
+                raise
+            self.y = self.instances.outputs()
+
+    @property
+    def components(self) -> list[int]:
+        """The FMI instance pointers (``fmi2Component`` / ``fmi3Instance``), one per batch member."""
+        return self.instances.components
+
+    def resync(self, x: np.ndarray) -> None:
+        """Check the step counter of a state array that is not the one returned last.
+
+        Parameters
+        ----------
+        x : ndarray
+            The block's state in the context.
+        """
+        if not self.instances.alive:
+            raise FMUError(f"{self.label}: the FMU instances were freed (the block was closed)")
+        c = float(x[0, 0])
+        if c != self.count:
+            raise FMUSimulationError(
+                f"{self.label}: the context is at FMU step {c:.0f} but the FMU instance is at step "
+                f"{self.count}: the context was restored with Context.restore (which cannot rewind an FMU) "
+                "or two contexts share one FMU run. Use sb.FMU.snapshot(ctx) / sb.FMU.restore(ctx, snap)."
+            )
+        self.x_last = x
+
+    def step(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...]) -> np.ndarray:
+        """update(): set the inputs of t (unless output_now did), doStep(t, h), read the outputs of t + h.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : ndarray
+            The step counter.
+        u : tuple of ndarray
+            The inputs at ``t``.
+
+        Returns
+        -------
+        ndarray
+            The advanced step counter.
+        """
+        if x is not self.x_last:
+            self.resync(x)
+        ft = self.feedthrough
+        self.instances.step(t, None if ft and self.inputs_at == t else u, not ft)
+        self.inputs_at = None
+        if not ft:
+            self.y = self.instances.outputs()
+        n = self.count = self.count + 1
+        xn = self._xbufs[n & 1]
+        xn.fill(n)
+        self.x_last = xn
+        return xn
+
+    def output_now(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+        """output() with feedthrough: set the inputs of t, read the outputs of t.
+
+        Parameters
+        ----------
+        t : float
+            Time, s.
+        x : ndarray
+            The step counter.
+        u : tuple of ndarray
+            The inputs at ``t``.
+
+        Returns
+        -------
+        tuple of ndarray
+            One array per output port.
+        """
+        if x is not self.x_last:
+            self.resync(x)
+        self.instances.set_inputs(t, u)
+        self.inputs_at = t
+        self.instances.read_outputs(t)
+        return self.instances.outputs()
+
+    def get_state(self) -> _RunState:
+        """This run's part of a snapshot (the FMU states of every member)."""
+        return _RunState(self, self.count, self.y, self.instances.get_states())
+
+    def set_state(self, s: _RunState) -> None:
+        """Restore the FMU states and the step counter of a snapshot.
+
+        Parameters
+        ----------
+        s : _RunState
+            From :meth:`get_state` of this run.
+        """
+        self.instances.set_states(s.states)
+        self.count = s.count
+        self.y = s.y
+        self.inputs_at = None
+        self.x_last = None
+
+    def free(self) -> None:
+        """Terminate and free the instances now (otherwise when the context is garbage-collected)."""
+        self.x_last = None
+        self.instances.free()
+        self.block._live.discard(self)

@@ -1,0 +1,143 @@
+"""What an FMU file offers: its modelDescription read and checked, before anything is instantiated.
+
+:func:`read_description` extracts the archive (see :mod:`.archive`), reads
+the ``modelDescription.xml`` with fmpy (optionally validating it against
+the FMI schema), and refuses what ``sb.FMU`` cannot run: an FMI version
+other than 2.0 / 3.x, an FMU without a co-simulation interface, no binary
+for this platform. The result, :class:`FMUDescription`, is all the block
+and its instances need to know about the file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .archive import Unpacked, unpack
+from .errors import FMUError
+from .variables import VariableTable, read_variables
+
+__all__ = ["FMUDescription", "read_description"]
+
+
+@dataclass
+class FMUDescription:
+    """An extracted, checked FMU: its co-simulation interface, capabilities and variables."""
+
+    #: the ``.fmu`` file
+    path: Path
+    #: the private extraction folder (removed with it)
+    unpacked: Unpacked
+    #: the model description as fmpy reads it
+    md: Any
+    #: 2 or 3
+    fmi_version: int
+    #: the co-simulation interface's modelIdentifier (the binary's name)
+    model_identifier: str
+    #: the binary for this platform, in the extraction folder
+    library: Path
+    #: FMI 2 guid / FMI 3 instantiationToken
+    guid: str
+    can_get_set_state: bool
+    once_per_process: bool
+    #: DefaultExperiment stepSize, s (None when not given)
+    default_step: float | None
+    #: FMI 3 fixedInternalStepSize, s (None when not given or FMI 2)
+    fixed_internal_step: float | None
+    #: the ports, parameters and ignored variables
+    variables: VariableTable
+
+
+def _version(path: Path, md: Any) -> int:
+    version = str(md.fmiVersion)
+    if version == "2.0":
+        return 2
+    if version.startswith("3."):
+        return 3
+    raise FMUError(f"FMU {str(path)!r}: FMI version {version} is not supported (FMI 2.0 and 3.0 are)")
+
+
+def _check_co_simulation(path: Path, md: Any) -> None:
+    if md.coSimulation is not None:
+        return
+    offered = (("model exchange", md.modelExchange), ("scheduled execution", getattr(md, "scheduledExecution", None)))
+    kinds = [k for k, a in offered if a]
+    raise FMUError(
+        f"FMU {str(path)!r} offers only {' and '.join(kinds) or 'no interface'}, no co-simulation "
+        "interface: sb.FMU imports co-simulation FMUs only (export it for co-simulation, or wrap it "
+        "with a solver, e.g. fmpy.simulate_fmu)"
+    )
+
+
+def _binary(path: Path, folder: str, version: int, identifier: str) -> Path:
+    import fmpy
+
+    plat = fmpy.platform if version == 2 else fmpy.platform_tuple
+    lib = Path(folder, "binaries", plat, identifier + fmpy.sharedLibraryExtension)
+    if not lib.is_file():
+        bdir = Path(folder, "binaries")
+        have = sorted(p.name for p in bdir.iterdir() if p.is_dir()) if bdir.is_dir() else []
+        raise FMUError(
+            f"FMU {str(path)!r} has no binary for this platform: expected "
+            f"binaries/{plat}/{lib.name}; platforms in the archive: {have or 'none'}"
+            + (" (it ships sources: try `fmpy compile`)" if Path(folder, "sources").is_dir() else "")
+        )
+    return lib
+
+
+def read_description(path: Path, validate: bool = True, group_vectors: bool = True) -> FMUDescription:
+    """Extract and check an FMU file and read its variables.
+
+    Parameters
+    ----------
+    path : Path
+        The ``.fmu`` file.
+    validate : bool
+        Validate the modelDescription against the FMI schema (fmpy).
+    group_vectors : bool
+        Group scalars ``f[0], f[1], ...`` into array variables.
+
+    Returns
+    -------
+    FMUDescription
+        The checked FMU; its extraction folder lives as long as it does.
+
+    Raises
+    ------
+    FMUError
+        For a file that is not a safe FMU archive, an invalid
+        modelDescription, an unsupported FMI version, no co-simulation
+        interface or no binary for this platform. The extraction folder is
+        removed before the error is raised.
+    """
+    from fmpy import read_model_description
+
+    unpacked = unpack(path)
+    try:
+        try:
+            md = read_model_description(unpacked.dir, validate=validate)
+        except Exception as exc:
+            raise FMUError(f"FMU {str(path)!r}: invalid modelDescription.xml: {exc}") from None
+        version = _version(path, md)
+        _check_co_simulation(path, md)
+        cs = md.coSimulation
+        de = md.defaultExperiment
+        fixed = getattr(cs, "fixedInternalStepSize", None)
+        return FMUDescription(
+            path=path,
+            unpacked=unpacked,
+            md=md,
+            fmi_version=version,
+            model_identifier=cs.modelIdentifier,
+            library=_binary(path, unpacked.dir, version, cs.modelIdentifier),
+            guid=md.guid,
+            can_get_set_state=bool(cs.canGetAndSetFMUstate),
+            once_per_process=bool(cs.canBeInstantiatedOnlyOncePerProcess),
+            default_step=float(de.stepSize) if de is not None and de.stepSize is not None else None,
+            fixed_internal_step=float(fixed) if fixed is not None and version == 3 else None,
+            variables=read_variables(md, group_vectors),
+        )
+    except BaseException:
+        unpacked.cleanup()
+        raise

@@ -1,0 +1,41 @@
+"""The FMU import's exceptions and the names of FMI status codes."""
+
+from __future__ import annotations
+
+from ...core.errors import DiagramError, SimulationError
+
+__all__ = ["FMUError", "FMUSimulationError", "status_name"]
+
+#: FMI 2 / FMI 3 status codes (the same numbers in both)
+_STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
+
+#: statuses up to this one are success (Warning included, as fmpy does)
+WORST_SUCCESS = 1
+
+
+class FMUError(DiagramError):
+    """An FMU cannot be loaded, instantiated or used as asked (names the file and the reason)."""
+
+
+class FMUSimulationError(SimulationError):
+    """An FMI call failed during a run; names the FMU, the block, the call and the time."""
+
+
+def status_name(status: int) -> str:
+    """The FMI name of a status code.
+
+    Parameters
+    ----------
+    status : int
+        The value an FMI function returned.
+
+    Returns
+    -------
+    str
+        ``"OK"``, ``"Warning"``, ``"Discard"``, ``"Error"``, ``"Fatal"``,
+        ``"Pending"``, or the number itself for an unknown code.
+
+    >>> status_name(3), status_name(7)
+    ('Error', '7')
+    """
+    return _STATUS.get(status, str(status))
