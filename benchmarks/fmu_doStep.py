@@ -151,20 +151,17 @@ def fmpy_low(unzip: str, md: object, vin: int, vout: int, n: int, repeats: int) 
     return best / n * 1e6, y
 
 
-def import_block_overhead(tmp: Path, n: int, repeats: int) -> list[tuple[str, float]]:
+def import_block_overhead(tmp: Path, n: int, repeats: int) -> float:
     """us/step of the sb.FMU block over a native Integrator (fmu_import.py's one-state FMU and diagrams)."""
     t_end = n * DT
     native = fmu_import.around(sb.Integrator())
     native.compile()
     t_native = fmu_import.best(lambda: native.simulate(t_end, log=["b.y"], mode="interpreted"), repeats) / (n + 1) * 1e6
     path = Path(shad_fmi.export_fmu(fmu_import.one_state(), tmp / "one_state.fmu", 2))
-    rows = []
-    for calls in ("direct", "fmpy"):
-        d = fmu_import.around(sb.FMU(path, calls=calls))
-        d.compile()
-        total = fmu_import.best(lambda d=d: d.simulate(t_end, log=["b.y"], mode="interpreted"), repeats) / (n + 1) * 1e6
-        rows.append((calls, total - t_native))
-    return rows
+    d = fmu_import.around(sb.FMU(path))
+    d.compile()
+    total = fmu_import.best(lambda: d.simulate(t_end, log=["b.y"], mode="interpreted"), repeats) / (n + 1) * 1e6
+    return total - t_native
 
 
 def main() -> None:
@@ -200,9 +197,8 @@ def main() -> None:
         unzip = extract(str(py_path), str(tmp / "unzip-python"))
         t_py, _ = fmpy_high(unzip, md, vr["u"], vr["y"], max(n // 20, 10), r)
         print(f"{'lti2, python route FMU':26} {'fmpy FMU2Slave high level':28} {1e6 / t_py:12,.0f} {t_py:9.3f}")
-        for calls, over in import_block_overhead(tmp, n, r):
-            print(f"{'one_state (fmu_import.py)':26} {'sb.FMU block, calls=' + repr(calls):28} {'':>12} {over:9.3f}"
-                  "  (over a native block)")  # fmt: skip
+        over = import_block_overhead(tmp, n, r)
+        print(f"{'one_state (fmu_import.py)':26} {'sb.FMU block':28} {'':>12} {over:9.3f}  (over a native block)")
     for label, out_name, diff, scale in diffs:
         print(f"{label}: max |C master - fmpy| of {out_name} over {n} steps = {diff:.3g} (max |{out_name}| = "
               f"{scale:.3g})")  # fmt: skip

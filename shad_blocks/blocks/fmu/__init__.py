@@ -82,13 +82,15 @@ Modules
 One job each: :mod:`.archive` (safe extraction), :mod:`.variables` (FMI
 variables to named ports and parameters), :mod:`.description` (the checked
 modelDescription), :mod:`.instance` (the instances and the one checked call
-path into the FMU), :mod:`.block` (the block, its runs and snapshots),
+path into the FMU), :mod:`.block` (the block: ports and parameters),
+:mod:`.run` (a context's instances, step counter and snapshots),
 :mod:`.errors`.
 """
 
 from .archive import MAX_UNPACKED_BYTES
-from .block import FMU, FMURun, FMUSnapshot
+from .block import FMU
 from .errors import FMUError, FMUSimulationError
+from .run import FMURun, FMUSnapshot
 from .variables import FMUVariable, port_name
 
 __all__ = [

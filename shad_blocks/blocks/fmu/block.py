@@ -1,11 +1,12 @@
 """The ``sb.FMU`` block: ports and parameters named after the FMU's variables, one run per context.
 
-The block reads the FMU once (:func:`.description.read_description`) and
-declares its ports and parameters. :meth:`FMU.setup` makes the run of one
-context, a :class:`FMURun`: the FMU's instances for every batch member
-(:class:`.instance.FMUInstances`) and the step counter that detects a
-context restored without its FMU states. :meth:`FMU.snapshot` /
-:meth:`FMU.restore` add those states to a context snapshot.
+The block reads the FMU once
+(:func:`~shad_blocks.blocks.fmu.description.read_description`) and declares
+its ports and parameters. :meth:`FMU.setup` makes the run of one context, an
+:class:`~shad_blocks.blocks.fmu.run.FMURun`: the FMU's instances for every
+batch member and the step counter that detects a context restored without
+its FMU states. :meth:`FMU.snapshot` / :meth:`FMU.restore` add those states
+to a context snapshot.
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ from __future__ import annotations
 import os
 import weakref
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -23,11 +23,11 @@ from ...core.block import Batch, Block, ParamView
 from ...core.context import Context
 from ...core.errors import BatchSizeError, ParameterError, SampleTimeError, suggest
 from .description import read_description
-from .errors import FMUError, FMUSimulationError
-from .instance import FMUInstances
+from .errors import FMUError
+from .run import FMURun, FMUSnapshot
 from .variables import FMUVariable, param_check
 
-__all__ = ["FMU", "FMURun", "FMUSnapshot"]
+__all__ = ["FMU"]
 
 
 class FMU(Block):
@@ -411,196 +411,3 @@ class FMU(Block):
             Block path -> :class:`FMURun`.
         """
         return {c.path: c for c in ctx.consts if isinstance(c, FMURun)}
-
-
-@dataclass
-class _RunState:
-    """One run's part of an :class:`FMUSnapshot`."""
-
-    run: FMURun
-    count: int
-    y: tuple[np.ndarray, ...]
-    states: list[Any]
-
-
-class FMUSnapshot:
-    """A context snapshot plus the FMU states of its FMU blocks (from :meth:`FMU.snapshot`).
-
-    Parameters
-    ----------
-    context : Context
-        The context snapshot (``Context.snapshot()``).
-    states : list
-        Each FMU run's step count, outputs and FMU states.
-    """
-
-    def __init__(self, context: Context, states: list[_RunState]) -> None:
-        self.context = context
-        self.states = states
-        self._finalizer = weakref.finalize(self, _free_states, states)
-
-    def free(self) -> None:
-        """Release the FMU states now (otherwise when the snapshot is garbage-collected)."""
-        self._finalizer()
-
-
-def _free_states(states: list[_RunState]) -> None:
-    for s in states:
-        s.run.instances.free_states(s.states)
-
-
-class FMURun:
-    """The FMU instances of one context and the step counter that keeps the context and them in step.
-
-    The block's one state is the number of ``doStep`` calls made. Each step
-    returns one of two buffers alternately; a state array that is not the
-    one returned last means the context was changed behind the FMU's back,
-    and :meth:`resync` refuses it unless the count agrees.
-
-    Parameters
-    ----------
-    block : FMU
-        The block.
-    path : str
-        The block's path in the diagram (names the instances and messages).
-    members : int
-        Number of FMU instances (1, or the batch size).
-    n_batch : int
-        The context's batch size.
-    h : float
-        Communication step, s.
-    values : dict
-        Parameter name -> array ``(1 or members, *shape)``.
-    """
-
-    def __init__(
-        self, block: FMU, path: str, members: int, n_batch: int, h: float, values: dict[str, np.ndarray]
-    ) -> None:
-        self.block = block
-        self.path = path
-        self.label = f"FMU {block.label!r} (block {path!r})"
-        self.feedthrough = block.feedthrough
-        self.count = 0
-        self.inputs_at: float | None = None
-        self.x_last: np.ndarray | None = None
-        self._xbufs = (np.zeros((n_batch, 1)), np.zeros((n_batch, 1)))
-        self.y: tuple[np.ndarray, ...] = ()
-        self.instances = FMUInstances(
-            block.description,
-            self.label,
-            path,
-            members,
-            h,
-            [block._variable("input", n) for n in block._inputs],
-            [block._variable("output", n) for n in block._outputs],
-            [(block._variable("parameter", n), v) for n, v in values.items()],
-        )
-        if not block.feedthrough:
-            try:
-                self.instances.read_outputs(0.0, "after initialisation")
-            except BaseException:
-                self.instances.free()
-                raise
-            self.y = self.instances.outputs()
-
-    @property
-    def components(self) -> list[int]:
-        """The FMI instance pointers (``fmi2Component`` / ``fmi3Instance``), one per batch member."""
-        return self.instances.components
-
-    def resync(self, x: np.ndarray) -> None:
-        """Check the step counter of a state array that is not the one returned last.
-
-        Parameters
-        ----------
-        x : ndarray
-            The block's state in the context.
-        """
-        if not self.instances.alive:
-            raise FMUError(f"{self.label}: the FMU instances were freed (the block was closed)")
-        c = float(x[0, 0])
-        if c != self.count:
-            raise FMUSimulationError(
-                f"{self.label}: the context is at FMU step {c:.0f} but the FMU instance is at step "
-                f"{self.count}: the context was restored with Context.restore (which cannot rewind an FMU) "
-                "or two contexts share one FMU run. Use sb.FMU.snapshot(ctx) / sb.FMU.restore(ctx, snap)."
-            )
-        self.x_last = x
-
-    def step(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...]) -> np.ndarray:
-        """update(): set the inputs of t (unless output_now did), doStep(t, h), read the outputs of t + h.
-
-        Parameters
-        ----------
-        t : float
-            Time, s.
-        x : ndarray
-            The step counter.
-        u : tuple of ndarray
-            The inputs at ``t``.
-
-        Returns
-        -------
-        ndarray
-            The advanced step counter.
-        """
-        if x is not self.x_last:
-            self.resync(x)
-        ft = self.feedthrough
-        self.instances.step(t, None if ft and self.inputs_at == t else u, not ft)
-        self.inputs_at = None
-        if not ft:
-            self.y = self.instances.outputs()
-        n = self.count = self.count + 1
-        xn = self._xbufs[n & 1]
-        xn.fill(n)
-        self.x_last = xn
-        return xn
-
-    def output_now(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
-        """output() with feedthrough: set the inputs of t, read the outputs of t.
-
-        Parameters
-        ----------
-        t : float
-            Time, s.
-        x : ndarray
-            The step counter.
-        u : tuple of ndarray
-            The inputs at ``t``.
-
-        Returns
-        -------
-        tuple of ndarray
-            One array per output port.
-        """
-        if x is not self.x_last:
-            self.resync(x)
-        self.instances.set_inputs(t, u)
-        self.inputs_at = t
-        self.instances.read_outputs(t)
-        return self.instances.outputs()
-
-    def get_state(self) -> _RunState:
-        """This run's part of a snapshot (the FMU states of every member)."""
-        return _RunState(self, self.count, self.y, self.instances.get_states())
-
-    def set_state(self, s: _RunState) -> None:
-        """Restore the FMU states and the step counter of a snapshot.
-
-        Parameters
-        ----------
-        s : _RunState
-            From :meth:`get_state` of this run.
-        """
-        self.instances.set_states(s.states)
-        self.count = s.count
-        self.y = s.y
-        self.inputs_at = None
-        self.x_last = None
-
-    def free(self) -> None:
-        """Terminate and free the instances now (otherwise when the context is garbage-collected)."""
-        self.x_last = None
-        self.instances.free()
-        self.block._live.discard(self)

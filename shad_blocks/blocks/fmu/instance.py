@@ -63,7 +63,7 @@ class _Handles:
         self.prefix = "fmi2"
         self.comps: list[int] = []  # fmi2Component / fmi3Instance pointers, one per member
         self.ok: list[bool] = []  # instance initialised and not failed: Terminate it before freeing
-        self.keep: list[Any] = []  # callbacks and buffers the C side points to
+        self.keep: list[Any] = []  # the callbacks the C side points to
 
     def function(self, name: str) -> Any:
         """The C function ``name`` of the library, with the signature fmpy declared for it."""
@@ -77,7 +77,7 @@ class _Handles:
 
         The per-step calls pass arguments allocated once; checking them here
         against fmpy's declared signature lets each call skip ctypes'
-        conversion (about 0.4 us per call with pointer arguments).
+        conversion (about 0.3 us per call with pointer arguments).
         """
         typed = self.function(name)
         for args in calls:
@@ -336,10 +336,7 @@ class FMUInstances:
         n = self.n
         vr_in, n_in, in_slices = _layout(inputs)
         vr_out, n_out, out_slices = _layout(outputs)
-        # where each port's values sit in the buffers (a scalar port is one column, indexed without a copy)
-        self._in_keys = [
-            ((slice(None), a), True) if s == () else ((slice(None), slice(a, e)), False) for a, e, s in in_slices
-        ]
+        # where each output's values sit in the buffer (a scalar port is one column)
         self._pick = _picker([(slice(None), a) if s == () else (slice(None), slice(a, e)) for a, e, s in out_slices])
         self._out_shapes = [(n, *s) if len(s) > 1 else None for _, _, s in out_slices]
         self._reshape = any(s is not None for s in self._out_shapes)
@@ -348,6 +345,10 @@ class FMUInstances:
         # numpy views of the C buffers: member m's values are row m
         self._vin = np.ctypeslib.as_array(vin_c)[: n * n_in].reshape(n, n_in)
         self._vout = np.ctypeslib.as_array(vout_c)[: n * n_out].reshape(n, n_out)
+        # each input port's view of the buffer, shape (n, *port shape): a port's values are contiguous
+        # within a row, so the reshape is a view, never a copy
+        vin = self._vin
+        self._in_views = [vin[:, a] if s == () else vin[:, a:e].reshape(n, *s) for a, e, s in in_slices]
         vr_in_c = (ctypes.c_uint * max(1, len(vr_in)))(*vr_in)
         vr_out_c = (ctypes.c_uint * max(1, len(vr_out)))(*vr_out)
         self._t = ctypes.c_double(0.0)
@@ -366,7 +367,7 @@ class FMUInstances:
             flag, extra = ctypes.c_int(int(no_rewind)), ()
             self._terminate = None  # FMI 2 says so with the status Discard
         # per member: the arguments of set-inputs (None without inputs), doStep and get-outputs
-        self._members: list[tuple[Any, Any, Any]] = []
+        self._members: list[tuple[int, Any, Any, Any]] = []
         for m, comp in enumerate(self._res.comps):
             cp = ctypes.c_void_p(comp)
             pin = ctypes.cast(ctypes.addressof(vin_c) + 8 * m * n_in, dp)
@@ -375,15 +376,15 @@ class FMUInstances:
             tail_out: tuple[Any, ...] = (size(n_out),) if self.v3 else ()
             sa = (cp, vr_in_c, size(len(vr_in)), pin, *tail_in) if n_in else None
             ga = (cp, vr_out_c, size(len(vr_out)), pout, *tail_out) if n_out else None
-            self._members.append((sa, (cp, self._t, h, flag, *extra), ga))
+            self._members.append((m, sa, (cp, self._t, h, flag, *extra), ga))
         # the pointers into the buffers do not keep them: these views do (with self._members)
         self._buffers = (vin_c, vout_c)
         p = self._res.prefix
         value = "Float64" if self.v3 else "Real"
         self._names = (f"{p}Set{value}", f"{p}DoStep", f"{p}Get{value}")
+        args: dict[str, list[Any]] = {name: [m[i] for m in self._members] for i, name in enumerate(self._names, 1)}
         self._set, self._do_step, self._get = (
-            self._res.prepared(name, [m[i] for m in self._members if m[i] is not None])
-            for i, name in enumerate(self._names)
+            self._res.prepared(name, [a for a in args[name] if a is not None]) for name in self._names
         )
 
     # -- per step -----------------------------------------------------------------------
@@ -398,9 +399,8 @@ class FMUInstances:
         return bool(self._res.comps)
 
     def _load_inputs(self, u: tuple[np.ndarray, ...]) -> None:
-        vin = self._vin
-        for (key, scalar), x in zip(self._in_keys, u):
-            vin[key] = x if scalar else x.reshape(x.shape[0], -1)
+        for view, x in zip(self._in_views, u):
+            view[...] = x  # x: (1 or n, *shape)
 
     def set_inputs(self, t: float, u: tuple[np.ndarray, ...]) -> None:
         """Set the inputs of every member to ``u`` (one array per input, a leading batch axis of 1 or n).
@@ -414,7 +414,7 @@ class FMUInstances:
         """
         self._load_inputs(u)
         set_ = self._set
-        for m, (sa, _, _) in enumerate(self._members):
+        for m, sa, _, _ in self._members:
             if sa is not None:
                 st = set_(*sa)
                 if st > WORST_SUCCESS:
@@ -431,13 +431,13 @@ class FMUInstances:
             Said in the message if the call fails (e.g. ``"after initialisation"``).
         """
         get = self._get
-        for m, (_, _, ga) in enumerate(self._members):
+        for m, _, _, ga in self._members:
             if ga is not None:
                 st = get(*ga)
                 if st > WORST_SUCCESS:
                     self._fail(self._names[2], st, t, m, what)
 
-    def step(self, t: float, u: tuple[np.ndarray, ...] | None, read: bool) -> None:
+    def step(self, t: float, u: tuple[np.ndarray, ...] | None, read: bool) -> tuple[np.ndarray, ...] | None:
         """Per member: set the inputs (unless ``u`` is None), ``doStep(t, h)``, read the outputs (if ``read``).
 
         Parameters
@@ -447,17 +447,21 @@ class FMUInstances:
         u : tuple of ndarray or None
             The inputs of ``t``; None when they are set already.
         read : bool
-            Read the outputs of ``t + h`` into the buffer afterwards.
+            Read the outputs of ``t + h`` afterwards.
+
+        Returns
+        -------
+        tuple of ndarray or None
+            With ``read``: the outputs of ``t + h`` (as :meth:`outputs`); else None.
         """
         # the hot path: everything bound to locals, the input loading inlined
         if u is not None:
-            vin = self._vin
-            for (key, scalar), x in zip(self._in_keys, u):
-                vin[key] = x if scalar else x.reshape(x.shape[0], -1)
+            for view, x in zip(self._in_views, u):
+                view[...] = x
         self._t.value = t
         set_, do_step, get, terminate = self._set, self._do_step, self._get, self._terminate
-        for m, (sa, da, ga) in enumerate(self._members):
-            if sa is not None and u is not None:
+        for m, sa, da, ga in self._members:
+            if u is not None and sa is not None:
                 st = set_(*sa)
                 if st > WORST_SUCCESS:
                     self._fail(self._names[0], st, t, m)
@@ -470,13 +474,19 @@ class FMUInstances:
                 st = get(*ga)
                 if st > WORST_SUCCESS:
                     self._fail(self._names[2], st, t, m)
+        if not read:
+            return None
+        parts = self._pick(self._vout.copy())
+        return self._reshaped(parts) if self._reshape else parts
 
     def outputs(self) -> tuple[np.ndarray, ...]:
         """The outputs last read, one array of shape ``(n, *shape)`` per output (a copy of the buffer)."""
         parts = self._pick(self._vout.copy())
-        if self._reshape:  # ports of two or more dimensions
-            return tuple([p if s is None else p.reshape(s) for p, s in zip(parts, self._out_shapes)])
-        return parts
+        return self._reshaped(parts) if self._reshape else parts
+
+    def _reshaped(self, parts: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+        """Ports of two or more dimensions get their shape (the buffer holds each row-major)."""
+        return tuple([p if s is None else p.reshape(s) for p, s in zip(parts, self._out_shapes)])
 
     # -- FMU states ---------------------------------------------------------------------
     def get_states(self) -> list[ctypes.c_void_p]:
