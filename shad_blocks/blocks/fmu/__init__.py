@@ -43,7 +43,7 @@ a valid port name (letters, digits, ``_``, not starting with a digit) is
 mapped by replacing every other character by ``_`` and prefixing ``_`` when
 it starts with a digit: ``"kp.k" -> "kp_k"``, ``"plant/ss.x0" ->
 "plant_ss_x0"``, ``"der(x)" -> "der_x_"``. A clash gets ``_2``, ``_3``, ...
-(in modelDescription order). :attr:`FMU.variables` keeps the table
+(in modelDescription order). :attr:`FMU.variables <shad_blocks.blocks.fmu.block.FMU.variables>` keeps the table
 (port/parameter name -> original FMI names and value references), and
 ``params=`` accepts either name.
 
@@ -57,16 +57,18 @@ variables (``<Dimension>``) are vector ports anyway.
 State, batching, snapshots
 --------------------------
 The FMU instances of a run live in the run's constants (the
-:class:`FMURun` that :meth:`FMU.setup` returns, kept in ``Context.consts``): each context has
-its own instances, created when the context is created and freed (``fmi*
-Terminate``/``FreeInstance``) when it is garbage-collected or when the
-block is closed. A batched context (N members) gets one instance per member,
-all loaded from one library; FMUs declaring
-``canBeInstantiatedOnlyOncePerProcess`` refuse batching and a second live
-context. The block's one state is a step counter, so a context restored with
-the plain ``Context.restore`` (which cannot rewind an FMU) is detected; use
-:meth:`FMU.snapshot` / :meth:`FMU.restore`, which add the FMU states
-(``fmi2GetFMUstate`` / ``fmi3GetFMUState``; an FMU without
+:class:`~shad_blocks.blocks.fmu.run.FMURun` that
+:meth:`FMU.setup <shad_blocks.blocks.fmu.block.FMU.setup>` returns, kept in
+``Context.consts``): each context has its own instances, created when the
+context is created and freed (``fmi* Terminate``/``FreeInstance``) when it
+is garbage-collected or when the block is closed. A batched context (N
+members) gets one instance per member, all loaded from one library; FMUs
+declaring ``canBeInstantiatedOnlyOncePerProcess`` refuse batching and a
+second live context. The block's one state is a step counter, so a context
+restored with the plain ``Context.restore`` (which cannot rewind an FMU) is
+detected; use :meth:`FMU.snapshot <shad_blocks.blocks.fmu.block.FMU.snapshot>`
+/ :meth:`FMU.restore <shad_blocks.blocks.fmu.block.FMU.restore>`, which add
+the FMU states (``fmi2GetFMUstate`` / ``fmi3GetFMUState``; an FMU without
 ``canGetAndSetFMUstate`` gets a clear error).
 
 Files
@@ -74,7 +76,7 @@ Files
 The FMU is checked (a zip archive, a ``modelDescription.xml``, no member that
 would escape the extraction folder, co-simulation, a binary for this
 platform) and extracted into a private temporary folder that is removed when
-the block is garbage-collected, at interpreter exit, or by :meth:`FMU.close`
+the block is garbage-collected, at interpreter exit, or by :meth:`FMU.close <shad_blocks.blocks.fmu.block.FMU.close>`
 / the ``with`` statement, also when a run failed.
 
 Modules

@@ -199,7 +199,7 @@ class FMU(Block):
         """Free every live instance of this block and remove the extraction folder.
 
         Contexts created before stay valid objects, but running them raises
-        :class:`FMUError`; creating a new one does too.
+        :class:`~shad_blocks.blocks.fmu.errors.FMUError`; creating a new one does too.
         """
         for run in list(self._live):
             run.free()
@@ -408,6 +408,6 @@ class FMU(Block):
         Returns
         -------
         dict
-            Block path -> :class:`FMURun`.
+            Block path -> :class:`~shad_blocks.blocks.fmu.run.FMURun`.
         """
         return {c.path: c for c in ctx.consts if isinstance(c, FMURun)}

@@ -35,6 +35,8 @@ def status_name(status: int) -> str:
         ``"OK"``, ``"Warning"``, ``"Discard"``, ``"Error"``, ``"Fatal"``,
         ``"Pending"``, or the number itself for an unknown code.
 
+    Examples
+    --------
     >>> status_name(3), status_name(7)
     ('Error', '7')
     """

@@ -228,7 +228,7 @@ class FMUInstances:
         raise FMUSimulationError(self._error(call, status, m, at + (f" ({what})" if what else "")))
 
     def _check(self, call: str, status: int, m: int, where: str) -> None:
-        """Raise :class:`FMUError` for a failed call outside a step (setting up, states)."""
+        """Raise FMUError for a failed call outside a step (setting up, states)."""
         if status > WORST_SUCCESS:
             raise FMUError(self._error(call, status, m, where))
 

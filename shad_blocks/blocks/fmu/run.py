@@ -37,7 +37,9 @@ class _RunState:
 
 
 class FMUSnapshot:
-    """A context snapshot plus the FMU states of its FMU blocks (from :meth:`FMU.snapshot`).
+    """A context snapshot plus the FMU states of its FMU blocks.
+
+    Made by :meth:`FMU.snapshot <shad_blocks.blocks.fmu.block.FMU.snapshot>`.
 
     Parameters
     ----------

@@ -44,6 +44,8 @@ def port_name(fmi_name: str) -> str:
     str
         A valid port or parameter name.
 
+    Examples
+    --------
     >>> port_name("kp.k"), port_name("plant/ss.x0"), port_name("der(x)"), port_name("2x")
     ('kp_k', 'plant_ss_x0', 'der_x_', '_2x')
     """
@@ -53,7 +55,7 @@ def port_name(fmi_name: str) -> str:
 
 @dataclass(frozen=True)
 class FMUVariable:
-    """One port or parameter of an :class:`FMU` block and the FMI variables behind it."""
+    """One port or parameter of an :class:`~shad_blocks.blocks.fmu.block.FMU` block and the FMI variables behind it."""
 
     #: port or parameter name on the block
     name: str
@@ -269,7 +271,7 @@ def param_check(shape: tuple[int, ...], typ: str) -> Callable[[np.ndarray], str 
     Returns
     -------
     callable
-        ``check(array) -> message or None``, as :meth:`Block.declare_parameter` takes.
+        ``check(array) -> message or None``, as :meth:`~shad_blocks.core.block.Block.declare_parameter` takes.
     """
 
     def check(arr: np.ndarray) -> str | None:
