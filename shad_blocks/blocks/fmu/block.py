@@ -96,6 +96,7 @@ class FMU(Block):
         self.label = name or self.path.name
         self.feedthrough = feedthrough
         self._live: weakref.WeakSet[FMURun] = weakref.WeakSet()
+        #: the checked FMU file: interface, capabilities, variables
         self.description = desc = read_description(self.path, validate, group_vectors)
         self._unpacked = desc.unpacked
         self.md = desc.md
