@@ -57,7 +57,7 @@ variables (``<Dimension>``) are vector ports anyway.
 State, batching, snapshots
 --------------------------
 The FMU instances of a run live in the run's constants (the
-:class:`~shad_blocks.blocks.fmu.run.FMURun` that
+:class:`~shad_blocks.blocks.fmu.fmu_run.FMURun` that
 :meth:`FMU.setup <shad_blocks.blocks.fmu.block.FMU.setup>` returns, kept in
 ``Context.consts``): each context has its own instances, created when the
 context is created and freed (``fmi* Terminate``/``FreeInstance``) when it
@@ -85,14 +85,14 @@ One job each: :mod:`.archive` (safe extraction), :mod:`.variables` (FMI
 variables to named ports and parameters), :mod:`.description` (the checked
 modelDescription), :mod:`.instance` (the instances and the one checked call
 path into the FMU), :mod:`.block` (the block: ports and parameters),
-:mod:`.run` (a context's instances, step counter and snapshots),
+:mod:`.fmu_run` (a context's instances, step counter and snapshots),
 :mod:`.errors`.
 """
 
 from .archive import MAX_UNPACKED_BYTES
 from .block import FMU
 from .errors import FMUError, FMUSimulationError
-from .run import FMURun, FMUSnapshot
+from .fmu_run import FMURun, FMUSnapshot
 from .variables import FMUVariable, port_name
 
 __all__ = [

@@ -3,7 +3,7 @@
 The block reads the FMU once
 (:func:`~shad_blocks.blocks.fmu.description.read_description`) and declares
 its ports and parameters. :meth:`FMU.setup` makes the run of one context, an
-:class:`~shad_blocks.blocks.fmu.run.FMURun`: the FMU's instances for every
+:class:`~shad_blocks.blocks.fmu.fmu_run.FMURun`: the FMU's instances for every
 batch member and the step counter that detects a context restored without
 its FMU states. :meth:`FMU.snapshot` / :meth:`FMU.restore` add those states
 to a context snapshot.
@@ -24,7 +24,7 @@ from ...core.context import Context
 from ...core.errors import BatchSizeError, ParameterError, SampleTimeError, suggest
 from .description import read_description
 from .errors import FMUError
-from .run import FMURun, FMUSnapshot
+from .fmu_run import FMURun, FMUSnapshot
 from .variables import FMUVariable, param_check
 
 __all__ = ["FMU"]
@@ -409,6 +409,6 @@ class FMU(Block):
         Returns
         -------
         dict
-            Block path -> :class:`~shad_blocks.blocks.fmu.run.FMURun`.
+            Block path -> :class:`~shad_blocks.blocks.fmu.fmu_run.FMURun`.
         """
         return {c.path: c for c in ctx.consts if isinstance(c, FMURun)}
