@@ -266,7 +266,13 @@ class ModelBuilder:
 
 
 def c_identifier(name: str) -> str:
-    """A C identifier made from a diagram name."""
+    """A C identifier made from a diagram name.
+
+    Parameters
+    ----------
+    name : str
+        The diagram's name (any characters).
+    """
     ident = re.sub(r"\W", "_", name, flags=re.ASCII) or "model"
     return ident if not ident[0].isdigit() else "_" + ident
 
@@ -294,8 +300,15 @@ def check_supported(cd: Any, purpose: str = "generate C for", hint: str = "") ->
         raise UnsupportedBlockError(unsupported_message(cd, bad, purpose, hint))
 
 
-def feedthrough_inputs(cd: Plan) -> dict[int, set[str]]:
-    """For every signal, the exported inputs it depends on through direct feedthrough."""
+def feedthrough_inputs(cd: Any) -> dict[int, set[str]]:
+    """For every signal, the exported inputs it depends on through direct feedthrough.
+
+    Parameters
+    ----------
+    cd : Plan or CompiledDiagram
+        The compiled diagram (or its plan).
+    """
+    cd = plan_of(cd)
     ext_by_sig = {j: name for name, j in cd.ext_sig.items()}
     producer: dict[int, tuple[Any, str]] = {}
     for e in cd.entries:
