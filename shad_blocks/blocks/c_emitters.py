@@ -321,14 +321,6 @@ def _state_space(b: CBlock) -> None:
     if x0.size != nx:
         raise b.error(f"x0 must have {nx} elements, got {x0.size}")
     b.state_init_from(x0)
-    if c.scalar:  # first-order SISO: the block's elementwise path
-        has_d = getattr(b.block.output, "__name__", "") == "_output_siso_d"
-        e = f"{C[0]} * {x[0]}"
-        if has_d:
-            e += f" + {D[0]} * {u[0]}"
-        b.output.append(f"{y[0]} = {e};")
-        b.update.append(f"{x[0]} = {A[0]} * {x[0]} + {B[0]} * {u[0]};")
-        return
     has_d = bool(c.has_d)
     for r in range(p):
         e = np_sum([f"({C[r * nx + j]} * {x[j]})" for j in range(nx)])

@@ -140,21 +140,6 @@ class StateSpace(Block):
         self.declare_state(nx)
         self.has_d = has_d
         self.sample_period = sample_period
-        if nx == 1 and m == 1 and p == 1:  # first-order SISO: plain elementwise arithmetic
-            self.output = self._output_siso_d if has_d else self._output_siso  # type: ignore[method-assign]
-            self.update = self._update_siso  # type: ignore[method-assign]
-
-    @staticmethod
-    def _output_siso(t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
-        return (c.cc * x[:, 0],)
-
-    @staticmethod
-    def _output_siso_d(t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
-        return (c.cc * x[:, 0] + c.d * u[0],)
-
-    @staticmethod
-    def _update_siso(t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
-        return c.a * x + c.b * u[0][:, None]
 
     def setup(self, par: ParamView, n_batch: int, dt: float) -> Any:
         who = type(self).__name__
@@ -178,14 +163,7 @@ class StateSpace(Block):
             raise ParameterError(
                 f"x0 must have {self.num_states} elements, got {par.x0.reshape(par.x0.shape[0], -1).shape[1]}"
             )
-        nx = A.shape[1]
-        scalar = nx == 1 and self.m == 1 and self.p == 1
-        c = SimpleNamespace(
-            A=A, B=B, C=C, D=D, x0=par.x0.reshape(par.x0.shape[0], -1), scalar=scalar, has_d=bool(np.any(D != 0))
-        )
-        if scalar:  # first-order SISO: plain elementwise arithmetic
-            c.a, c.b, c.cc, c.d = A[:, 0, :], B[:, 0, :], C[:, 0, 0], D[:, 0, 0]
-        return c
+        return SimpleNamespace(A=A, B=B, C=C, D=D, x0=par.x0.reshape(par.x0.shape[0], -1), has_d=bool(np.any(D != 0)))
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         return c.x0  # its size was checked in setup, where the error names the block
