@@ -6,6 +6,7 @@ from .function import Function
 from .lti import StateSpace, TransferFunction
 from .math import DeadZone, Gain, Product, Quantizer, Saturation, Sum
 from .noise import BandLimitedNoise, WhiteNoise
+from .ode import ODE
 from .routing import Demux, Mux
 from .sources import Chirp, Constant, FromArray, Ramp, Sine, Step
 
@@ -21,6 +22,7 @@ __all__ = [
     "FMU",
     "FromArray",
     "Function",
+    "ODE",
     "Gain",
     "Integrator",
     "Mux",

@@ -20,9 +20,9 @@ def _flat_size(shape: tuple[int, ...]) -> int:
 
 
 class Integrator(Block):
-    """Discrete-time integrator of ``gain * u``.
+    """Integrator of ``gain * u``: discrete-time, or continuous (``method="continuous"``).
 
-    All three methods share the state ``z[k+1] = z[k] + T gain u[k]``,
+    The three discrete methods share the state ``z[k+1] = z[k] + T gain u[k]``,
     ``z[0] = x0``, and differ in the output ``y[k] = z[k] + c T gain u[k]``:
 
     * ``"forward_euler"`` (c = 0): ``T/(z-1)``; no direct feedthrough.
@@ -30,6 +30,8 @@ class Integrator(Block):
     * ``"trapezoidal"`` (c = 1/2): ``T/2 (z+1)/(z-1)`` (Tustin).
 
     T is the block's sample period (the diagram step by default).
+    ``"continuous"``: a continuous state ``dx/dt = gain u``, ``y = x``, integrated
+    by the run's solver (``simulate(solver="ode4")``); no direct feedthrough.
 
     Parameters
     ----------
@@ -62,10 +64,14 @@ class Integrator(Block):
         unit_out: str = "",
     ) -> None:
         super().__init__()
-        if method not in _INTEGRATOR_METHODS:
-            raise ParameterError(f"Integrator: method must be one of {sorted(_INTEGRATOR_METHODS)}, got {method!r}")
+        methods = sorted(_INTEGRATOR_METHODS) + ["continuous"]
+        if method not in methods:
+            raise ParameterError(f"Integrator: method must be one of {methods}, got {method!r}")
         self.method = method
-        self.c = _INTEGRATOR_METHODS[method]
+        self.continuous = method == "continuous"
+        if self.continuous and sample_period is not None:
+            raise SampleTimeError("Integrator: a continuous integrator has no sample_period (the solver integrates it)")
+        self.c = 0.0 if self.continuous else _INTEGRATOR_METHODS[method]
         sh = as_shape(shape) if shape is not None else value_shape(x0)
         self.shape = sh
         check_fits("Integrator", sh, x0=x0, gain=gain)
@@ -73,17 +79,26 @@ class Integrator(Block):
         self.declare_parameter("gain", gain)
         self.declare_input("u", sh, unit_in)
         self.declare_output("y", sh, unit_out, feedthrough=("u",) if self.c else ())
-        self.declare_state(_flat_size(sh))
+        if self.continuous:
+            self.declare_continuous_state(_flat_size(sh))
+        else:
+            self.declare_state(_flat_size(sh))
         self.sample_period = sample_period
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
         # gains as (B, 1) or (B, num_states): reshape(-1, 1) would fold an elementwise gain into the batch axis
         g = p.gain.reshape(p.gain.shape[0], -1)
-        return SimpleNamespace(Tg=dt * g, x0=p.x0, cTg=self.c * dt * g)
+        return SimpleNamespace(Tg=dt * g, x0=p.x0, cTg=self.c * dt * g, g=g)
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
-        x0 = np.broadcast_to(c.x0.reshape(c.x0.shape[0], -1), (c.x0.shape[0], self.num_states))
-        return np.array(x0)
+        n = _flat_size(self.shape)
+        return np.array(np.broadcast_to(c.x0.reshape(c.x0.shape[0], -1), (c.x0.shape[0], n)))
+
+    def initial_continuous_state(self, c: Any, n_batch: int) -> np.ndarray:
+        return self.initial_state(c, n_batch)
+
+    def derivative(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
+        return c.g * u[0].reshape(u[0].shape[0], -1)
 
     def output(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         if self.shape == ():

@@ -1,8 +1,9 @@
 """Linear time-invariant blocks built on python-control.
 
 A continuous system is discretised at the block's sample period with
-``control.sample_system`` (method ``"zoh"`` by default); a discrete one must
-already have that sample period. Batched systems (a ``Batch`` of systems,
+``control.sample_system`` (method ``"zoh"`` by default), or kept continuous
+(``method="continuous"``: its states are integrated by the run's solver); a
+discrete one must already have that sample period. Batched systems (a ``Batch`` of systems,
 all of one order) run as one stacked state-space model.
 """
 
@@ -89,7 +90,9 @@ class StateSpace(Block):
         Continuous (discretised here) or discrete (its dt must match).
     method : str
         Discretisation method for continuous systems (``"zoh"`` default;
-        also ``"foh"``, ``"tustin"``, ``"euler"``, ``"backward_diff"``, ...).
+        also ``"foh"``, ``"tustin"``, ``"euler"``, ``"backward_diff"``, ...),
+        or ``"continuous"``: keep the system continuous, ``dx/dt = A x + B u``,
+        integrated by the run's solver (``simulate(solver="ode4")``).
     x0 : array_like, optional
         Initial state of the discretised realisation (default zeros).
     sample_period : float, optional
@@ -114,8 +117,9 @@ class StateSpace(Block):
     ) -> None:
         super().__init__()
         who = type(self).__name__
-        if method not in _METHODS:
-            raise ParameterError(f"{who}: method must be one of {list(_METHODS)}, got {method!r}")
+        if method not in _METHODS and method != "continuous":
+            raise ParameterError(f"{who}: method must be one of {[*_METHODS, 'continuous']}, got {method!r}")
+        self.continuous = method == "continuous"
         members = list(sys.values) if isinstance(sys, Batch) else [sys]
         sss = [_as_ss(s, who) for s in members]
         shapes = {(s.nstates, s.ninputs, s.noutputs) for s in sss}
@@ -134,10 +138,18 @@ class StateSpace(Block):
         has_d = any(np.any(np.asarray(s.D) != 0) for s in sss)
         # A continuous system discretised by zoh or euler keeps D; tustin/foh/backward_diff may add one,
         # and impulse invariance always does (D_d = C B T): it must not be dropped
-        if method not in ("zoh", "euler") and any(s.isctime(strict=True) for s in sss):
+        if self.continuous:
+            if not all(s.isctime(strict=True) for s in sss):
+                raise ParameterError(f"{who}: method='continuous' needs a continuous system (dt=0)")
+            if sample_period is not None:
+                raise SampleTimeError(f"{who}: a continuous system has no sample_period (the solver integrates it)")
+        elif method not in ("zoh", "euler") and any(s.isctime(strict=True) for s in sss):
             has_d = True
         self.declare_output("y", () if p == 1 else (p,), unit_out, feedthrough=("u",) if has_d else ())
-        self.declare_state(nx)
+        if self.continuous:
+            self.declare_continuous_state(nx)
+        else:
+            self.declare_state(nx)
         self.has_d = has_d
         self.sample_period = sample_period
 
@@ -146,27 +158,38 @@ class StateSpace(Block):
         sss = [_as_ss(s, who) for s in par.sys]
         # the ports, state size and feedthrough were fixed at construction: a system given later
         # (params={"blk.sys": ...}) must fit them, or the run would be silently wrong
+        n_states = self.num_cstates if self.continuous else self.num_states
         for s in sss:
-            if (s.nstates, s.ninputs, s.noutputs) != (self.num_states, self.m, self.p):
+            if (s.nstates, s.ninputs, s.noutputs) != (n_states, self.m, self.p):
                 raise ParameterError(
-                    f"parameter 'sys' must keep {self.num_states} states, {self.m} input(s) and {self.p} "
+                    f"parameter 'sys' must keep {n_states} states, {self.m} input(s) and {self.p} "
                     f"output(s) (as built), got {s.nstates}, {s.ninputs} and {s.noutputs}"
                 )
-        mats = [_discretise(s, dt, self.method, who) for s in sss]
+        if self.continuous:
+            mats = [tuple(np.asarray(m, dtype=float) for m in (s.A, s.B, s.C, s.D)) for s in sss]
+        else:
+            mats = [_discretise(s, dt, self.method, who) for s in sss]
         A, B, C, D = (np.stack([mm[i] for mm in mats]) for i in range(4))
         if np.any(D != 0) and not self.has_d:
             raise ParameterError(
                 "parameter 'sys' has direct feedthrough (D != 0) but the block was built for a strictly "
                 "proper system (no feedthrough from u); build the block with this system instead"
             )
-        if par.x0.reshape(par.x0.shape[0], -1).shape[1] != self.num_states:
+        if par.x0.reshape(par.x0.shape[0], -1).shape[1] != n_states:
             raise ParameterError(
-                f"x0 must have {self.num_states} elements, got {par.x0.reshape(par.x0.shape[0], -1).shape[1]}"
+                f"x0 must have {n_states} elements, got {par.x0.reshape(par.x0.shape[0], -1).shape[1]}"
             )
         return SimpleNamespace(A=A, B=B, C=C, D=D, x0=par.x0.reshape(par.x0.shape[0], -1), has_d=bool(np.any(D != 0)))
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         return c.x0  # its size was checked in setup, where the error names the block
+
+    def initial_continuous_state(self, c: Any, n_batch: int) -> np.ndarray:
+        return c.x0
+
+    def derivative(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
+        uu = u[0].reshape(u[0].shape[0], -1)
+        return matvec(c.A, x) + matvec(c.B, uu)
 
     def output(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         uu = u[0].reshape(u[0].shape[0], -1)

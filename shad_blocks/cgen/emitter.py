@@ -78,13 +78,15 @@ def register(*classes: type) -> Callable[[Emitter], Emitter]:
 
 
 def emitter_for(block: Block) -> Emitter | None:
-    """The C emitter of ``block``'s exact class, or None.
+    """The C emitter of ``block``'s exact class, or None (also for a block with continuous states).
 
     Parameters
     ----------
     block : Block
         A leaf block.
     """
+    if block.num_cstates:  # the generated C integrates no continuous states yet: the interpreter runs them
+        return None
     return C_EMITTERS.get(type(block))
 
 

@@ -458,6 +458,9 @@ class CExecutor:
 
     def unsupported(self, plan: Plan) -> str | None:
         """Why the plan cannot run compiled: blocks without a C emitter, or no C compiler (None: it can)."""
+        cont = [f"block {e.path!r} ({type(e.block).__name__})" for e in plan.entries if e.continuous]
+        if cont:
+            return "continuous states in " + ", ".join(cont) + " (the generated C runs discrete diagrams)"
         bad = unsupported_blocks(plan)
         if bad:
             return "no C emitter for " + ", ".join(f"block {p!r} ({t})" for p, t in bad)

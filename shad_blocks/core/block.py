@@ -18,6 +18,9 @@ Block authors implement
   blocks (no inputs, no state): evaluated vectorised over a chunk of ticks.
 * optionally ``retune_state(x, old, new) -> x``: the state after a tunable
   parameter changed during a run (default: unchanged).
+* for continuous states (:meth:`Block.declare_continuous_state`):
+  ``derivative(t, x, u, c) -> dx/dt`` and ``initial_continuous_state(c, n_batch)``;
+  ``x`` is then the block's discrete states followed by its continuous ones.
 
 A parameter is *tunable* unless declared ``tunable=False``: tunable ones may
 change between ticks of a running context (``Plan.set_parameter``, a
@@ -246,6 +249,7 @@ class Block:
         self._outputs: dict[str, OutputPort] = {}
         self._params: dict[str, Param] = {}
         self._num_states = 0
+        self._num_cstates = 0
         #: Sample period in seconds; ``None`` runs at the diagram's base step.
         self.sample_period: float | None = None
 
@@ -305,6 +309,17 @@ class Block:
             raise ValueError("state size must be >= 0")
         self._num_states = int(size)
 
+    def declare_continuous_state(self, size: int) -> None:
+        """Declare the number of continuous states (flat, per batch member), integrated by the run's solver.
+
+        The block then implements ``derivative(t, x, u, c) -> dx/dt`` (shape ``(B, size)``) and
+        ``initial_continuous_state(c, n_batch)``. Its ``output``, ``update`` and ``derivative``
+        receive ``x`` as its discrete states followed by its continuous ones.
+        """
+        if size < 0:
+            raise ValueError("continuous state size must be >= 0")
+        self._num_cstates = int(size)
+
     # -- introspection ----------------------------------------------------
     @property
     def inputs(self) -> dict[str, InputPort]:
@@ -327,9 +342,19 @@ class Block:
         return self._num_states
 
     @property
+    def num_cstates(self) -> int:
+        """Number of continuous states per batch member."""
+        return getattr(self, "_num_cstates", 0)  # blocks unpickled from before continuous states existed
+
+    @property
     def is_source(self) -> bool:
         """True when the block has no inputs, no state and a vectorised source_output."""
-        return not self._inputs and self._num_states == 0 and type(self).source_output is not Block.source_output
+        return (
+            not self._inputs
+            and self._num_states == 0
+            and self.num_cstates == 0
+            and type(self).source_output is not Block.source_output
+        )
 
     def feedthrough_inputs(self) -> set[str]:
         """Inputs that feed through to at least one output."""
@@ -375,6 +400,14 @@ class Block:
     def update(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
         """Next state x[k+1] from x[k] and u[k]."""
         raise NotImplementedError(f"{type(self).__name__} does not implement update()")
+
+    def initial_continuous_state(self, c: Any, n_batch: int) -> np.ndarray:
+        """Initial continuous state, shape ``(B, num_cstates)`` (default zeros)."""
+        return np.zeros((1, self.num_cstates))
+
+    def derivative(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
+        """``dx/dt`` of the continuous states, shape ``(B, num_cstates)``, at time ``t`` (any time in a step)."""
+        raise NotImplementedError(f"{type(self).__name__} declares continuous states but no derivative()")
 
     def retune_state(self, x: np.ndarray, old: Any, new: Any) -> np.ndarray:
         """The state after a tunable parameter changed during a run, from the run constants before and after.

@@ -21,6 +21,7 @@ import numpy as np
 
 from . import interpreter
 from .context import Context
+from .continuous import check_solver
 from .diagram import Diagram
 from .errors import ExecutorUnavailable, ParameterError
 from .executors import RunRequest, choose
@@ -121,6 +122,7 @@ class CompiledDiagram:
         mode: str = "auto",
         fallback: bool = False,
         log_to: str | os.PathLike[str] | None = None,
+        solver: str = "ode4",
     ) -> Results:
         """Run from t = 0 to ``t_end`` and return the logged signals.
 
@@ -174,6 +176,11 @@ class CompiledDiagram:
             nothing at ``log_to``. The returned results are read-only memory
             maps of the files; :func:`~shad_blocks.core.results.load_log`
             (``Results.load``) opens them again in another process.
+        solver : {"ode4", "ode2", "ode1"}
+            Fixed-step solver of the continuous states (classic Runge-Kutta,
+            Heun, Euler), across each base step; see
+            :mod:`shad_blocks.core.continuous` for the semantics of mixed
+            diagrams. Ignored by a purely discrete diagram.
 
         With the compiled executor ``meta`` also holds ``compile_cache``
         (``"hit"`` / ``"miss"``), ``compile_time_s``, ``codegen_time_s`` and
@@ -186,7 +193,18 @@ class CompiledDiagram:
             n_batch = self.plan.batch_of_inputs(inputs or {}, n)
         if not (isinstance(decimation, (int, np.integer)) and decimation >= 1):
             raise ParameterError(f"decimation must be a positive integer, got {decimation!r}")
-        run = RunRequest(n, params, inputs or {}, log, int(decimation), n_batch, progress, max_log_bytes, log_to)
+        run = RunRequest(
+            n,
+            params,
+            inputs or {},
+            log,
+            int(decimation),
+            n_batch,
+            progress,
+            max_log_bytes,
+            log_to,
+            check_solver(solver),
+        )
         executor, reason = choose(self.plan, mode)
         try:
             res = executor.simulate(self.plan, run)

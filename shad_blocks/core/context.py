@@ -43,6 +43,10 @@ class Context:
     hoisted: tuple[int, ...] = ()
     #: counts parameter changes (Plan.set_parameter): executors that cache derived values compare it
     param_version: int = 0
+    #: continuous state arrays of shape (n_batch, num_cstates), one per scheduled block ((n_batch, 0) if none)
+    cstates: list[np.ndarray] = field(default_factory=list)
+    #: fixed-step solver of the continuous states ("ode1", "ode2", "ode4")
+    solver: str = "ode4"
 
     @property
     def time(self) -> float:
@@ -64,6 +68,8 @@ class Context:
             checked=self.checked,
             hoisted=self.hoisted,
             param_version=self.param_version,
+            cstates=[s.copy() for s in self.cstates],
+            solver=self.solver,
         )
 
     def restore(self, snap: Context) -> None:
@@ -71,6 +77,7 @@ class Context:
         self.tick = snap.tick
         self.states = [s.copy() for s in snap.states]
         self.signals = [np.array(s, copy=True) for s in snap.signals]
+        self.cstates = [s.copy() for s in snap.cstates]
         self.params = {path: dict(values) for path, values in snap.params.items()}
         self.consts = list(snap.consts)
         # a restore may bring other parameters back: a change for caches keyed on the version

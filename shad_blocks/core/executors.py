@@ -47,6 +47,8 @@ class RunRequest:
         In-memory log ceiling.
     log_to : path-like or None
         Stream the log to this folder.
+    solver : str
+        Fixed-step solver of the continuous states (``"ode1"``, ``"ode2"``, ``"ode4"``).
     """
 
     n: int
@@ -58,6 +60,7 @@ class RunRequest:
     progress: bool | None
     max_log_bytes: int
     log_to: str | os.PathLike[str] | None
+    solver: str = "ode4"
 
 
 class Executor(Protocol):

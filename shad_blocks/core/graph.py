@@ -38,6 +38,8 @@ class Entry:
         Sample period in base steps.
     stateful : bool
         Whether it has discrete states.
+    continuous : bool
+        Whether it has continuous states.
     """
 
     index: int
@@ -47,6 +49,7 @@ class Entry:
     out_idx: tuple[int, ...]
     period: int
     stateful: bool
+    continuous: bool = False
 
 
 @dataclass
@@ -166,6 +169,7 @@ def build_schedule(diagram: Diagram) -> Schedule:
             out_idx=tuple(sig_index[(path, p)] for p in flat.leaves[path].outputs),
             period=periods[path],
             stateful=flat.leaves[path].num_states > 0,
+            continuous=flat.leaves[path].num_cstates > 0,
         )
         for i, path in enumerate(order)
     ]
@@ -182,6 +186,7 @@ def build_schedule(diagram: Diagram) -> Schedule:
     for e in entries:
         if (
             not e.stateful
+            and not e.continuous
             and e.period == 1
             and getattr(e.block, "time_invariant", False)
             and all(j in table_sigs for j in e.in_idx)

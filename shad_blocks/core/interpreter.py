@@ -38,11 +38,14 @@ class PythonExecutor:
     def simulate(self, plan: Plan, run: RunRequest) -> Results:
         """Run ``run`` on ``plan`` interpreted."""
         ctx = plan.create_context(run.params, run.n_batch)
+        ctx.solver = run.solver
         providers = plan.input_providers(run.inputs, run.n)
         log_sig = plan.log_selection(run.log)
         n, dec = run.n, run.decimation
         n_log = n // dec + 1
         meta: dict[str, Any] = {"dt": plan.dt, "diagram": plan.name, "mode": self.mode}
+        if plan.has_continuous:
+            meta["solver"] = run.solver
         if run.log_to is not None:
             writer = log_writer(plan, run.log_to, log_sig, n_log, ctx.n_batch, dec)
             with writer:
@@ -89,13 +92,22 @@ def advance(
     providers = dict(providers or {})
     plan.check_inputs(providers)
     log_sig, buffers, dec = log if log is not None else ([], [], 1)
-    runner, table_sigs = loop_runner(plan, tuple(log_sig), dec != 1, ctx.hoisted)
     k_start = ctx.tick
     k_stop = k_start + n_ticks + (1 if final_outputs else 0)
     k_up = k_start + n_ticks  # no update at the final-output tick
     tab_elems = sum(int(np.prod(plan.signals[j].shape)) for _, j in plan.tables) or 1
     if chunk is None:
         chunk = int(max(1, min(4096, 4_000_000 // (tab_elems * ctx.n_batch))))
+    if plan.has_continuous:  # the solver's minor steps: continuous.py (not the generated loop)
+        from .continuous import advance_hybrid
+
+        def fill(k0: int, k1: int) -> dict[int, np.ndarray]:
+            return fill_tables(plan, ctx, k0, k1, providers)
+
+        li = advance_hybrid(plan, ctx, k_start, k_stop, k_up, fill, log_sig, buffers, dec, 0, chunk)
+        ctx.tick = k_up
+        return li
+    runner, table_sigs = loop_runner(plan, tuple(log_sig), dec != 1, ctx.hoisted)
     li = 0
     k = k_start
     bar = progress_bar(progress, k_stop - k_start)

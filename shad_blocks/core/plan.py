@@ -48,11 +48,11 @@ class StateSlot:
         Leaf path.
     entry : int
         Schedule index of the block (``Context.states[entry]``).
-    kind : {"discrete"}
-        Discrete states (updated at sample hits). Continuous states and
-        their derivatives get slots of their own kind beside them.
+    kind : {"discrete", "continuous"}
+        Discrete states (updated at sample hits, ``Context.states``) or
+        continuous ones (integrated by the solver, ``Context.cstates``).
     offset : int
-        First element in ``Context.state_vector()``.
+        First element in the flat vector of its kind (``Context.state_vector()`` for discrete states).
     size : int
         Number of states per batch member.
     """
@@ -102,12 +102,27 @@ single_output, aliases
         self.hoistable: list[Entry] = s.hoistable
         self.single_output: dict[str, str] = s.single_output
         self.aliases: dict[str, str] = s.aliases
-        layout, offset = [], 0
+        layout, offset, coffset = [], 0, 0
         for e in self.entries:
             if e.stateful:
                 layout.append(StateSlot(e.path, e.index, "discrete", offset, e.block.num_states))
                 offset += e.block.num_states
+        for e in self.entries:
+            if e.continuous:
+                layout.append(StateSlot(e.path, e.index, "continuous", coffset, e.block.num_cstates))
+                coffset += e.block.num_cstates
         self.state_layout: list[StateSlot] = layout
+        #: whether any block has continuous states (the run then integrates them with a solver)
+        self.has_continuous = coffset > 0
+        #: blocks re-evaluated at the solver's minor steps: the continuous blocks and the stateless,
+        #: unsampled blocks downstream of them (feedthrough paths); every other output is held
+        self.minor_entries: list[Entry] = []
+        moving: set[int] = set()
+        for e in self.entries:
+            fed = any(j in moving for j in e.in_idx)
+            if e.continuous or (fed and not e.stateful and e.period == 1):
+                self.minor_entries.append(e)
+                moving.update(e.out_idx)
         self.executor_cache: dict[str, Any] = {}
         #: where each leaf's run constants sit in Context.consts
         self.const_index = {e.path: e.index for e in self.entries}
@@ -210,6 +225,23 @@ single_output, aliases
                 states.append(np.broadcast_to(x0, (N, e.block.num_states)).copy())
             else:
                 states.append(np.zeros((N, 0)))
+        cstates = []
+        for e in self.entries:
+            nc = e.block.num_cstates
+            if not nc:
+                cstates.append(np.zeros((N, 0)))
+                continue
+            try:
+                xc0 = np.asarray(e.block.initial_continuous_state(consts[e.path], N), dtype=float)
+            except (ValueError, DiagramError) as exc:
+                msg = f"block {e.path!r} ({type(e.block).__name__}): initial continuous state: {exc}"
+                raise named_error(exc, msg) from exc
+            if xc0.ndim != 2 or xc0.shape[1] != nc or xc0.shape[0] not in (1, N):
+                raise DiagramError(
+                    f"block {e.path!r}: initial_continuous_state returned shape {xc0.shape}, expected "
+                    f"({N}, {nc}) or (1, {nc})"
+                )
+            cstates.append(np.broadcast_to(xc0, (N, nc)).copy())
         return Context(
             tick=0,
             dt=self.dt,
@@ -220,6 +252,7 @@ single_output, aliases
             consts=[consts[e.path] for e in self.entries] + [consts[p] for p in self.sources],
             params=resolved,
             hoisted=self.hoist(resolved),
+            cstates=cstates,
         )
 
     def hoist(self, resolved: Resolved) -> tuple[int, ...]:

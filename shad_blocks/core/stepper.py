@@ -190,7 +190,7 @@ class TickStepper:
         """Run tick ``ctx.tick`` with ``values`` (one per ``inputs``) held: outputs, then state updates."""
         ctx = self.ctx
         k = ctx.tick
-        if not ctx.checked:
+        if not ctx.checked or self.cd.has_continuous:  # continuous states: the solver's path, tick by tick
             held = {n: np.asarray(v, dtype=float).reshape(self.shapes[n]) for n, v in zip(self.inputs, values)}
             providers = {n: (lambda ticks, v=v: np.broadcast_to(v, (len(ticks), *v.shape))) for n, v in held.items()}
             interpreter.advance(self.cd, ctx, 1, providers=providers, final_outputs=False)

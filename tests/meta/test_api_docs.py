@@ -237,6 +237,7 @@ BLOCK_ARGS: dict[str, Callable[[], sb.Block]] = {
 # blocks whose ports are whatever the user declares (their Ports section says so in prose)
 PORTS_FROM_ARGUMENTS = {
     "Function": "ports are the `inputs` and `outputs` arguments",
+    "ODE": "ports are the `inputs` and `outputs` arguments",
     "FMU": "ports are the variables of the FMU file",
 }
 

@@ -1,0 +1,238 @@
+"""Continuous states in the Python interpreter: fixed-step Runge-Kutta solvers over each base step.
+
+Semantics of a tick k (``t_k = k dt``) in a diagram with continuous states:
+
+1. **Major step** at ``t_k``: every block's outputs in schedule order (the
+   sources at their ticks, multi-rate blocks at their sample hits, held
+   otherwise), from the discrete states ``xd_k`` and continuous states
+   ``xc_k``; the log row.
+2. **Discrete updates**: ``xd_{k+1} = update(t_k, x_k, u_k)`` from the
+   signals of the major step.
+3. **Continuous integration** from ``t_k`` to ``t_{k+1}`` by the run's solver
+   (``ode1`` Euler, ``ode2`` Heun, ``ode4`` classic Runge-Kutta). Each stage
+   (a *minor step* at ``t_k + c_i dt``) re-evaluates the outputs of the
+   continuous blocks and of the stateless, unsampled blocks on the
+   feedthrough paths downstream of them (``Plan.minor_entries``), then every
+   continuous block's ``derivative``. Everything else is held over the step at
+   its major-step value: discrete blocks' outputs, sources and exported
+   inputs (sampled at the ticks). After the step the signals hold the major
+   step's values again.
+
+::
+
+    t_k                      t_k + dt/2                     t_{k+1}
+     |  major: outputs, log     |                              |
+     |  discrete updates ------ held ------------------------> |  next major step
+     |  k1 = f(t_k, xc_k)       |  k2, k3: minor steps          |  k4: minor step
+     |                          |  (continuous blocks and their |
+     |                          |   feedthrough paths re-run)   |
+
+A purely discrete diagram never comes here: it runs the generated loop of
+:mod:`.codegen`, exactly as before continuous states existed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .block import shape_str
+from .context import Context
+from .errors import DiagramError, ParameterError, SimulationError
+
+if TYPE_CHECKING:
+    from .graph import Entry
+    from .plan import Plan
+
+#: Butcher tableaux (c, a, b) of the fixed-step solvers
+SOLVERS: dict[str, tuple[tuple[float, ...], tuple[tuple[float, ...], ...], tuple[float, ...]]] = {
+    "ode1": ((0.0,), (), (1.0,)),
+    "ode2": ((0.0, 1.0), ((1.0,),), (0.5, 0.5)),
+    "ode4": ((0.0, 0.5, 0.5, 1.0), ((0.5,), (0.0, 0.5), (0.0, 0.0, 1.0)), (1 / 6, 1 / 3, 1 / 3, 1 / 6)),
+}
+
+
+def check_solver(solver: str) -> str:
+    """``solver`` if it names a fixed-step solver, else a :class:`ParameterError` listing them.
+
+    Parameters
+    ----------
+    solver : str
+        ``"ode1"``, ``"ode2"`` or ``"ode4"``.
+    """
+    if solver not in SOLVERS:
+        raise ParameterError(f"solver must be one of {sorted(SOLVERS)}, got {solver!r}")
+    return solver
+
+
+def _x(e: Entry, X: Sequence[np.ndarray], XC: Sequence[np.ndarray]) -> np.ndarray | None:
+    """What a block's functions receive as ``x``: its discrete states, then its continuous ones."""
+    if e.continuous:
+        return np.concatenate((X[e.index], XC[e.index]), axis=1) if e.stateful else XC[e.index]
+    return X[e.index] if e.stateful else None
+
+
+def _state(e: Entry, X: Sequence[np.ndarray], XC: Sequence[np.ndarray]) -> np.ndarray:
+    """:func:`_x` of a block that has states (derivative, update)."""
+    x = _x(e, X, XC)
+    assert x is not None
+    return x
+
+
+def _fail(plan: Plan, e: Entry, t: float, what: str, exc: Exception) -> SimulationError:
+    return SimulationError(
+        f"block {e.path!r} ({type(e.block).__name__}) raised {type(exc).__name__}: {exc} in {what} at t = {t:g} s"
+    )
+
+
+def _outputs(plan: Plan, ctx: Context, entries: Sequence[Entry], k: int, t: float, XC: Sequence[np.ndarray]) -> None:
+    S, X, C = ctx.signals, ctx.states, ctx.consts
+    for e in entries:
+        if k % e.period or not e.out_idx:
+            continue
+        u = tuple(S[j] for j in e.in_idx)
+        try:
+            outs = e.block.output(t, _x(e, X, XC), u, C[e.index])
+        except Exception as exc:
+            raise _fail(plan, e, t, "output()", exc) from exc
+        if not isinstance(outs, tuple) or len(outs) != len(e.out_idx):
+            raise DiagramError(
+                f"block {e.path!r} ({type(e.block).__name__}): output() must return a tuple of "
+                f"{len(e.out_idx)} arrays, got {type(outs).__name__}"
+            )
+        for j, v in zip(e.out_idx, outs):
+            v = np.asarray(v, dtype=float)
+            sig = plan.signals[j]
+            if v.shape[1:] != sig.shape or v.shape[:1] not in ((1,), (ctx.n_batch,)):
+                raise DiagramError(
+                    f"block {e.path!r}: output {sig.name!r} returned shape {v.shape}; declared "
+                    f"{shape_str(sig.shape)}, so expected {(ctx.n_batch, *sig.shape)} or {(1, *sig.shape)}"
+                )
+            S[j] = v
+
+
+def _derivatives(plan: Plan, ctx: Context, t: float, XC: Sequence[np.ndarray]) -> list[np.ndarray]:
+    S, X, C = ctx.signals, ctx.states, ctx.consts
+    out = []
+    for e in plan.entries:
+        if not e.continuous:
+            out.append(XC[e.index])  # (N, 0): nothing to integrate
+            continue
+        u = tuple(S[j] for j in e.in_idx)
+        try:
+            d = e.block.derivative(t, _state(e, X, XC), u, C[e.index])
+        except Exception as exc:
+            raise _fail(plan, e, t, "derivative()", exc) from exc
+        d = np.asarray(d, dtype=float)
+        want = XC[e.index].shape
+        if d.shape != want:
+            if d.ndim == 2 and d.shape[1] == want[1] and d.shape[0] == 1:
+                d = np.broadcast_to(d, want)
+            else:
+                raise DiagramError(
+                    f"block {e.path!r} ({type(e.block).__name__}): derivative() returned shape {d.shape} "
+                    f"at t = {t:g} s, expected {want}"
+                )
+        if not np.isfinite(d).all():
+            raise SimulationError(
+                f"block {e.path!r} ({type(e.block).__name__}): derivative() returned a non-finite value "
+                f"at t = {t:g} s (state {np.asarray(XC[e.index]).tolist()!r:.120})"
+            )
+        out.append(d)
+    return out
+
+
+def integrate_step(plan: Plan, ctx: Context, k: int) -> list[np.ndarray]:
+    """The continuous states at tick k + 1 from those at k, by ``ctx.solver`` (module docstring).
+
+    The signals must hold the major step of tick k; they hold it again on return.
+    """
+    c, a, b = SOLVERS[ctx.solver]
+    dt = plan.dt
+    t = k * dt
+    S = ctx.signals
+    XC0 = ctx.cstates
+    moving = [j for e in plan.minor_entries for j in e.out_idx]
+    major = {j: S[j] for j in moving}
+    ks: list[list[np.ndarray]] = []
+    try:
+        for i, ci in enumerate(c):
+            if i == 0:
+                XCi = XC0  # the major step's signals are those of (t_k, xc_k)
+            else:
+                XCi = [
+                    x0 + dt * sum(aij * kj[n] for aij, kj in zip(a[i - 1], ks) if aij) if x0.shape[1] else x0
+                    for n, x0 in enumerate(XC0)
+                ]
+                _outputs(plan, ctx, plan.minor_entries, 0, t + ci * dt, XCi)  # k=0: period guards pass
+            ks.append(_derivatives(plan, ctx, t + ci * dt, XCi))
+    finally:
+        for j, v in major.items():
+            S[j] = v
+    return [x0 + dt * sum(bi * kb[n] for bi, kb in zip(b, ks) if bi) if x0.shape[1] else x0 for n, x0 in enumerate(XC0)]
+
+
+def advance_hybrid(
+    plan: Plan,
+    ctx: Context,
+    k_start: int,
+    k_stop: int,
+    k_up: int,
+    fill: Callable[[int, int], Mapping[int, np.ndarray]],
+    log_sig: Sequence[int],
+    buffers: Sequence[np.ndarray],
+    dec: int,
+    li: int,
+    chunk: int,
+) -> int:
+    """Ticks ``k_start..k_stop-1`` of a diagram with continuous states (outputs; updates below ``k_up``).
+
+    ``fill(k0, k1)`` gives the chunk tables (sources, exported inputs, hoisted blocks). Returns the
+    next log row.
+    """
+    S = ctx.signals
+    k = k_start
+    while k < k_stop:
+        k1 = min(k + chunk, k_stop)
+        filled = fill(k, k1)
+        for kk in range(k, k1):
+            t = kk * plan.dt
+            for _, j in plan.tables:
+                S[j] = filled[j][kk - k]
+            for i in ctx.hoisted:
+                for j in plan.entries[i].out_idx:
+                    S[j] = filled[j][kk - k]
+            hoisted = set(ctx.hoisted)
+            _outputs(plan, ctx, [e for e in plan.entries if e.index not in hoisted], kk, t, ctx.cstates)
+            if log_sig and kk % dec == 0:
+                for j, buf in zip(log_sig, buffers):
+                    buf[li] = S[j]
+                li += 1
+            if kk < k_up:
+                new_x = list(ctx.states)
+                for e in plan.entries:
+                    if e.stateful and kk % e.period == 0:
+                        u = tuple(S[j] for j in e.in_idx)
+                        try:
+                            xn = e.block.update(t, _state(e, ctx.states, ctx.cstates), u, ctx.consts[e.index])
+                        except Exception as exc:
+                            raise _fail(plan, e, t, "update()", exc) from exc
+                        xn = np.asarray(xn, dtype=float)
+                        if xn.shape != (ctx.n_batch, e.block.num_states):
+                            raise DiagramError(
+                                f"block {e.path!r}: update() returned shape {xn.shape}, expected "
+                                f"({ctx.n_batch}, {e.block.num_states})"
+                            )
+                        new_x[e.index] = xn
+                ctx.cstates = integrate_step(plan, ctx, kk)
+                ctx.states = new_x
+        k = k1
+    ctx.checked = True
+    return li
+
+
+def hybrid_solver_note(plan: Plan) -> dict[str, Any]:
+    """What ``Results.meta`` says about the continuous part of a run."""
+    return {"continuous_states": sum(e.block.num_cstates for e in plan.entries if e.continuous)}
