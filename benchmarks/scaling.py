@@ -7,7 +7,7 @@ log-log plot (``--plot FILE``); then the peak resident memory of a long
 logged run, in memory against streamed to disk (``log_to``), each in a fresh
 process. Figures only: nothing is asserted.
 
-Run: python benchmarks/scaling.py [--plot scaling.png] [--quick] [--only blocks|batch|memory]
+Run: python benchmarks/scaling.py [--plot scaling.png] [--quick] [--only blocks|batch|memory|overhead]
 """
 
 from __future__ import annotations
@@ -114,11 +114,25 @@ def memory_table(quick: bool) -> None:
             print(f"{mode:>12} {how:>9} {float(out[0]):>13,.0f} {float(out[1]):>7.2f}  {out[2]}")
 
 
+def overhead_table() -> None:
+    """Per-call cost of a repeated compiled simulate() (compile cache hit) against the block count."""
+    print("\nper-call overhead: repeated simulate(0.01 s, log=[], mode='compiled') of the same diagram object")
+    print(f"{'blocks':>7} {'min ms':>8} {'median ms':>10}")
+    base = None
+    for n in (10, 100, 1000):
+        d = chain(n)
+        for _ in range(3):  # compile (or load), memoise the model and the set-up structs
+            d.simulate(0.01, log=[], mode="compiled")
+        ts = sorted(timed(lambda d=d: d.simulate(0.01, log=[], mode="compiled")) for _ in range(31))
+        base = ts[15] if base is None else base
+        print(f"{n:>7} {ts[0] * 1e3:>8.2f} {ts[15] * 1e3:>10.2f}   (+{(ts[15] - base) * 1e3:.2f} ms over 10 blocks)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plot", help="write a log-log plot to this PNG file")
     ap.add_argument("--quick", action="store_true", help="shorter runs")
-    ap.add_argument("--only", choices=("blocks", "batch", "memory"), help="run one of the three tables")
+    ap.add_argument("--only", choices=("blocks", "batch", "memory", "overhead"), help="run one of the three tables")
     ap.add_argument("--rss-child", nargs=5, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.rss_child:
@@ -127,6 +141,9 @@ def main() -> None:
         return
     if args.only == "memory":
         memory_table(args.quick)
+        return
+    if args.only == "overhead":
+        overhead_table()
         return
     t_end = 1.0 if args.quick else 5.0
     steps = int(round(t_end / 1e-3))

@@ -205,6 +205,11 @@ def _load(key: str, so: Path) -> Library:
     return Library(key, so, dll, dict(zip(_LAYOUT_FIELDS, (int(v) for v in out))), fns)
 
 
+def loaded(key: str) -> Library | None:
+    """The library of ``key`` (:attr:`BuildInfo.key`) if this process still holds it (not cleared)."""
+    return _LIBS.get(key)
+
+
 def clear_cache(disk: bool = True) -> None:
     """Forget the libraries loaded in this process; with ``disk`` also delete the cache folder's files."""
     with _LOCK:

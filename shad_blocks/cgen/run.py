@@ -53,7 +53,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -65,7 +65,7 @@ from ..core.executors import RunRequest, register_executor
 from ..core.plan import Plan, plan_of
 from ..core.results import Results
 from .build import CFLAGS as CFLAGS  # re-exported: the build of a run, as it was imported before
-from .build import Library, find_compiler, library, run_source
+from .build import BuildInfo, Library, find_compiler, library, loaded, run_source
 from .build import cache_dir as cache_dir
 from .build import clear_cache as clear_cache
 from .build import host_cflags as host_cflags
@@ -96,8 +96,12 @@ _BLOCK_BYTES = 256 * 1024
 def check_compilable(cd: Any) -> None:
     """Raise :class:`UnsupportedBlockError` naming every block (path and type) without a C emitter."""
     cd = plan_of(cd)
+    if cd.executor_cache.get("c-compilable"):  # a plan's blocks never change: checked once
+        return
     bad = [(p, b) for p, b in cd.leaves.items() if emitter_for(b) is None]
-    if bad:
+    if not bad:
+        cd.executor_cache["c-compilable"] = True
+    else:
         raise UnsupportedBlockError(unsupported_message(cd, bad, 'run compiled (mode="compiled") the', FALLBACK_HINT))
 
 
@@ -107,30 +111,68 @@ def unsupported_blocks(cd: Any) -> list[tuple[str, str]]:
     return [(p, type(b).__name__) for p, b in cd.leaves.items() if emitter_for(b) is None]
 
 
-def _value_key(v: Any) -> Any:
+def _array_key(v: np.ndarray) -> Any:
+    if v.dtype == object:
+        return ("objects", v.shape, tuple(_value_key(x) for x in v.ravel()))
+    return ("array", v.dtype.str, v.shape, v.tobytes())
+
+
+def _float_key(v: float) -> Any:
+    return v if v != 0.0 else repr(v)  # -0.0 and 0.0 compare equal as keys: their repr keeps them apart
+
+
+def _object_key(v: Any) -> Any:
+    return ("object", id(v))  # the memo entry keeps the object alive, so its id stays its own
+
+
+def _slow_key(v: Any) -> Any:
     if isinstance(v, Batch):
         return ("batch", _value_key(v.values))
     if isinstance(v, np.ndarray):
-        if v.dtype == object:
-            return ("objects", v.shape, tuple(_value_key(x) for x in v.ravel()))
-        return ("array", v.dtype.str, v.shape, v.tobytes())
+        return _array_key(v)
     if isinstance(v, float):
         return ("float", repr(v))
     if isinstance(v, (bool, int, str, type(None))):
         return (type(v).__name__, v)
     if isinstance(v, (list, tuple)):
         return (type(v).__name__, tuple(_value_key(x) for x in v))
-    return ("object", id(v))  # the memo entry keeps the object alive, so its id stays its own
+    _KEY_OF[type(v)] = _object_key  # none of the above: its type is keyed by identity from now on
+    return _object_key(v)
+
+
+def _scalar_key(v: Any) -> Any:
+    return (type(v), v)
+
+
+#: the key of a value by its exact type (what a repeated run pays per parameter: one look-up, one call)
+_KEY_OF: dict[type, Callable[[Any], Any]] = {
+    float: _float_key,
+    int: _scalar_key,
+    bool: _scalar_key,
+    str: _scalar_key,
+    type(None): _scalar_key,
+    np.ndarray: _array_key,
+}
+
+
+def _value_key(v: Any) -> Any:
+    """A hashable key equal for equal parameter values (objects other than numbers and arrays: by identity)."""
+    return _KEY_OF.get(type(v), _slow_key)(v)
 
 
 def _params_key(resolved: Mapping[str, Mapping[str, Any]], n_batch: int) -> tuple[Any, ...]:
+    # the plan fixes the order of the blocks and of their parameters (overrides replace values in
+    # place), so the key is built in that order, without sorting: one pass over the values
+    key_of, slow = _KEY_OF.get, _slow_key
+    return (n_batch, tuple(key_of(type(v), slow)(v) for vals in resolved.values() for v in vals.values()))
+
+
+def _defaults_key(cd: Plan) -> tuple[Any, ...]:
+    """The key of a run without parameter overrides, straight from the blocks (no resolution)."""
+    key_of, slow = _KEY_OF.get, _slow_key
     return (
-        n_batch,
-        tuple(
-            (path, name, _value_key(resolved[path][name]))
-            for path in sorted(resolved)
-            for name in sorted(resolved[path])
-        ),
+        "defaults",
+        tuple(key_of(type(p.value), slow)(p.value) for b in cd.leaves.values() for p in b.params.values()),
     )
 
 
@@ -145,6 +187,10 @@ class _Prepared:
     gm: GeneratedModel
     source: str
     codegen_time_s: float
+    # filled by the first run: the library per compiler, and the structs after setup (parameters, run
+    # constants, C's constants and initial states), which a repeated run copies instead of refilling
+    libs: dict[tuple[str | None, str | None], tuple[Library, BuildInfo]] = field(default_factory=dict)
+    template: np.ndarray | None = None
 
 
 def prepared(cd: Any, params: Mapping[str, Any] | None, n_batch: int | None) -> tuple[_Prepared, bool]:
@@ -158,13 +204,23 @@ def prepared(cd: Any, params: Mapping[str, Any] | None, n_batch: int | None) -> 
     taken as immutable.
     """
     cd = plan_of(cd)
-    resolved, N, batched = cd.resolve(params, n_batch)
     memo: OrderedDict[Any, _Prepared] = cd.executor_cache.setdefault("c", OrderedDict())
+    fast = None
+    if not params and n_batch is None:  # the defaults: keyed without resolving them (a repeated run's cost)
+        fast = _defaults_key(cd)
+        with _MEMO_LOCK:
+            hit = memo.get(fast)
+            if hit is not None:
+                memo.move_to_end(fast)
+                return hit, True
+    resolved, N, batched = cd.resolve(params, n_batch)
     key = (batched, _params_key(resolved, N))
     with _MEMO_LOCK:
         hit = memo.get(key)
         if hit is not None:
             memo.move_to_end(key)
+            if fast is not None:
+                memo[fast] = hit
             return hit, True
     ctx = cd.context_from(resolved, N, batched)
     t0 = time.perf_counter()
@@ -172,6 +228,8 @@ def prepared(cd: Any, params: Mapping[str, Any] | None, n_batch: int | None) -> 
     prep = _Prepared(ctx, gm, run_source(gm), time.perf_counter() - t0)
     with _MEMO_LOCK:
         memo[key] = prep
+        if fast is not None:
+            memo[fast] = prep
         while len(memo) > _MEMO_SIZE:
             memo.popitem(last=False)
     return prep, False
@@ -245,6 +303,16 @@ class CompiledRun:
         if bad >= 0:
             raise SimulationError(_member(_message(buf, lay, bad), bad, n) + " (setup, before tick 0)")
         return run
+
+    @classmethod
+    def from_template(cls, lib: Library, gm: GeneratedModel, template: np.ndarray, n_batch: int) -> CompiledRun:
+        """A run whose structs are a copy of ``template``, the ``buf`` of a run just created (set up, not run).
+
+        Setup is a pure function of the parameters and run constants, so the
+        copy equals a new :meth:`create`; its cost does not grow with the
+        number of parameters and constants to fill.
+        """
+        return cls(lib, gm, n_batch, template.copy())
 
     def fill(self, ctx: Context) -> None:
         """Write the context's parameters and the run constants Python derives into every member's struct."""
@@ -361,8 +429,18 @@ def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Resul
     n_log = n // decimation + 1
     if log_to is None:
         cd.check_log_size(n_log, N, log_sig, run.max_log_bytes)
-    lib, info = library(prep.source, cc)
-    crun = CompiledRun.create(lib, gm, ctx)
+    which = (cc, os.environ.get("CC"))
+    cached = prep.libs.get(which)
+    if cached is not None and loaded(cached[1].key) is cached[0]:
+        lib, info = cached  # a memoised model's library, found without hashing its source again
+    else:
+        lib, info = library(prep.source, cc)
+        prep.libs[which] = (lib, BuildInfo("hit", "memory", 0.0, info.key, info.path))
+    if prep.template is not None and prep.template.size == N * lib.layout["size"]:
+        crun = CompiledRun.from_template(lib, gm, prep.template, N)
+    else:
+        crun = CompiledRun.create(lib, gm, ctx)
+        prep.template = crun.buf.copy()
     ext = list(cd.ext_sig.items())
     in_elems = sum(_size(cd.signals[j].shape) for _, j in ext)
     k_stop = n + 1  # the outputs at the final tick too, without an update

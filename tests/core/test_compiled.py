@@ -320,6 +320,26 @@ def test_cache_memory_and_disk(_cache_dir: Path) -> None:
     np.testing.assert_array_equal(disk["i"], first["i"])
 
 
+def test_repeated_run_sees_changed_defaults() -> None:
+    # a repeated run reuses the memoised set-up structs; a block's changed parameter (set, or an
+    # array changed in place) must still reach the run, as the interpreted run sees it
+    d = sb.Diagram("memo_probe", dt=1e-3)
+    gain = np.array([1.0, 2.0])
+    d.add("c", sb.Constant(gain))
+    d.add("i", sb.Integrator(gain=0.5, shape=2))
+    d.connect("c", "i")
+    first = d.simulate(0.1, mode="compiled")
+    np.testing.assert_allclose(first["i"][-1], 0.5 * 0.1 * gain, rtol=1e-12)
+    d["i"].set_param("gain", -2.0)
+    second = d.simulate(0.1, mode="compiled")
+    np.testing.assert_allclose(second["i"][-1], -2.0 * 0.1 * gain, rtol=1e-12)
+    d["c"].params["value"].value[1] = 7.0  # in place: the memo compares values, not identities
+    third = d.simulate(0.1, mode="compiled")
+    np.testing.assert_array_equal(third["i"], d.simulate(0.1, mode="interpreted")["i"])
+    np.testing.assert_allclose(third["i"][-1], [-0.2, -1.4], rtol=1e-12)
+    assert third.meta["compile_cache"] == "hit"
+
+
 # -- refusal and fallback ---------------------------------------------------------------------
 def _with_function_block() -> sb.Diagram:
     d = sb.Diagram("uses_function", dt=1e-3)
