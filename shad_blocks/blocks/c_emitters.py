@@ -137,14 +137,47 @@ def noise_key(b: CBlock) -> str:
     return key[0]
 
 
+def normal_samples(key: str, base: str, n: int, name: str, *, even_base: bool) -> list[str]:
+    """C lines filling ``double name[n]`` with samples ``base .. base + n - 1`` of the stream ``key``.
+
+    Consecutive samples ``2p, 2p + 1`` are the two outputs of one Box-Muller
+    pair (:mod:`shad_blocks.core.rng`), so they are computed together;
+    ``even_base`` says ``base`` is always even, else its parity is tested at
+    run time.
+    """
+
+    def fill(start: int) -> list[str]:
+        out, e = [], start
+        while e + 1 < n:
+            out.append(f"sb_normal_pair({key}, ({base} + UINT64_C({e})) >> 1, &{name}[{e}], &{name}[{e + 1}]);")
+            e += 2
+        if e < n:
+            out.append(f"{name}[{e}] = sb_normal({key}, {base} + UINT64_C({e}));")
+        return out
+
+    lines = [f"double {name}[{n}];"]
+    if even_base or n == 1:
+        return lines + fill(0)
+    return [
+        *lines,
+        f"if ((({base}) & UINT64_C(1)) == 0) {{",
+        *fill(0),
+        "} else {",
+        f"{name}[0] = sb_normal({key}, {base});",
+        *fill(1),
+        "}",
+    ]
+
+
 def _noise(b: CBlock, std: list[str], mean: list[str]) -> None:
     key = noise_key(b)
     y = b.y[0]
     n = y.size
     per = int(b.c.period_ticks)
     b.output.append(f"const uint64_t idx = (uint64_t)({b.tick} / {per}) * UINT64_C({n});")
+    b.output += normal_samples(key, "idx", n, "z", even_base=n % 2 == 0)
     for e in range(n):
-        b.output.append(f"{y[e]} = {mean[e]} + {std[e]} * sb_normal({key}, idx + UINT64_C({e}));")
+        b.output.append(f"{y[e]} = {mean[e]} + {std[e]} * z[{e}];")
 
 
 @register(sb.WhiteNoise)

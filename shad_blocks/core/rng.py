@@ -4,6 +4,12 @@ No generator state to carry, snapshot or restore: the value of sample i of a
 stream is computed directly, so noise is identical whether a run is chunked,
 batched, resumed from a snapshot or executed by generated C code (the same
 SplitMix64 + Box-Muller arithmetic is emitted in C by the code generator).
+
+Samples come in pairs: samples ``2p`` and ``2p + 1`` are the two outputs
+``r cos(theta)`` and ``r sin(theta)`` of one Box-Muller transform, so a
+consumer that needs both (consecutive noise channels of one tick) pays one
+pair of hashes, one ``log`` and one ``sincos`` for two samples. The even
+samples equal those of the earlier one-output-per-pair scheme.
 """
 
 from __future__ import annotations
@@ -44,12 +50,22 @@ def stream_key(seed: np.ndarray | int, stream: str) -> np.ndarray:
 
 
 def standard_normal(key: np.ndarray, index: np.ndarray) -> np.ndarray:
-    """N(0, 1) samples number ``index`` (uint64-able) of the streams with ``key``; broadcasts."""
+    """N(0, 1) samples number ``index`` (uint64-able) of the streams with ``key``; broadcasts.
+
+    Sample ``index`` is output ``index % 2`` (cos, sin) of the Box-Muller pair ``index // 2``,
+    whose uniforms hash the counters ``4 p + 1`` and ``4 p + 2`` (as the C helper ``sb_normal_pair``).
+    """
+    idx = np.asarray(index, dtype=np.uint64)
     with np.errstate(over="ignore"):
-        i = np.asarray(index, dtype=np.uint64) * np.uint64(2)
+        i = (idx >> np.uint64(1)) * np.uint64(4)
         k = np.asarray(key, dtype=np.uint64)
         h1 = mix64(k + (i + np.uint64(1)) * _GOLDEN)
         h2 = mix64(k + (i + np.uint64(2)) * _GOLDEN)
     u1 = ((h1 >> np.uint64(11)).astype(np.float64) + 1.0) * _TWO53  # (0, 1]
     u2 = (h2 >> np.uint64(11)).astype(np.float64) * _TWO53  # [0, 1)
-    return np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * np.pi * u2)
+    r = np.sqrt(-2.0 * np.log(u1))
+    theta = 2.0 * np.pi * u2
+    odd = np.broadcast_to((idx & np.uint64(1)).astype(bool), r.shape)
+    if not odd.any():
+        return r * np.cos(theta)  # type: ignore[no-any-return]
+    return np.where(odd, r * np.sin(theta), r * np.cos(theta))  # type: ignore[no-any-return]

@@ -52,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from ..blocks.c_emitters import noise_key
+from ..blocks.c_emitters import noise_key, normal_samples
 from ..cgen.emitter import CBlock, Slot, attr, cfloat, register
 from .controller import Admittance, ForwardKinematics, PCompensation, VelocityCommand
 from .human import SimulatedOperator
@@ -569,12 +569,12 @@ def _ft_sensor(b: CBlock) -> None:
     u = b.u[0]
     x = b.x
     b.output.append(f"const uint64_t kb = (uint64_t)(k / {b.period});")
+    b.output += normal_samples(key, "kb * UINT64_C(3)", 3, "z", even_base=False)
     for i in range(3):
         r = ranges[i]
         b.init.append(f"{x[i]} = sb_npmin(sb_npmax({bias[i]}, -{r}), {r});")
         b.output += [
-            f"{{ const double raw = {sign} * {u[i]} + {bias[i]} + {std[i]} * sb_normal({key}, kb * UINT64_C(3) + "
-            f"UINT64_C({i}));",
+            f"{{ const double raw = {sign} * {u[i]} + {bias[i]} + {std[i]} * z[{i}];",
             f"  const double clipped = sb_npmin(sb_npmax(raw, -{r}), {r});",
             f"  {f_s[i]} = ({alpha[0]} == 1.0) ? clipped : {x[i]} + {alpha[0]} * (clipped - {x[i]});",
             f"  {sat[i]} = (fabs(raw) > {r}) ? 1.0 : 0.0; }}",
@@ -599,6 +599,7 @@ def _speed_command_noise(b: CBlock) -> None:
     b.output += [
         f"const uint64_t idx = (uint64_t)({b.tick} / {per}) * UINT64_C(4);",
         f"const double t = {b.time};",
+        *normal_samples(key, "idx", 4, "z", even_base=True),
     ]
     for j in range(4):
         # the hum of joints with the same phase is one sin()
@@ -606,7 +607,7 @@ def _speed_command_noise(b: CBlock) -> None:
         b.output.append(
             f"const double s{j} = " + "".join(f"(a{j} == a{i}) ? s{i} : " for i in range(j)) + f"sin(a{j});"
         )
-        b.output.append(f"{y[j]} = {mean[j]} + {std[j]} * sb_normal({key}, idx + UINT64_C({j})) + {amp[j]} * s{j};")
+        b.output.append(f"{y[j]} = {mean[j]} + {std[j]} * z[{j}] + {amp[j]} * s{j};")
 
 
 # -- trajectory ----------------------------------------------------------------------
