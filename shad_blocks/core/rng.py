@@ -67,5 +67,5 @@ def standard_normal(key: np.ndarray, index: np.ndarray) -> np.ndarray:
     theta = 2.0 * np.pi * u2
     odd = np.broadcast_to((idx & np.uint64(1)).astype(bool), r.shape)
     if not odd.any():
-        return r * np.cos(theta)  # type: ignore[no-any-return]
-    return np.where(odd, r * np.sin(theta), r * np.cos(theta))  # type: ignore[no-any-return]
+        return r * np.cos(theta)
+    return np.where(odd, r * np.sin(theta), r * np.cos(theta))
