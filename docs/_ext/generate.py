@@ -26,6 +26,7 @@ EXAMPLE_BLOCKS: dict[str, Callable[[], sb.Block]] = {
     "StateSpace": lambda: sb.StateSpace(control.ss([[-1.0]], [[1.0]], [[1.0]], [[0.0]])),
     "ZeroOrderHold": lambda: sb.ZeroOrderHold(sample_period=0.01),
     "Function": lambda: sb.Function(lambda t, u: 2.0 * u, inputs={"u": ()}, outputs={"y": ()}),
+    "ODE": lambda: sb.ODE(lambda t, x: -x, x0=[1.0]),
 }
 # blocks whose ports come from a file or the user: described, not instantiated
 DESCRIBED_PORTS = {"FMU": "the FMU's Real/Float64 inputs and outputs, named after its variables"}
