@@ -172,7 +172,7 @@ def _defaults_key(cd: Plan) -> tuple[Any, ...]:
     key_of, slow = _KEY_OF.get, _slow_key
     return (
         "defaults",
-        tuple(key_of(type(p.value), slow)(p.value) for b in cd.leaves.values() for p in b.params.values()),
+        tuple(key_of(type(p.value), slow)(p.value) for p in cd.param_list),
     )
 
 

@@ -62,7 +62,7 @@ class CompiledDiagram:
 
     def __init__(self, diagram: Diagram) -> None:
         self.diagram = diagram
-        self._key = diagram.structure_key()
+        self._version = diagram.structure_version()
         self.plan = Plan(diagram, build_schedule(diagram))
         p = self.plan
         # the plan's structure, for code that reads it from the compiled diagram
@@ -82,7 +82,7 @@ class CompiledDiagram:
 
     def is_stale(self) -> bool:
         """True when the diagram's structure changed since compilation."""
-        return self.diagram.structure_key() != self._key
+        return self.diagram.structure_version() != self._version
 
     # -- contexts and parameters ---------------------------------------------------------------
     def create_context(self, params: Mapping[str, Any] | None = None, n_batch: int | None = None) -> Context:

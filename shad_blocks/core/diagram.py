@@ -72,6 +72,8 @@ class Diagram(Block):
         self._exported_inputs: dict[str, list[Endpoint]] = {}
         self._exported_outputs: dict[str, Endpoint] = {}
         self._compiled: CompiledDiagram | None = None
+        #: counts changes of the structure (blocks, wires, exported ports): cheap staleness checks
+        self._version = 0
 
     # -- building ------------------------------------------------------------
     def add(self, name: str, block: Block) -> Block:
@@ -87,7 +89,7 @@ class Diagram(Block):
         if block is self:
             raise WiringError(f"Diagram {self.name!r} cannot contain itself")
         self._blocks[name] = block
-        self._compiled = None
+        self._changed()
         return block
 
     def __getitem__(self, name: str) -> Block:
@@ -118,7 +120,7 @@ class Diagram(Block):
             )
         self._check_not_driven(db, dp, f"{sb}.{sp}")
         self._connections[(db, dp)] = (sb, sp)
-        self._compiled = None
+        self._changed()
 
     def export_input(self, name: str, *targets: str, unit: str = "", description: str = "") -> None:
         """Make an input port ``name`` of this diagram that drives ``targets``."""
@@ -137,7 +139,7 @@ class Diagram(Block):
             self._check_not_driven(b, p, f"exported input {name!r}")
         self._exported_inputs[name] = [(b, p) for b, p, _ in resolved]
         self.declare_input(name, shapes.pop(), unit or resolved[0][2].unit, description)
-        self._compiled = None
+        self._changed()
 
     def export_output(self, name: str, source: str, description: str = "") -> None:
         """Make an output port ``name`` of this diagram from output ``source``."""
@@ -146,7 +148,22 @@ class Diagram(Block):
             raise WiringError(f"Diagram {self.name!r} already exports an output named {name!r}")
         self._exported_outputs[name] = (b, p)
         self.declare_output(name, port.shape, port.unit, description)
+        self._changed()
+
+    def _changed(self) -> None:
         self._compiled = None
+        self._version += 1
+
+    def structure_version(self) -> tuple[int, ...]:
+        """Changes of this diagram's structure and of its subsystems' (compared to see a compile is stale).
+
+        Costs one step per subsystem, not per block: a repeated ``simulate()`` checks it every call.
+        """
+        out = [getattr(self, "_version", 0)]  # diagrams unpickled from before the counter existed
+        for b in self._blocks.values():
+            if isinstance(b, Diagram):
+                out.extend(b.structure_version())
+        return tuple(out)
 
     # -- resolution ------------------------------------------------------------
     def _block(self, name: str) -> Block:

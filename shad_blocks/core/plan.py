@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .block import Batch, Block, ParamView, validate_param_value
+from .block import Batch, Block, Param, ParamView, validate_param_value
 from .context import Context
 from .diagram import Diagram
 from .errors import BatchSizeError, DiagramError, ParameterError, WiringError, suggest
@@ -81,6 +81,8 @@ single_output, aliases
         As in :class:`~shad_blocks.core.graph.Schedule`.
     state_layout : list of StateSlot
         The states of every stateful block, in schedule order.
+    param_list : list of Param
+        Every leaf's declared parameters in plan order.
     executor_cache : dict
         Per-executor memo (generated code, loaded libraries) keyed by executor name; lives as long as the plan.
     """
@@ -124,6 +126,9 @@ single_output, aliases
                 self.minor_entries.append(e)
                 moving.update(e.out_idx)
         self.executor_cache: dict[str, Any] = {}
+        #: every leaf's declared parameters in plan order (the objects whose ``value`` is the default:
+        #: ``Block.set_param`` changes it in place), for executors that key memos on the defaults
+        self.param_list: list[Param] = [p for b in self.leaves.values() for p in b.params.values()]
         #: where each leaf's run constants sit in Context.consts
         self.const_index = {e.path: e.index for e in self.entries}
         n = len(self.entries)
