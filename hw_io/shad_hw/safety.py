@@ -139,6 +139,13 @@ def ee_jacobian(q: Any, a: tuple[float, float, float]) -> list[list[float]]:
     return [[0.0, -s2, -s3, -s4], [0.0, c2, c3, c4], [1.0, 0.0, 0.0, 0.0]]
 
 
+#: what the OVERRUN trip tells a person to do (the options of ``shad-blocks live`` and ``study run``)
+OVERRUN_HINT = (
+    "the loop missed its deadlines: give it real-time settings (--fifo --mlock --cpu N, see the hardware guide), "
+    "or allow more overruns (--max-overruns N) where no robot moves"
+)
+
+
 def _vec(v: Any, n: int) -> np.ndarray:
     return np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()
 
@@ -196,7 +203,14 @@ class SafetyConfig:
     ------
     ValueError
         ``disabled`` names an unknown trigger or one that cannot be
-        disabled, or ``ramp_s``, ``hold_s``, ``post_s`` are out of range.
+        disabled; a limit that is not finite, negative, or zero where it
+        must be positive (``joint_speed_max``, ``ee_speed_max``,
+        ``force_max``, ``jump_limit``, ``links``, ``ramp_s``; ``>= 0``:
+        ``limit_margin``, ``clearance_min``, ``hold_s``, ``post_s``), of the
+        wrong length, or ``q_min + limit_margin`` not below ``q_max -
+        limit_margin``; a count below its minimum (``speed_window``,
+        ``stale_ticks``, ``overrun_window`` >= 1, ``max_overruns`` >= 0).
+        The message names the attribute.
     """
 
     th_i: Any = P.TH_I
@@ -230,8 +244,58 @@ class SafetyConfig:
         locked = {d.upper() for d in self.disabled} & self._ALWAYS
         if locked:
             raise ValueError(f"SafetyConfig.disabled: {sorted(locked)} cannot be disabled")
-        if not self.ramp_s > 0 or self.hold_s < 0 or self.post_s < 0:
-            raise ValueError("SafetyConfig: ramp_s must be > 0, hold_s and post_s >= 0")
+        # a NaN limit compares False with everything and would switch its check off: every limit is checked here
+        for name, n, lowest in _LIMITS:
+            _check_limit(name, getattr(self, name), n, lowest)
+        for name, lowest in _COUNTS:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lowest:
+                raise ValueError(f"SafetyConfig.{name} must be an integer >= {lowest}, got {v!r}")
+        lo, hi = _vec(self.q_min, 4), _vec(self.q_max, 4)
+        margin = _vec(self.limit_margin, 4)
+        if not np.all(lo + margin < hi - margin):
+            raise ValueError(
+                f"SafetyConfig: q_min + limit_margin must be below q_max - limit_margin for every joint, "
+                f"got q_min={lo.tolist()}, q_max={hi.tolist()}, limit_margin={margin.tolist()}"
+            )
+
+
+#: limits of SafetyConfig: (attribute, length (0: a scalar), the bound: "> 0", ">= 0" or "" for any finite value)
+_LIMITS = (
+    ("th_i", 4, ""),
+    ("q_min", 4, ""),
+    ("q_max", 4, ""),
+    ("limit_margin", 4, ">= 0"),
+    ("joint_speed_max", 4, "> 0"),
+    ("ee_speed_max", 0, "> 0"),
+    ("force_max", 3, "> 0"),
+    ("jump_limit", 4, "> 0"),
+    ("clearance_min", 0, ">= 0"),
+    ("links", 3, "> 0"),
+    ("ramp_s", 0, "> 0"),
+    ("hold_s", 0, ">= 0"),
+    ("post_s", 0, ">= 0"),
+)
+#: integer settings of SafetyConfig and their smallest value
+_COUNTS = (("speed_window", 1), ("stale_ticks", 1), ("max_overruns", 0), ("overrun_window", 1))
+
+
+def _check_limit(name: str, value: Any, n: int, bound: str) -> None:
+    """Refuse a limit that is not finite, not of the length ``n``, or outside ``bound``, naming it."""
+    what = f"{bound} and finite" if bound else "finite"
+    what += " (one number)" if n == 0 else f" (one number, or one per {'axis' if n == 3 else 'joint'}: {n})"
+    try:
+        arr = np.asarray(value, dtype=float)
+        v = arr.reshape(()) if n == 0 else np.broadcast_to(arr, (n,))
+    except (TypeError, ValueError):
+        raise ValueError(f"SafetyConfig.{name} must be {what}, got {value!r}") from None
+    ok = bool(np.all(np.isfinite(v)))
+    if ok and bound == "> 0":
+        ok = bool(np.all(v > 0))
+    elif ok and bound == ">= 0":
+        ok = bool(np.all(v >= 0))
+    if not ok:
+        raise ValueError(f"SafetyConfig.{name} must be {what}, got {value!r}")
 
 
 class Supervisor:
@@ -432,7 +496,8 @@ class Supervisor:
         while w and w[0] <= k - self.cfg.overrun_window:
             w.popleft()
         if len(w) > self.cfg.max_overruns:
-            self.trip(k, Trigger.OVERRUN, f"{len(w)} overruns in the last {self.cfg.overrun_window} ticks")
+            n = self.cfg.overrun_window
+            self.trip(k, Trigger.OVERRUN, f"{len(w)} overruns in the last {n} ticks; {OVERRUN_HINT}")
 
     # -- output -----------------------------------------------------------------------------------
     def output(self, k: int, w_cmd: np.ndarray) -> tuple[np.ndarray, bool]:

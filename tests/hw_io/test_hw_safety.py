@@ -111,3 +111,71 @@ def test_sample_checks_name_what_they_saw() -> None:
     s = _sup()
     s.check_command(0, np.zeros(4), D=np.array([0.3, 0.01, 0.2]))
     assert s.trigger == Trigger.CLEARANCE and "D_2 = 10.0 mm < 20 mm" in s.detail
+
+
+NAN = float("nan")
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"ee_speed_max": NAN}, r"ee_speed_max must be > 0 and finite \(one number\), got nan"),
+        ({"ee_speed_max": -0.1}, r"ee_speed_max must be > 0 and finite"),
+        ({"ee_speed_max": float("inf")}, r"ee_speed_max must be > 0 and finite"),
+        ({"q_max": NAN}, r"q_max must be finite \(one number, or one per joint: 4\), got nan"),
+        ({"q_min": (0.0, NAN, 0.0, 0.0)}, r"q_min must be finite"),
+        ({"th_i": NAN}, r"th_i must be finite"),
+        ({"limit_margin": NAN}, r"limit_margin must be >= 0 and finite"),
+        ({"limit_margin": -0.01}, r"limit_margin must be >= 0 and finite"),
+        ({"force_max": (100.0, NAN, 100.0)}, r"force_max must be > 0 and finite \(one number, or one per axis: 3\)"),
+        ({"force_max": (1.0, 2.0)}, r"force_max must be > 0 and finite .*got \(1.0, 2.0\)"),
+        ({"force_max": 0.0}, r"force_max must be > 0 and finite"),
+        ({"joint_speed_max": NAN}, r"joint_speed_max must be > 0 and finite"),
+        ({"joint_speed_max": (0.25, -0.5, 0.8, 1.2)}, r"joint_speed_max must be > 0 and finite"),
+        ({"jump_limit": NAN}, r"jump_limit must be > 0 and finite"),
+        ({"clearance_min": NAN}, r"clearance_min must be >= 0 and finite"),
+        ({"clearance_min": -0.02}, r"clearance_min must be >= 0 and finite"),
+        ({"links": (0.5, 0.0, 0.3)}, r"links must be > 0 and finite"),
+        ({"hold_s": NAN}, r"hold_s must be >= 0 and finite"),
+        ({"post_s": -1.0}, r"post_s must be >= 0 and finite"),
+        ({"ramp_s": float("inf")}, r"ramp_s must be > 0 and finite"),
+        ({"ramp_s": "fast"}, r"ramp_s must be > 0 and finite .*got 'fast'"),
+        ({"max_overruns": -1}, r"max_overruns must be an integer >= 0, got -1"),
+        ({"max_overruns": 2.5}, r"max_overruns must be an integer >= 0, got 2.5"),
+        ({"overrun_window": 0}, r"overrun_window must be an integer >= 1"),
+        ({"stale_ticks": 0}, r"stale_ticks must be an integer >= 1"),
+        ({"speed_window": 0}, r"speed_window must be an integer >= 1"),
+        ({"limit_margin": 5.0}, r"q_min \+ limit_margin must be below q_max - limit_margin"),
+    ],
+)
+def test_every_limit_is_validated_naming_it(kw: dict[str, object], match: str) -> None:
+    with pytest.raises(ValueError, match=rf"SafetyConfig\.?.*{match}"):
+        SafetyConfig(**kw)  # type: ignore[arg-type]
+
+
+def test_valid_limits_are_kept_as_given() -> None:
+    # zero margin and clearance, scalar limits broadcast per joint: accepted, and the checks use them
+    s = _sup(limit_margin=0.0, clearance_min=0.0, joint_speed_max=0.3, max_overruns=0)
+    np.testing.assert_array_equal(s.w_max, [0.3] * 4)
+    np.testing.assert_array_equal(s.lo, P.JOINT_MIN)
+    s.note_overrun(5, True)  # max_overruns=0: the first overrun trips
+    assert s.trigger == Trigger.OVERRUN and s.trip_tick == 5
+
+
+def test_a_nan_limit_no_longer_hides_a_fast_handle() -> None:
+    # the case: a NaN ee_speed_max let a 68 mm/s handle run; a finite limit trips on the same command
+    with pytest.raises(ValueError, match="ee_speed_max"):
+        _sup(ee_speed_max=NAN)
+    s = _sup(ee_speed_max=0.05)
+    s.check_sample(0, np.zeros(4), np.zeros(3), np.zeros(3), False)
+    s.check_command(0, np.array([0.068, 0.0, 0.0, 0.0]))  # s1 moves the handle along z at 68 mm/s
+    assert s.trigger == Trigger.EE_SPEED and "commanded handle speed 68 mm/s > 50 mm/s" in s.detail
+
+
+def test_the_overrun_trip_says_which_options_help() -> None:
+    s = _sup(max_overruns=1, overrun_window=100)
+    s.note_overrun(1, True)
+    s.note_overrun(2, True)
+    assert s.trigger == Trigger.OVERRUN
+    assert "2 overruns in the last 100 ticks" in s.detail
+    assert "--fifo --mlock --cpu N" in s.detail and "--max-overruns N" in s.detail
