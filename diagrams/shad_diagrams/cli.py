@@ -17,7 +17,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from .commands.params import UsageError, config_argv
+from .commands.params import OneLineParser, UsageError, config_argv
 from .commands.reproduce import add_reproduce_parser
 
 __all__ = ["build_parser", "main"]
@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         ``reproduce`` parsed here; ``export``, ``live``, ``display`` and
         ``study`` listed for ``--help`` (their own parsers read their arguments).
     """
-    p = argparse.ArgumentParser(prog="shad-blocks", description=(__doc__ or "").splitlines()[0])
+    p = OneLineParser(prog="shad-blocks", description=(__doc__ or "").splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
     add_reproduce_parser(sub)
     # parsed by the front ends of shad_diagrams.commands (main() hands them the arguments); listed here for --help
@@ -62,29 +62,35 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns
     -------
     int
-        The exit status (0 done; 2 an error, its message on stderr; ``live``
-        and ``study`` also 3: a safety stop, a session not completed).
+        The exit status (0 done; 2 an error, its one-line message on stderr;
+        130 interrupted by Ctrl-C, ``interrupted`` on stderr; ``live`` and
+        ``study`` also 3: a safety stop, a session not completed).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] and argv[0] in FRONT_ENDS:
-        module, entry = FRONT_ENDS[argv[0]]
-        front_end = getattr(importlib.import_module(f"{__package__}.commands.{module}"), entry)
-        return int(front_end(argv[1:]))
-    full, from_file = argv, {}
     try:
+        if argv[:1] and argv[0] in FRONT_ENDS:
+            module, entry = FRONT_ENDS[argv[0]]
+            front_end = getattr(importlib.import_module(f"{__package__}.commands.{module}"), entry)
+            return int(front_end(argv[1:]))
+        return _reproduce(argv)
+    except KeyboardInterrupt:  # Ctrl-C: one line, no traceback; files being written are removed by atomic_write
+        print("shad-blocks: interrupted", file=sys.stderr)
+        return 130
+
+
+def _reproduce(argv: list[str]) -> int:
+    try:
+        full, from_file = argv, {}
         if argv[:1] == ["reproduce"]:  # the file's options go after the word, where reproduce's parser reads them
-            reproduce = add_reproduce_parser(argparse.ArgumentParser().add_subparsers())
+            reproduce = add_reproduce_parser(OneLineParser().add_subparsers())
             rest, from_file = config_argv(reproduce, argv[1:])
             full = ["reproduce", *rest]
-    except UsageError as exc:
-        print(f"shad-blocks: error: {exc}", file=sys.stderr)
-        return 2
-    args = build_parser().parse_args(full)
-    args.config_params = from_file
-    try:
+        args = build_parser().parse_args(full)
+        args.config_params = from_file
         return int(args.func(args))
-    except (UsageError, ValueError, RuntimeError, OSError) as exc:
-        print(f"shad-blocks: error: {exc}", file=sys.stderr)
+    except (UsageError, ValueError, RuntimeError, OSError, MemoryError) as exc:
+        text = (str(exc).strip() or type(exc).__name__).splitlines()[0]
+        print(f"shad-blocks: error: {text}", file=sys.stderr)
         return 2
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["BACKENDS", "BACKEND_OPTIONS", "make_backend"]
+__all__ = ["BACKENDS", "BACKEND_OPTIONS", "emulator_lifetime_s", "make_backend", "safety_defaults"]
 
 #: the backend names :func:`make_backend` knows
 BACKENDS = ("quanser", "fake", "emulator", "canopen")
@@ -46,6 +46,60 @@ BACKEND_OPTIONS: dict[str, Any] = {
 }
 
 
+#: OVERRUN budget (overruns allowed in SafetyConfig's 1000-tick window) of the backends that move no robot: a
+#: first run on a machine without real-time settings completes, and a machine that misses every other deadline
+#: still trips; the real cards (quanser, canopen) keep SafetyConfig's strict default of 10
+RELAXED_MAX_OVERRUNS = {"fake": 500, "emulator": 500}
+
+#: seconds the spawned emulator lives beyond the run's duration and stop sequence: start-up, compiling the
+#: controller's C stepper and the warm-up happen while it already runs
+EMULATOR_START_MARGIN_S = 120.0
+
+
+def safety_defaults(name: str) -> dict[str, Any]:
+    """The :class:`~shad_hw.safety.SafetyConfig` keywords a backend changes from the defaults.
+
+    Parameters
+    ----------
+    name : str
+        A backend name of :data:`BACKENDS`.
+
+    Returns
+    -------
+    dict
+        ``{"max_overruns": 500}`` for ``fake`` and ``emulator`` (no robot
+        moves: a relaxed OVERRUN budget, :data:`RELAXED_MAX_OVERRUNS`);
+        empty for ``quanser`` and ``canopen``, which keep the strict default.
+
+    Raises
+    ------
+    ValueError
+        An unknown backend name.
+    """
+    if name not in BACKENDS:
+        raise ValueError(f"unknown backend {name!r}: use one of {', '.join(BACKENDS)}")
+    return {"max_overruns": RELAXED_MAX_OVERRUNS[name]} if name in RELAXED_MAX_OVERRUNS else {}
+
+
+def emulator_lifetime_s(duration_s: float, stop_s: float) -> float:
+    """How long a spawned emulator must live for a run of ``duration_s`` and a stop sequence of ``stop_s``.
+
+    Parameters
+    ----------
+    duration_s : float
+        The run's duration, s.
+    stop_s : float
+        Its stop sequence (ramp, hold and the time after the disable), s.
+
+    Returns
+    -------
+    float
+        ``duration_s + stop_s + EMULATOR_START_MARGIN_S`` (the ``max_runtime_s`` option of
+        :func:`make_backend`).
+    """
+    return float(duration_s) + float(stop_s) + EMULATOR_START_MARGIN_S
+
+
 def make_backend(name: str, **options: Any) -> tuple[Any, list[Any]]:
     """Create the backend ``name`` and the helpers it needs; the one way the CLI and the station do it.
 
@@ -66,7 +120,8 @@ def make_backend(name: str, **options: Any) -> tuple[Any, list[Any]]:
         ``fake_clock``: ``"real"`` or ``"virtual"``. ``fifo_priority``:
         emulator process SCHED_FIFO priority (0: none). ``operator``: the
         emulator's simulated operator mode. ``max_runtime_s``: the
-        emulator's lifetime bound. ``can_interface``, ``can_channel``,
+        emulator's lifetime bound, s (default 600; a run longer than that
+        needs :func:`emulator_lifetime_s`). ``can_interface``, ``can_channel``,
         ``can_bitrate``, ``node_ids`` (4 ids), ``eds``: the CAN bus and the
         drives. ``drive_watchdog``: RPDO deadline and heartbeat timeout, s.
         ``simulate_drives``: run simulated drives in this process (virtual

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import select
 import signal
@@ -425,6 +426,10 @@ class EmulatorBackend(Backend):
         fifo_priority: int = 0,
         operator: dict[str, Any] | None = None,
     ) -> None:
+        if not (isinstance(max_runtime_s, (int, float)) and math.isfinite(max_runtime_s) and max_runtime_s > 0):
+            raise ValueError(
+                f"EmulatorBackend max_runtime_s must be a finite number of seconds > 0, got {max_runtime_s!r}"
+            )
         self.force = np.asarray(force, float).reshape(3)
         self.operator = operator
         self.th_i = None if th_i is None else [float(v) for v in th_i]

@@ -27,7 +27,13 @@ def test_output_folder_that_is_a_file_is_a_clean_error(tmp_path, capsys) -> None
 
 
 def test_unknown_study_is_refused_by_the_parser(capsys) -> None:
+    assert main(["reproduce", "obstacel"]) == 2
+    err = capsys.readouterr().err
+    assert "invalid choice: 'obstacel'" in err
+    assert err.count("\n") == 1 and err.startswith("shad-blocks: error: argument study:")  # one line, no usage
+
+
+def test_help_still_exits_through_argparse(capsys) -> None:
     with pytest.raises(SystemExit) as exc:
-        main(["reproduce", "obstacel"])
-    assert exc.value.code == 2
-    assert "invalid choice: 'obstacel'" in capsys.readouterr().err
+        main(["reproduce", "--help"])
+    assert exc.value.code == 0 and "--param" in capsys.readouterr().out

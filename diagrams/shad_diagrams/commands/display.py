@@ -19,6 +19,7 @@ from shad_station.feed import FrameHub, ReplayFeed, SimulatedTrialFeed
 from shad_blocks.shad.human import TrialProcedure
 
 from .. import registry
+from .params import OneLineParser, UsageError, integer, number
 
 __all__ = ["build_display_parser", "main_display"]
 
@@ -31,34 +32,48 @@ def build_display_parser() -> argparse.ArgumentParser:
     argparse.ArgumentParser
         The parser (the source, the server's address and the simulated trials' options).
     """
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="shad-blocks display", description="Serve the operator display of a simulated trial or a recorded run."
     )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--simulated", action="store_true", help="a simulated operator's trials, at real time")
     src.add_argument("--replay", metavar="RUN_DIR", help="a recorded run folder (telemetry.shlog)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1; others warn)")
-    p.add_argument("--port", type=int, default=8765, help="TCP port (default 8765; 0 picks a free one)")
-    p.add_argument("--speed", type=float, default=1.0, help="replay speed factor (default 1 = real time)")
+    p.add_argument(
+        "--port",
+        type=integer(at_least=0, at_most=65535),
+        default=8765,
+        help="TCP port (default 8765; 0 picks a free one)",
+    )
+    p.add_argument(
+        "--speed", type=number(above=0, at_most=1000), default=1.0, help="replay speed factor (default 1 = real time)"
+    )
     g = p.add_argument_group("--simulated")
-    g.add_argument("--trials", type=int, default=2, help="trials in a row (default 2)")
-    g.add_argument("--M", type=float, default=100.0, help="admittance mass, kg (default 100)")
-    g.add_argument("--B", type=float, default=100.0, help="admittance damping, N s/m (default 100)")
-    g.add_argument("--subject", type=int, default=1, help="first simulated subject (default 1)")
-    g.add_argument("--rest", type=float, default=3.0, help="rest between trials, s (default 3)")
+    g.add_argument("--trials", type=integer(at_least=1, at_most=100), default=2, help="trials in a row (default 2)")
+    g.add_argument("--M", type=number(above=0), default=100.0, help="admittance mass, kg (default 100)")
+    g.add_argument("--B", type=number(above=0), default=100.0, help="admittance damping, N s/m (default 100)")
+    g.add_argument("--subject", type=integer(at_least=1), default=1, help="first simulated subject (default 1)")
+    g.add_argument(
+        "--rest", type=number(at_least=0, at_most=3600), default=3.0, help="rest between trials, s (default 3)"
+    )
     g.add_argument(
         "--target-diameter",
-        type=float,
+        type=number(above=0),
         default=60.0,
         help="target diameter in mm (default 60: the paper's '6 mm' read as 60 mm)",
     )
     p.add_argument(
         "--duration",
-        type=float,
+        type=number(above=0),
         default=None,
         help="stop serving after this many seconds (default: when the replay ends, after --linger)",
     )
-    p.add_argument("--linger", type=float, default=5.0, help="seconds to keep serving after the replay ends")
+    p.add_argument(
+        "--linger",
+        type=number(at_least=0, at_most=3600),
+        default=5.0,
+        help="seconds to keep serving after the replay ends",
+    )
     return p
 
 
@@ -78,14 +93,15 @@ def main_display(argv: Sequence[str] | None = None) -> int:
     -------
     int
         The exit status: 0 when the display was served, 2 on an error
-        (message on stderr). Invalid arguments and ``--help`` exit through
-        argparse (``SystemExit`` with status 2 and 0).
+        (one line on stderr, invalid arguments included), 130 when Ctrl-C
+        came before the display was served (afterwards Ctrl-C is how it
+        stops: 0). ``--help`` exits through argparse (``SystemExit`` with status 0).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["display"]:
         argv = argv[1:]
-    args = build_display_parser().parse_args(argv)
     try:
+        args = build_display_parser().parse_args(argv)
         hub = FrameHub()
         if args.simulated:
             if not args.target_diameter > 0:
@@ -105,9 +121,13 @@ def main_display(argv: Sequence[str] | None = None) -> int:
         else:
             feed = ReplayFeed(hub, args.replay, speed=args.speed)
         server = DisplayServer(hub, host=args.host, port=args.port).start()
-    except (ValueError, OSError, RuntimeError) as exc:
-        print(f"shad-blocks display: error: {exc}", file=sys.stderr)
+    except (UsageError, ValueError, OSError, RuntimeError) as exc:
+        text = (str(exc).strip() or type(exc).__name__).splitlines()[0]
+        print(f"shad-blocks display: error: {text}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("shad-blocks display: interrupted", file=sys.stderr)
+        return 130
     print(f"operator display at {server.url} ({feed.duration:.1f} s of run time; Ctrl-C to stop)", flush=True)
     t0 = time.monotonic()
     try:

@@ -22,6 +22,7 @@ complete).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -120,8 +121,8 @@ def _export(args: argparse.Namespace, from_file: dict[str, Any]) -> int:
         raise UsageError(f"-o {args.output}: is a directory; give the .fmu file to write")
     if out.parent.exists() and not out.parent.is_dir():
         raise UsageError(f"-o {args.output}: {out.parent} is not a directory")
-    if not (args.dt > 0):
-        raise UsageError(f"--dt {args.dt!r}: the base step must be > 0")
+    if not (math.isfinite(args.dt) and args.dt > 0):
+        raise UsageError(f"--dt {args.dt!r}: the base step must be > 0 and finite")
     params = merge_params(from_file, args.param)
     diagram = registry.lookup(args.diagram, "export")(dt=args.dt)
     check_names(diagram, params)

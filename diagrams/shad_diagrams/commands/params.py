@@ -18,8 +18,9 @@ from __future__ import annotations
 import argparse
 import difflib
 import json
+import math
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -27,9 +28,12 @@ __all__ = [
     "UsageError",
     "add_config_option",
     "add_param_option",
+    "OneLineParser",
     "check_names",
     "config_argv",
+    "integer",
     "merge_params",
+    "number",
     "parse_params",
     "parse_value",
 ]
@@ -51,6 +55,76 @@ class OneLineParser(argparse.ArgumentParser):
             What argparse found wrong.
         """
         raise UsageError(message)
+
+
+def number(
+    *, above: float | None = None, at_least: float | None = None, at_most: float | None = None
+) -> Callable[[str], float]:
+    """An argparse ``type=`` for a finite number within bounds (``inf`` and ``nan`` are refused).
+
+    Parameters
+    ----------
+    above : float, optional
+        The value must be greater than this.
+    at_least : float, optional
+        The value must be at least this.
+    at_most : float, optional
+        The value must be at most this.
+
+    Returns
+    -------
+    callable
+        ``text -> float``, raising :class:`argparse.ArgumentTypeError` (which
+        argparse reports as ``argument --NAME: ...``) with the bounds.
+    """
+    bounds = [f"> {above:g}" if above is not None else "", f">= {at_least:g}" if at_least is not None else ""]
+    bounds.append(f"<= {at_most:g}" if at_most is not None else "")
+    want = " and ".join(b for b in bounds if b)
+    want = f"a finite number {want}".rstrip()
+
+    def convert(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r} (must be {want})") from None
+        ok = math.isfinite(v) and (above is None or v > above) and (at_least is None or v >= at_least)
+        if not ok or (at_most is not None and v > at_most):
+            raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}")
+        return v
+
+    convert.__name__ = "number"  # argparse names the type in some messages
+    return convert
+
+
+def integer(*, at_least: int | None = None, at_most: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type=`` for an integer within bounds.
+
+    Parameters
+    ----------
+    at_least : int, optional
+        The smallest value allowed.
+    at_most : int, optional
+        The largest value allowed.
+
+    Returns
+    -------
+    callable
+        ``text -> int``, raising :class:`argparse.ArgumentTypeError` with the bounds.
+    """
+    bounds = [f">= {at_least}" if at_least is not None else "", f"<= {at_most}" if at_most is not None else ""]
+    want = f"an integer {' and '.join(b for b in bounds if b)}".rstrip()
+
+    def convert(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r} (must be {want})") from None
+        if (at_least is not None and v < at_least) or (at_most is not None and v > at_most):
+            raise argparse.ArgumentTypeError(f"must be {want}, got {text!r}")
+        return v
+
+    convert.__name__ = "integer"
+    return convert
 
 
 def add_param_option(parser: argparse.ArgumentParser, help: str) -> None:

@@ -27,23 +27,19 @@ from pathlib import Path
 from typing import Any
 
 from shad_hw import make_backend
+from shad_hw.backends import safety_defaults
 from shad_hw.safety import SafetyConfig
 from shad_station.report import report
 from shad_station.study import Session, StudyConfig, simulate_subject, simulated_operator_spec
 
 from .. import registry
+from .params import OneLineParser, UsageError, integer, number
 
 __all__ = ["build_study_parser", "main_study"]
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return v
+#: a positive finite number of seconds or a scale factor
+_positive = number(above=0)
 
 
 def build_study_parser(prog: str = "shad-blocks study") -> argparse.ArgumentParser:
@@ -60,7 +56,7 @@ def build_study_parser(prog: str = "shad-blocks study") -> argparse.ArgumentPars
         The parser, with the sub-commands ``run`` (a live session),
         ``simulate`` (a simulated subject's session) and ``report``.
     """
-    p = argparse.ArgumentParser(prog=prog, description="The Sec. 4.2 admittance study on the station.")
+    p = OneLineParser(prog=prog, description="The Sec. 4.2 admittance study on the station.")
     sub = p.add_subparsers(dest="action", required=True)
     r = sub.add_parser("run", help="run one subject's session live (8 terms, counterbalanced)")
     r.add_argument("--subject", required=True, help="subject ID (the only thing stored about the person)")
@@ -73,7 +69,7 @@ def build_study_parser(prog: str = "shad-blocks study") -> argparse.ArgumentPars
     )
     r.add_argument("--rest", type=_positive, default=5.0, help="rest between trials, s (default 5)")
     r.add_argument("--ramp", type=_positive, default=1.0, help="M, B ramp duration at rest, s (default 1)")
-    r.add_argument("--seed", type=int, default=0, help="simulated operator: population member (mod 10)")
+    r.add_argument("--seed", type=integer(at_least=0), default=0, help="simulated operator: population member (mod 10)")
     r.add_argument(
         "--trial-scale",
         type=_positive,
@@ -93,11 +89,13 @@ def build_study_parser(prog: str = "shad-blocks study") -> argparse.ArgumentPars
         help="ignore a safety trigger (e.g. OVERRUN on a VM), repeatable",
     )
     r.add_argument("--display", action="store_true", help="serve the operator display on 127.0.0.1")
-    r.add_argument("--port", type=int, default=8765, help="display port (with --display)")
+    r.add_argument(
+        "--port", type=integer(at_least=0, at_most=65535), default=8765, help="display port (with --display)"
+    )
     s = sub.add_parser("simulate", help="write a simulated subject's session (offline, no live loop)")
     s.add_argument("--subject", required=True)
     s.add_argument("--out", required=True)
-    s.add_argument("--seed", type=int, default=0, help="population member (mod 10)")
+    s.add_argument("--seed", type=integer(at_least=0), default=0, help="population member (mod 10)")
     s.add_argument("--trial-scale", type=_positive, default=1.0)
     g = sub.add_parser("report", help="Fig. 10-style figure and table over session folders")
     g.add_argument("sessions", nargs="+", help="session folders (live and/or simulated)")
@@ -136,7 +134,8 @@ def _run(args: argparse.Namespace) -> int:
         raise ValueError("--backend quanser needs --cal FILE (the F/T sensor's ATI calibration file)")
     cfg = StudyConfig(rest_s=args.rest, ramp_s=args.ramp, trial_scale=args.trial_scale)
     spec = simulated_operator_spec(cfg, args.seed) if args.simulated_operator else None
-    safety = SafetyConfig(disabled={d.upper() for d in args.disable})
+    # the backend's defaults: a relaxed overrun budget where no robot moves (fake, emulator), strict on real cards
+    safety = SafetyConfig(**{**safety_defaults(args.backend), "disabled": {d.upper() for d in args.disable}})
     feed = server = None
     if args.display:
         from shad_station.feed import TelemetryFeed
@@ -226,16 +225,20 @@ def main_study(argv: Sequence[str] | None = None) -> int:
     int
         The exit status: 0 done (for ``run``: the session completed), 3 a
         ``run`` session that did not complete, 2 an error (message on
-        stderr). Invalid arguments and ``--help`` exit through argparse
-        (``SystemExit`` with status 2 and 0).
+        stderr, invalid arguments included), 130 interrupted (Ctrl-C).
+        ``--help`` exits through argparse (``SystemExit`` with status 0).
     """
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_study_parser().parse_args(argv)
     try:
+        args = build_study_parser().parse_args(argv)
         return {"run": _run, "simulate": _simulate, "report": _report}[args.action](args)
-    except (ValueError, RuntimeError, OSError, ImportError) as exc:
-        print(f"shad-blocks study: error: {exc}", file=sys.stderr)
+    except (UsageError, ValueError, RuntimeError, OSError, ImportError) as exc:
+        text = (str(exc).strip() or type(exc).__name__).splitlines()[0]
+        print(f"shad-blocks study: error: {text}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("shad-blocks study: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
