@@ -273,7 +273,7 @@ def _make_diagram(spec: str) -> Diagram:
 
 
 def _safety(args: argparse.Namespace) -> tuple[SafetyConfig, str]:
-    """The run's SafetyConfig: the backend's defaults (a relaxed overrun budget where no robot moves), then the options."""
+    """The run's SafetyConfig: the backend's defaults (a relaxed overrun budget where no robot moves), then options."""
     kw: dict[str, Any] = dict(safety_defaults(args.backend))
     note = ""
     disabled = {d.upper() for d in args.disable}
