@@ -60,7 +60,7 @@ BAD = [
     ),
     (
         ["live", "admittance", "--backend", "fake", "--out", "{out}", "--duration", "1", "--force", "nan", "0", "0"],
-        "argument --force: not a number" if False else "argument --force: must be a finite number, got 'nan'",
+        "argument --force: must be a finite number, got 'nan'",
     ),
     (
         ["live", "admittance", "--backend", "fake", "--out", "{out}", "--duration", "1", "--priority", "0"],

@@ -90,3 +90,44 @@ def test_emulator_process_death_stops_the_loop(tmp_path: Path) -> None:
     check_stop(res, Trigger.STALE, 200, 100 + 5)
     assert res.outputs_safe is False  # nobody left to confirm it: the message says so
     assert "NOT CONFIRMED" in res.message()
+
+
+def test_the_emulator_lives_as_long_as_the_run_asks() -> None:
+    # `live --duration 700 --backend emulator`: the spawned emulator must outlive 700 s plus the stop, not quit at 600 s
+    from shad_diagrams.commands.live import backend_options, build_live_parser
+    from shad_hw import make_backend
+    from shad_hw.backends import EMULATOR_START_MARGIN_S
+
+    args = build_live_parser().parse_args(
+        ["admittance", "--backend", "emulator", "--duration", "700", "--ramp", "0.5", "--out", "x"]
+    )
+    cfg = safety(ramp_s=0.5)
+    be, helpers = make_backend("emulator", **backend_options(args, cfg))
+    assert helpers == []
+    stop = 0.5 + cfg.hold_s + cfg.post_s
+    assert be.max_runtime_s == pytest.approx(700 + stop + EMULATOR_START_MARGIN_S)
+    be.open()
+    try:
+        assert be.proc is not None
+        i = be.proc.args.index("--max-runtime-s")
+        assert float(be.proc.args[i + 1]) == pytest.approx(700 + stop + EMULATOR_START_MARGIN_S)
+        assert be.proc.poll() is None
+    finally:
+        be.close()
+
+
+def test_the_emulator_quits_at_its_lifetime() -> None:
+    # the bound itself works (so the one above is what keeps a long run alive): 1.5 s, then the process exits
+    be = EmulatorBackend(max_runtime_s=1.5)
+    be.open()
+    try:
+        assert be.proc is not None
+        assert be.proc.wait(timeout=60) == 0
+    finally:
+        be.close()
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf")])
+def test_the_emulator_lifetime_must_be_finite_and_positive(bad: float) -> None:
+    with pytest.raises(ValueError, match="EmulatorBackend max_runtime_s must be a finite number of seconds > 0"):
+        EmulatorBackend(max_runtime_s=bad)
