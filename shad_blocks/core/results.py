@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from .errors import suggest
-from .files import atomic_write
+from .files import atomic_write, partial_prefix, remove_stale_partials
 
 
 class Results:
@@ -214,7 +214,8 @@ class LogWriter:
         self._dec, self._dt = t_step
         self._check_path(sum(8 * n_rows * n_batch * _prod(shape) for _, shape in signals) + 8 * n_rows)
         try:
-            self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent))
+            remove_stale_partials(self.path, ".partial")  # what a killed run of this target left (files.py's rule)
+            self.tmp = Path(tempfile.mkdtemp(prefix=partial_prefix(self.path), suffix=".partial", dir=self.path.parent))
         except OSError as exc:
             why = f"cannot create a folder in {str(self.path.parent)!r}: {exc.strerror}"
             raise _path_error(self.path, why) from exc

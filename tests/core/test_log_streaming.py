@@ -12,6 +12,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -221,3 +222,106 @@ def test_in_memory_limit_points_to_log_to_and_streaming_ignores_it(tmp_path: Pat
 def test_load_log_refuses_a_folder_without_index(tmp_path: Path) -> None:
     with pytest.raises(sb.ParameterError, match=r"load_log: cannot use '.*nothing': not a streamed log folder"):
         sb.Results.load(tmp_path / "nothing")
+
+
+# -- what a killed writer left: removed at the target's next write, and only that ------------------------------
+def sine_integrator() -> sb.Diagram:
+    d = sb.Diagram("sine_integrator", dt=1e-3)
+    d.add("f", sb.Sine(amplitude=1.0, frequency=1.0))
+    d.add("x", sb.Integrator())
+    d.connect("f", "x")
+    return d
+
+
+# a run far too long to finish: it is killed while it streams its log
+KILLED_RUN = """
+import sys
+from shad_blocks.core import results
+results.LOG_CHUNK_BYTES = 4096
+sys.path.insert(0, sys.argv[2])
+from test_log_streaming import sine_integrator
+print("START", flush=True)
+sine_integrator().simulate(t_end=2e4, log_to=sys.argv[1])
+"""
+
+
+def _dead_pid() -> int:
+    """The pid of a process of this machine that has exited."""
+    p = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, check=True
+    )
+    return int(p.stdout)
+
+
+def test_a_killed_simulate_leaves_a_partial_log_that_the_next_run_removes(tmp_path: Path) -> None:
+    target = tmp_path / "log"
+    here = str(Path(__file__).parent)
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_RUN, str(target), here], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "START"
+        partial: list[Path] = []
+        for _ in range(1200):  # until the writer's partial folder exists (a minute at most)
+            partial = list(tmp_path.glob(".log.*.partial"))
+            if partial or proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        assert partial, "the run made no partial folder"
+        time.sleep(0.2)  # a few chunks written
+    finally:
+        proc.kill()
+        proc.wait()
+    assert list(tmp_path.glob(".log.*.partial")) == partial  # SIGKILL: nothing could clean up
+    res = sine_integrator().simulate(t_end=0.05, log_to=target)
+    assert not list(tmp_path.glob(".log.*.partial"))  # the dead writer's folder went with the next write
+    np.testing.assert_allclose(sb_results.load_log(target)["x"], res["x"])
+    np.testing.assert_allclose(res["x"][-1], sum(np.sin(2 * np.pi * k * 1e-3) * 1e-3 for k in range(50)), rtol=1e-12)
+
+
+def test_only_the_targets_partials_and_only_stale_ones_are_removed(tmp_path: Path) -> None:
+    from shad_blocks.core.files import STALE_AFTER_S, partial_prefix, remove_stale_partials
+
+    target = tmp_path / "log"
+    own = partial_prefix(target)  # ".log.<pid>-<host>."
+    host = own.split("-")[-1].rstrip(".")
+    dead = tmp_path / f".log.{_dead_pid()}-{host}.ab12cd.partial"  # a killed writer of this machine
+    alive = tmp_path / f".log.{os.getppid()}-{host}.ab12cd.partial"  # a running process: still writing
+    foreign = tmp_path / f".log.{_dead_pid()}-0123abcd.ab12cd.partial"  # another machine's: age decides
+    legacy_old = tmp_path / ".log.q1w2e3.partial"  # the old naming, untouched for two hours
+    legacy_new = tmp_path / ".log.z9x8c7.partial"  # the old naming, modified a minute ago
+    other = tmp_path / f".log.b.{_dead_pid()}-{host}.ab12cd.partial"  # the target "log.b", not "log"
+    tmp_file = tmp_path / f".log.{_dead_pid()}-{host}.ab12cd.tmp"  # atomic_write's: another writer's suffix
+    for p in (dead, alive, foreign, legacy_old, legacy_new, other):
+        p.mkdir()
+        (p / "x.npy").write_bytes(b"1" * 100)
+    tmp_file.write_bytes(b"half")
+    now = time.time()
+    two_hours = now - 2 * STALE_AFTER_S
+    for p in (legacy_old, legacy_old / "x.npy", foreign, foreign / "x.npy"):
+        os.utime(p, (two_hours, two_hours))
+    os.utime(legacy_new / "x.npy", (now - 60, now - 60))
+    removed = remove_stale_partials(target, ".partial", now=now)
+    assert sorted(removed) == sorted([dead, foreign, legacy_old])
+    assert all(p.exists() for p in (alive, legacy_new, other, tmp_file))
+    # a folder is as recent as its newest file: an old folder whose chunk file was just written stays
+    os.utime(legacy_new, (two_hours, two_hours))
+    assert remove_stale_partials(target, ".partial", now=now) == [] and legacy_new.exists()
+
+
+def test_atomic_write_removes_the_temporary_files_killed_writers_left(tmp_path: Path) -> None:
+    from shad_blocks.core.files import STALE_AFTER_S, atomic_write, partial_prefix
+
+    host = partial_prefix(tmp_path / "x").split("-")[-1].rstrip(".")
+    target = tmp_path / "admittance_study.json"
+    dead = tmp_path / f".admittance_study.json.{_dead_pid()}-{host}.k2j4h5.tmp"
+    legacy = tmp_path / ".admittance_study.json.k2j4h5.tmp"  # the issue's leftover (old naming), hours old
+    fresh = tmp_path / ".admittance_study.json.m3n4b5.tmp"  # old naming, just written: maybe a live writer
+    other = tmp_path / f".frequency_study.json.{_dead_pid()}-{host}.k2j4h5.tmp"
+    for p in (dead, legacy, fresh, other):
+        p.write_text('{"half": ')
+    old = time.time() - 2 * STALE_AFTER_S
+    os.utime(legacy, (old, old))
+    atomic_write(target, lambda f: f.write('{"done": true}'))
+    assert json.loads(target.read_text()) == {"done": True}
+    assert not dead.exists() and not legacy.exists()
+    assert fresh.exists() and other.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([target.name, fresh.name, other.name])
