@@ -23,8 +23,12 @@ given another ``host=`` explicitly, and then warns.
 **Never in the way of the run.** Each connection has its own daemon thread;
 connections are capped (``max_connections``, beyond which a socket is closed
 at once) and so are event streams (``max_clients``, beyond which the answer
-is 503). A request must arrive within ``request_timeout`` s (half-open
-connections are dropped); an event stream whose client stops reading is
+is 503). A whole request must arrive within ``request_timeout`` s of the
+accept (a deadline, so a client trickling a header line every few seconds
+is cut off like a half-open one), a client address may have at most
+``max_pending_per_client`` requests on the way, and a full server makes
+room by evicting the oldest unfinished request: slow clients cannot keep a
+page load out (slowloris). An event stream whose client stops reading is
 dropped once its small send buffer stays full for ``send_timeout`` s. The
 feed publishes to the hub without waiting for any client.
 """
@@ -34,6 +38,7 @@ from __future__ import annotations
 import ipaddress
 import json
 import logging
+import math
 import socket
 import threading
 import time
@@ -78,7 +83,18 @@ def _is_loopback(host: str) -> bool:
 
 
 class _Server(ThreadingHTTPServer):
-    """ThreadingHTTPServer with a cap on live connections (each is one daemon thread)."""
+    """ThreadingHTTPServer with a cap on live connections (each is one daemon thread) and on slow requests.
+
+    A connection is *pending* from its accept until its request line and
+    headers have arrived. A pending connection gets ``request_timeout`` s for
+    the whole request (a deadline, not a timeout per read: a client that
+    trickles one header line every few seconds is still cut off), checked by
+    :meth:`service_actions` in the serving thread. A client (an address) may
+    hold at most ``max_pending_per_client`` pending connections: one more
+    evicts its oldest; and when every connection slot is taken, a newcomer
+    evicts the oldest pending connection, if any. A page load sends its
+    request at once, so a slow client can never keep it out.
+    """
 
     daemon_threads = True
     allow_reuse_address = True  # restart on the same port while old sockets are in TIME_WAIT
@@ -89,36 +105,81 @@ class _Server(ThreadingHTTPServer):
         self.active = 0
         self.peak_active = 0
         self.refused_connections = 0
+        self.evicted_requests = 0
+        self.timed_out_requests = 0
+        self.peak_pending_per_client = 0
+        # accept order is eviction order: dicts keep insertion order
+        self._pending: dict[Any, tuple[float, str]] = {}
+        self._evicting: set[Any] = set()  # shut down, their threads ending
         self._count_lock = threading.Lock()
         super().__init__(address, _Handler)
 
+    def _evict(self, request: Any) -> None:
+        """Cut a pending connection off (its thread sees the end of its stream and ends). Lock held."""
+        self._pending.pop(request, None)
+        self._evicting.add(request)
+        try:
+            request.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass  # already closed by its thread
+
     def process_request(self, request: Any, client_address: Any) -> None:
+        d = self.display
+        who = str(client_address[0]) if isinstance(client_address, tuple) else str(client_address)
         with self._count_lock:
-            if self.active >= self.display.max_connections:
+            mine = [r for r, (_, w) in self._pending.items() if w == who]
+            if len(mine) >= d.max_pending_per_client:
+                self._evict(mine[0])
+                self.evicted_requests += 1
+            if self.active - len(self._evicting) >= d.max_connections and self._pending:
+                self._evict(next(iter(self._pending)))
+                self.evicted_requests += 1
+            # evicted threads end within moments; a bounded number may still be running
+            full = (
+                self.active - len(self._evicting) >= d.max_connections
+                or self.active >= d.max_connections + d.max_pending_per_client
+            )
+            if full:
                 self.refused_connections += 1
-                full = True
             else:
                 self.active += 1
-                self.peak_active = max(self.peak_active, self.active)
-                full = False
+                self.peak_active = max(self.peak_active, self.active - len(self._evicting))
+                self._pending[request] = (time.monotonic() + d.request_timeout, who)
+                n_mine = sum(w == who for _, w in self._pending.values())
+                self.peak_pending_per_client = max(self.peak_pending_per_client, n_mine)
         if full:  # too many connections: close this one at once, never queue a thread for it
             self.shutdown_request(request)
             return
         try:
             super().process_request(request, client_address)
         except Exception:
-            self._release()
+            self._release(request)
             raise
+
+    def service_actions(self) -> None:
+        # called by serve_forever every poll_interval: the per-request deadline
+        now = time.monotonic()
+        with self._count_lock:
+            for request in [r for r, (deadline, _) in self._pending.items() if deadline <= now]:
+                self._evict(request)
+                self.timed_out_requests += 1
+
+    def request_arrived(self, request: Any) -> None:
+        """The request line and headers of ``request`` are in: it is no longer pending."""
+        with self._count_lock:
+            self._pending.pop(request, None)
 
     def process_request_thread(self, request: Any, client_address: Any) -> None:
         try:
             super().process_request_thread(request, client_address)
         finally:
-            self._release()
+            self._release(request)
 
-    def _release(self) -> None:
+    def _release(self, request: Any) -> None:
         with self._count_lock:
             self.active -= 1
+            self._pending.pop(request, None)
+            self._evicting.discard(request)
 
     def handle_error(self, request: Any, client_address: Any) -> None:
         # a broken client connection is routine for a display: one log line, no traceback on stderr
@@ -134,6 +195,11 @@ class _Handler(BaseHTTPRequestHandler):
     def setup(self) -> None:
         self.timeout = self.server.display.request_timeout  # the request must arrive within this
         super().setup()
+
+    def parse_request(self) -> bool:
+        ok = super().parse_request()  # reads the headers: after it the whole request is in
+        self.server.request_arrived(self.request)
+        return ok
 
     def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - the base class's name
         log.debug("display %s: " + format, self.address_string(), *args)
@@ -258,9 +324,15 @@ class DisplayServer:
     max_clients : int
         Event streams served at once; more get 503.
     max_connections : int
-        Connections open at once (each a thread); more are closed at once.
+        Connections open at once (each a thread); when all are taken a new
+        one evicts the oldest connection still sending its request, or is
+        closed at once if there is none.
+    max_pending_per_client : int
+        Connections one client address may have still sending their
+        request; one more evicts that client's oldest.
     request_timeout : float
-        Seconds a connection may take to send its request.
+        Seconds a connection may take to send its whole request (a deadline
+        from the accept, not a timeout per read).
     send_timeout : float
         Seconds an event stream may stay blocked on a client that does not read.
     client_buffer_bytes : int
@@ -278,6 +350,7 @@ class DisplayServer:
         send_rate: float = 50.0,
         max_clients: int = 8,
         max_connections: int = 32,
+        max_pending_per_client: int = 4,
         request_timeout: float = 5.0,
         send_timeout: float = 2.0,
         client_buffer_bytes: int = 16384,
@@ -289,9 +362,16 @@ class DisplayServer:
             raise ValueError(f"DisplayServer send_rate must be in [30, 240] frames/s, got {send_rate!r}")
         if not (isinstance(port, int) and 0 <= port <= 65535):
             raise ValueError(f"DisplayServer port must be an integer in [0, 65535], got {port!r}")
-        for name, v in (("max_clients", max_clients), ("max_connections", max_connections)):
+        for name, v in (
+            ("max_clients", max_clients),
+            ("max_connections", max_connections),
+            ("max_pending_per_client", max_pending_per_client),
+        ):
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"DisplayServer {name} must be a positive integer, got {v!r}")
+        for name, t in (("request_timeout", request_timeout), ("send_timeout", send_timeout)):
+            if not (isinstance(t, (int, float)) and math.isfinite(t) and t > 0):
+                raise ValueError(f"DisplayServer {name} must be a finite number of seconds > 0, got {t!r}")
         if max_connections < max_clients + 2:
             raise ValueError(
                 f"DisplayServer max_connections ({max_connections}) must exceed max_clients "
@@ -303,6 +383,7 @@ class DisplayServer:
         self.send_rate = float(send_rate)
         self.max_clients = max_clients
         self.max_connections = max_connections
+        self.max_pending_per_client = max_pending_per_client
         self.request_timeout = float(request_timeout)
         self.send_timeout = float(send_timeout)
         self.client_buffer_bytes = int(client_buffer_bytes)

@@ -154,14 +154,18 @@ def test_garbage_bytes_are_refused(station, junk) -> None:
 def test_half_open_connections_time_out_and_the_cap_holds(station) -> None:
     _, _, server = station
     socks = []
+    evicted = server._server.evicted_requests
     try:
-        for i in range(20):  # more than max_connections (12): the extra ones are closed at once
+        # more than max_connections (12) and max_pending_per_client (4) from one address: each one past the
+        # fourth evicts the oldest unfinished request at once
+        for i in range(20):
             s = socket.create_connection(("127.0.0.1", server.port), timeout=3.0)
             if i % 2:
                 s.sendall(b"GET / HT")  # a request that never ends
             socks.append(s)
         time.sleep(0.3)
-        assert server.refused_connections >= 1 and server._server.peak_active <= 12
+        assert server._server.evicted_requests - evicted == 16 and server._server.peak_active <= 12
+        assert server._server.peak_pending_per_client <= 4
         time.sleep(1.5)  # request_timeout = 1 s: every half-open connection is dropped by now
         assert server._server.active <= 1
         assert http_get(server.port, "/")[0] == 200
