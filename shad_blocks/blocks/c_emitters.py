@@ -1,4 +1,4 @@
-"""C emitters of the block library (``shad_blocks.blocks``), registered when the library is imported.
+"""The block library's C emitters, registered with the code generator when the library is imported.
 
 Parameters exposed by each emitter (``"<block path>.<name>"``):
 

@@ -1,6 +1,6 @@
 """What an FMU file offers: its modelDescription read and checked, before anything is instantiated.
 
-:func:`read_description` extracts the archive (see :mod:`.archive`), reads
+:func:`read_description` extracts the archive (see :mod:`shad_blocks.blocks.fmu.archive`), reads
 the ``modelDescription.xml`` with fmpy (optionally validating it against
 the FMI schema), and refuses what ``sb.FMU`` cannot run: an FMI version
 other than 2.0 / 3.x, an FMU without a co-simulation interface, no binary
