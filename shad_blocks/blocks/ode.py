@@ -40,6 +40,16 @@ class ODE(Block):
         which lets the block close loops without an algebraic loop).
     params : mapping of name -> value, optional
         Numeric parameters passed to both functions as keyword arguments (batchable, tunable).
+    events : callable, optional
+        ``g(t, x, *inputs, **params) -> (B, n_events)``: zero-crossing functions, located by
+        ``simulate(solver="dopri5")`` (fixed-step runs do not locate them; with ``on_event`` they warn).
+    n_events : int
+        Number of functions ``events`` returns.
+    direction : int or sequence of int
+        Per function: ``-1`` only falling crossings (+ to -) count, ``+1`` only rising, ``0`` both.
+    on_event : callable, optional
+        ``reset(t, x, which, *inputs, **params) -> new x`` at a located crossing; ``which`` is a bool
+        ``(N, n_events)`` array of the functions that crossed (only those members' rows are taken).
 
     Ports
     -----
@@ -55,6 +65,18 @@ class ODE(Block):
     >>> res = d.simulate(1.0, solver="ode4")
     >>> bool(abs(res["ode"][-1, 0] - np.exp(-2.0)) < 1e-9)
     True
+
+    A bouncing ball (height, velocity), its impacts located and the velocity reset:
+
+    >>> def fall(t, x):
+    ...     return np.stack((x[:, 1], np.full(len(x), -9.81)), axis=1)
+    >>> def bounce(t, x, which):
+    ...     return np.stack((x[:, 0], -0.8 * x[:, 1]), axis=1)
+    >>> d = sb.Diagram("ball", dt=0.01)
+    >>> _ = d.add("ball", sb.ODE(fall, x0=[1.0, 0.0], events=lambda t, x: x[:, :1], direction=-1, on_event=bounce))
+    >>> res = d.simulate(1.0, solver="dopri5")
+    >>> round(res.meta["events"][0]["t"], 9)  # sqrt(2 / 9.81)
+    0.451523641
     """
 
     c_support = False
@@ -68,6 +90,10 @@ class ODE(Block):
         output: Callable[..., Any] | None = None,
         feedthrough: bool = False,
         params: Mapping[str, Any] | None = None,
+        events: Callable[..., Any] | None = None,
+        n_events: int = 1,
+        direction: int | Sequence[int] = 0,
+        on_event: Callable[..., Any] | None = None,
     ) -> None:
         super().__init__()
         if not callable(derivative):
@@ -96,6 +122,17 @@ class ODE(Block):
             self.declare_parameter(name, value)
         self.declare_continuous_state(n)
         self._single = len(outs) == 1
+        for what, fn in (("events", events), ("on_event", on_event)):
+            if fn is not None and not callable(fn):
+                raise TypeError(f"ODE: {what} must be callable, got {type(fn).__name__}")
+        if on_event is not None and events is None:
+            raise ValueError("ODE: on_event is given but no events function")
+        self.events_fn = events
+        self.on_event_fn = on_event
+        if events is not None:
+            if not (isinstance(n_events, (int, np.integer)) and n_events >= 1):
+                raise ParameterError(f"ODE: n_events must be a positive integer, got {n_events!r}")
+            self.declare_zero_crossings(int(n_events), direction, resets=on_event is not None)
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
         x0 = p.x0.reshape(p.x0.shape[0], -1)
@@ -108,6 +145,17 @@ class ODE(Block):
 
     def derivative(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
         return np.asarray(self.derivative_fn(t, x, *u, **c["p"]), dtype=float)
+
+    def zero_crossings(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
+        assert self.events_fn is not None
+        return np.asarray(self.events_fn(t, x, *u, **c["p"]), dtype=float)
+
+    def on_zero_crossing(
+        self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any, which: np.ndarray
+    ) -> np.ndarray | None:
+        if self.on_event_fn is None:
+            return None
+        return np.asarray(self.on_event_fn(t, x, which, *u, **c["p"]), dtype=float)
 
     def output(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         if self.output_fn is None:

@@ -21,6 +21,11 @@ Block authors implement
 * for continuous states (:meth:`Block.declare_continuous_state`):
   ``derivative(t, x, u, c) -> dx/dt`` and ``initial_continuous_state(c, n_batch)``;
   ``x`` is then the block's discrete states followed by its continuous ones.
+* for zero crossings (:meth:`Block.declare_zero_crossings`):
+  ``zero_crossings(t, x, u, c) -> (B, n_z)`` and optionally
+  ``on_zero_crossing(t, x, u, c, which) -> new continuous states``; a
+  variable-step run (``solver="dopri5"``) locates the sign changes inside a
+  base step and applies the resets (:mod:`shad_blocks.core.events`).
 
 A parameter is *tunable* unless declared ``tunable=False``: tunable ones may
 change between ticks of a running context (``Plan.set_parameter``, a
@@ -250,6 +255,8 @@ class Block:
         self._params: dict[str, Param] = {}
         self._num_states = 0
         self._num_cstates = 0
+        self._zc_direction = np.zeros(0, dtype=int)
+        self._zc_resets = False
         #: Sample period in seconds; ``None`` runs at the diagram's base step.
         self.sample_period: float | None = None
 
@@ -320,6 +327,32 @@ class Block:
             raise ValueError("continuous state size must be >= 0")
         self._num_cstates = int(size)
 
+    def declare_zero_crossings(self, size: int, direction: int | Sequence[int] = 0, resets: bool = False) -> None:
+        """Declare ``size`` zero-crossing functions, evaluated by :meth:`zero_crossings`.
+
+        A variable-step run (``simulate(solver="dopri5")``) locates where one changes sign inside a
+        base step (to 1e-12 s), ends the solver's step there (so it never steps over a switch) and,
+        with ``resets``, calls :meth:`on_zero_crossing` for new continuous states. Fixed-step runs
+        do not locate them (a block with resets gets a warning there).
+
+        Parameters
+        ----------
+        size : int
+            Number of functions per batch member.
+        direction : int or sequence of int
+            Per function (or for all): ``+1`` only rising crossings (- to +) count, ``-1`` only
+            falling ones, ``0`` both.
+        resets : bool
+            Whether :meth:`on_zero_crossing` returns new continuous states.
+        """
+        if size < 0:
+            raise ValueError("zero-crossing count must be >= 0")
+        dirs = np.broadcast_to(np.asarray(direction, dtype=int), (int(size),)).copy()
+        if not np.isin(dirs, (-1, 0, 1)).all():
+            raise ValueError(f"zero-crossing direction must be -1, 0 or +1, got {direction!r}")
+        self._zc_direction = dirs
+        self._zc_resets = bool(resets)
+
     # -- introspection ----------------------------------------------------
     @property
     def inputs(self) -> dict[str, InputPort]:
@@ -345,6 +378,21 @@ class Block:
     def num_cstates(self) -> int:
         """Number of continuous states per batch member."""
         return getattr(self, "_num_cstates", 0)  # blocks unpickled from before continuous states existed
+
+    @property
+    def num_zero_crossings(self) -> int:
+        """Number of zero-crossing functions per batch member."""
+        return len(getattr(self, "_zc_direction", ()))
+
+    @property
+    def zero_crossing_direction(self) -> np.ndarray:
+        """Direction of each zero-crossing function (``+1`` rising, ``-1`` falling, ``0`` both)."""
+        return np.array(getattr(self, "_zc_direction", np.zeros(0, dtype=int)))
+
+    @property
+    def zero_crossing_resets(self) -> bool:
+        """Whether a located zero crossing resets the block's continuous states."""
+        return bool(getattr(self, "_zc_resets", False))
 
     @property
     def is_source(self) -> bool:
@@ -408,6 +456,21 @@ class Block:
     def derivative(self, t: float, x: np.ndarray, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
         """``dx/dt`` of the continuous states, shape ``(B, num_cstates)``, at time ``t`` (any time in a step)."""
         raise NotImplementedError(f"{type(self).__name__} declares continuous states but no derivative()")
+
+    def zero_crossings(self, t: float, x: Any, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
+        """Values of the zero-crossing functions, shape ``(B, num_zero_crossings)``, at time ``t``."""
+        raise NotImplementedError(f"{type(self).__name__} declares zero crossings but no zero_crossings()")
+
+    def on_zero_crossing(
+        self, t: float, x: Any, u: tuple[np.ndarray, ...], c: Any, which: np.ndarray
+    ) -> np.ndarray | None:
+        """New continuous states (``(B, num_cstates)``) after the crossings ``which`` at time ``t``, or None.
+
+        ``which`` is a bool array ``(N, num_zero_crossings)``: the functions of each batch member that
+        crossed at ``t`` (only those members may change). Called only when the block declared
+        ``resets=True``; the default keeps the state.
+        """
+        return None
 
     def retune_state(self, x: np.ndarray, old: Any, new: Any) -> np.ndarray:
         """The state after a tunable parameter changed during a run, from the run constants before and after.

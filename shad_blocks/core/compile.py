@@ -21,7 +21,7 @@ import numpy as np
 
 from . import interpreter
 from .context import Context
-from .continuous import check_solver
+from .continuous import check_fixed_step, check_solver
 from .diagram import Diagram
 from .errors import ExecutorUnavailable, ParameterError
 from .executors import RunRequest, choose
@@ -30,6 +30,7 @@ from .inputs import input_provider
 from .plan import DEFAULT_MAX_LOG_BYTES, Plan
 from .results import LogWriter, Results
 from .stepper import TickStepper
+from .variable_step import check_options
 
 __all__ = [
     "DEFAULT_MAX_LOG_BYTES",
@@ -123,6 +124,10 @@ class CompiledDiagram:
         fallback: bool = False,
         log_to: str | os.PathLike[str] | None = None,
         solver: str = "ode4",
+        rtol: float | None = None,
+        atol: float | None = None,
+        max_step: float | None = None,
+        solver_steps: bool = False,
     ) -> Results:
         """Run from t = 0 to ``t_end`` and return the logged signals.
 
@@ -176,11 +181,28 @@ class CompiledDiagram:
             nothing at ``log_to``. The returned results are read-only memory
             maps of the files; :func:`~shad_blocks.core.results.load_log`
             (``Results.load``) opens them again in another process.
-        solver : {"ode4", "ode2", "ode1"}
-            Fixed-step solver of the continuous states (classic Runge-Kutta,
-            Heun, Euler), across each base step; see
+        solver : {"ode4", "ode2", "ode1", "dopri5"}
+            Solver of the continuous states across each base step: fixed-step
+            classic Runge-Kutta, Heun or Euler, or the variable-step
+            Dormand-Prince 5(4) pair with error control (offline runs only;
+            its internal steps land on every tick); see
             :mod:`shad_blocks.core.continuous` for the semantics of mixed
-            diagrams. Ignored by a purely discrete diagram.
+            diagrams and :mod:`shad_blocks.core.variable_step`. Ignored by a
+            purely discrete diagram. ``meta`` holds ``solver`` and, for
+            ``"dopri5"``, ``steps``, ``rejected_steps``, ``evaluations`` and the
+            located zero crossings ``events``.
+        rtol, atol : float, optional
+            ``"dopri5"`` only: relative and absolute tolerance of every
+            continuous state (defaults 1e-6 and 1e-8).
+        max_step : float, optional
+            ``"dopri5"`` only: the largest internal step, s (default: no limit
+            but the base step).
+        solver_steps : bool
+            ``"dopri5"`` only: also return the values at the solver's own
+            steps, in ``meta["solver_steps"]``: ``"t"`` (M,) and, for every
+            signal re-run at minor steps (continuous blocks and their
+            feedthrough paths), an array ``(M, N, *shape)`` at the end of
+            each accepted step (discrete outputs held from its tick).
 
         With the compiled executor ``meta`` also holds ``compile_cache``
         (``"hit"`` / ``"miss"``), ``compile_time_s``, ``codegen_time_s`` and
@@ -204,7 +226,12 @@ class CompiledDiagram:
             max_log_bytes,
             log_to,
             check_solver(solver),
+            rtol,
+            atol,
+            max_step,
+            bool(solver_steps),
         )
+        check_options(solver, rtol, atol, max_step)
         executor, reason = choose(self.plan, mode)
         try:
             res = executor.simulate(self.plan, run)
@@ -233,6 +260,7 @@ class CompiledDiagram:
         chunk: int = 1000,
         watch: Sequence[str] = (),
         executor: str = "python",
+        solver: str = "ode4",
     ) -> Any:
         """This diagram one tick at a time, inputs held: the entry point of live loops and co-simulation.
 
@@ -247,14 +275,18 @@ class CompiledDiagram:
         executor : str
             ``"python"`` (default: a :class:`~shad_blocks.core.stepper.TickStepper`), ``"c"`` (the
             generated C, one call per tick that releases the GIL) or ``"auto"`` (C where it can run).
+        solver : {"ode4", "ode2", "ode1"}
+            Fixed-step solver of the continuous states (Python stepper); a variable-step solver is
+            refused: steppers are fixed-step only.
 
         Returns
         -------
         TickStepper or another executor's stepper with the same interface
             With a fresh context at tick 0.
         """
+        check_fixed_step(solver, self.plan)
         if executor == "python":
-            return TickStepper(self.plan, params, chunk=chunk, watch=watch)
+            return TickStepper(self.plan, params, chunk=chunk, watch=watch, solver=solver)
         ex, _ = choose(self.plan, executor)
         return ex.stepper(self.plan, params, chunk=chunk, watch=watch)
 

@@ -27,6 +27,12 @@ Semantics of a tick k (``t_k = k dt``) in a diagram with continuous states:
      |                          |  (continuous blocks and their |
      |                          |   feedthrough paths re-run)   |
 
+``solver="dopri5"`` replaces step 3 by adaptive Dormand-Prince steps across
+the same interval (:mod:`.variable_step`), with zero crossings located and
+their resets applied (:mod:`.events`); fixed-step runs locate none. The first
+tick of a fixed-step run checks each continuous block's eigenvalues against
+the solver's stability region (:mod:`.stability`).
+
 A purely discrete diagram never comes here: it runs the generated loop of
 :mod:`.codegen`, exactly as before continuous states existed.
 """
@@ -34,6 +40,7 @@ A purely discrete diagram never comes here: it runs the generated loop of
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -41,6 +48,7 @@ import numpy as np
 from .block import shape_str
 from .context import Context
 from .errors import DiagramError, ParameterError, SimulationError
+from .variable_step import RESOURCE, VARIABLE_SOLVERS, VariableStep, integrate_tick, report
 
 if TYPE_CHECKING:
     from .graph import Entry
@@ -55,16 +63,77 @@ SOLVERS: dict[str, tuple[tuple[float, ...], tuple[tuple[float, ...], ...], tuple
 
 
 def check_solver(solver: str) -> str:
-    """``solver`` if it names a fixed-step solver, else a :class:`ParameterError` listing them.
+    """``solver`` if it names a solver, else a :class:`ParameterError` listing them.
 
     Parameters
     ----------
     solver : str
-        ``"ode1"``, ``"ode2"`` or ``"ode4"``.
+        ``"ode1"``, ``"ode2"``, ``"ode4"`` (fixed-step) or ``"dopri5"`` (variable-step).
     """
-    if solver not in SOLVERS:
-        raise ParameterError(f"solver must be one of {sorted(SOLVERS)}, got {solver!r}")
+    if solver not in SOLVERS and solver not in VARIABLE_SOLVERS:
+        raise ParameterError(f"solver must be one of {sorted(SOLVERS) + list(VARIABLE_SOLVERS)}, got {solver!r}")
     return solver
+
+
+def check_fixed_step(solver: str, plan: Plan) -> str:
+    """``solver`` if a per-tick stepper can run it: refuses a variable-step solver naming a continuous block.
+
+    Parameters
+    ----------
+    solver : str
+        The solver asked for.
+    plan : Plan
+        The stepper's plan.
+    """
+    check_solver(solver)
+    if solver in SOLVERS:
+        return solver
+    cont = [e for e in plan.entries if e.continuous]
+    what = (
+        f"block {cont[0].path!r} ({type(cont[0].block).__name__}) has continuous states"
+        if cont
+        else "the diagram has no continuous states"
+    )
+    raise ParameterError(
+        f"solver={solver!r} is variable-step, but a per-tick stepper (live runs, co-simulation) is fixed-step "
+        f"only ({what}): use one of {sorted(SOLVERS)}"
+    )
+
+
+def configure_solver(plan: Plan, ctx: Context, solver: str, options: VariableStep | None) -> None:
+    """Set up ``ctx`` for ``solver`` (a variable-step one keeps its running state in ``ctx.resources``).
+
+    Parameters
+    ----------
+    plan : Plan
+        The run's plan.
+    ctx : Context
+        A fresh context.
+    solver : str
+        The run's solver.
+    options : VariableStep or None
+        The variable-step options (:func:`~shad_blocks.core.variable_step.check_options`).
+    """
+    ctx.solver = solver
+    if options is not None:
+        ctx.resources[RESOURCE] = replace(options)  # a fresh copy per run: it accumulates the run's steps
+
+
+def solver_report(plan: Plan, ctx: Context) -> dict[str, Any]:
+    """What ``Results.meta`` says about the solver of a finished run with continuous states.
+
+    Parameters
+    ----------
+    plan : Plan
+        The run's plan.
+    ctx : Context
+        The run's context.
+    """
+    meta: dict[str, Any] = {"solver": ctx.solver}
+    st = ctx.resources.get(RESOURCE)
+    if st is not None:
+        meta.update(report(plan, st))
+    return meta
 
 
 def _x(e: Entry, X: Sequence[np.ndarray], XC: Sequence[np.ndarray]) -> np.ndarray | None:
@@ -206,6 +275,11 @@ def advance_hybrid(
                     S[j] = filled[j][kk - k]
             hoisted = set(ctx.hoisted)
             _outputs(plan, ctx, [e for e in plan.entries if e.index not in hoisted], kk, t, ctx.cstates)
+            if not ctx.checked and kk == k_start and ctx.solver in SOLVERS:
+                from . import events, stability
+
+                stability.check(plan, ctx, t, _x)
+                events.warn_fixed_step(plan, ctx.solver)
             if log_sig and kk % dec == 0:
                 for j, buf in zip(log_sig, buffers):
                     buf[li] = S[j]
@@ -226,13 +300,8 @@ def advance_hybrid(
                                 f"({ctx.n_batch}, {e.block.num_states})"
                             )
                         new_x[e.index] = xn
-                ctx.cstates = integrate_step(plan, ctx, kk)
+                ctx.cstates = integrate_step(plan, ctx, kk) if ctx.solver in SOLVERS else integrate_tick(plan, ctx, kk)
                 ctx.states = new_x
         k = k1
     ctx.checked = True
     return li
-
-
-def hybrid_solver_note(plan: Plan) -> dict[str, Any]:
-    """What ``Results.meta`` says about the continuous part of a run."""
-    return {"continuous_states": sum(e.block.num_cstates for e in plan.entries if e.continuous)}

@@ -48,7 +48,13 @@ class RunRequest:
     log_to : path-like or None
         Stream the log to this folder.
     solver : str
-        Fixed-step solver of the continuous states (``"ode1"``, ``"ode2"``, ``"ode4"``).
+        Solver of the continuous states: fixed-step ``"ode1"``, ``"ode2"``, ``"ode4"`` or variable-step ``"dopri5"``.
+    rtol, atol : float or None
+        Tolerances of the variable-step solver (None: its defaults; set only with ``"dopri5"``).
+    max_step : float or None
+        Largest internal step of the variable-step solver, s (None: the base step).
+    solver_steps : bool
+        Keep the variable-step solver's own steps in ``Results.meta["solver_steps"]``.
     """
 
     n: int
@@ -61,6 +67,10 @@ class RunRequest:
     max_log_bytes: int
     log_to: str | os.PathLike[str] | None
     solver: str = "ode4"
+    rtol: float | None = None
+    atol: float | None = None
+    max_step: float | None = None
+    solver_steps: bool = False
 
 
 class Executor(Protocol):

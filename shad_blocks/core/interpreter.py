@@ -38,23 +38,23 @@ class PythonExecutor:
     def simulate(self, plan: Plan, run: RunRequest) -> Results:
         """Run ``run`` on ``plan`` interpreted."""
         ctx = plan.create_context(run.params, run.n_batch)
-        ctx.solver = run.solver
+        start_solver(plan, ctx, run)
         providers = plan.input_providers(run.inputs, run.n)
         log_sig = plan.log_selection(run.log)
         n, dec = run.n, run.decimation
         n_log = n // dec + 1
         meta: dict[str, Any] = {"dt": plan.dt, "diagram": plan.name, "mode": self.mode}
-        if plan.has_continuous:
-            meta["solver"] = run.solver
         if run.log_to is not None:
             writer = log_writer(plan, run.log_to, log_sig, n_log, ctx.n_batch, dec)
             with writer:
                 advance_streamed(plan, ctx, n, providers, log_sig, dec, writer, run.progress)
+                meta.update(solver_meta(plan, ctx))
                 return writer.commit(ctx.batched, plan.aliases, plan.single_output, meta)
         plan.check_log_size(n_log, ctx.n_batch, log_sig, run.max_log_bytes)
         buffers = [np.empty((n_log, ctx.n_batch, *plan.signals[j].shape)) for j in log_sig]
         li = advance(plan, ctx, n, providers=providers, log=(log_sig, buffers, dec), progress=run.progress)
         assert li == n_log or not log_sig, (li, n_log)
+        meta.update(solver_meta(plan, ctx))
         t = np.arange(n_log) * dec * plan.dt
         data = {plan.signals[j].name: buf for j, buf in zip(log_sig, buffers)}
         return Results(t, data, ctx.batched, plan.aliases, plan.single_output, meta)
@@ -64,6 +64,26 @@ class PythonExecutor:
         from .stepper import TickStepper  # stepper.py builds on this module
 
         return TickStepper(plan, params, chunk=chunk, watch=watch)
+
+
+def start_solver(plan: Plan, ctx: Context, run: RunRequest) -> None:
+    """Set the solver of ``run`` up in ``ctx`` (:mod:`.continuous`; nothing for a discrete diagram)."""
+    from .continuous import configure_solver
+    from .variable_step import check_options
+
+    configure_solver(plan, ctx, run.solver, check_options(run.solver, run.rtol, run.atol, run.max_step))
+    st = ctx.resources.get("variable_step")
+    if st is not None:
+        st.record = run.solver_steps
+
+
+def solver_meta(plan: Plan, ctx: Context) -> dict[str, Any]:
+    """What ``Results.meta`` says about the solver of a finished run (empty for a discrete diagram)."""
+    if not plan.has_continuous:
+        return {}
+    from .continuous import solver_report
+
+    return solver_report(plan, ctx)
 
 
 def log_writer(plan: Plan, path: Any, log_sig: Sequence[int], n_log: int, n_batch: int, decimation: int) -> LogWriter:

@@ -29,6 +29,7 @@ import numpy as np
 
 from . import interpreter
 from .context import Context
+from .continuous import check_fixed_step
 from .diagram import Diagram
 from .plan import Plan
 
@@ -54,6 +55,9 @@ class TickStepper:
         must be current after every step, e.g. signals to log. The generated
         loop only keeps signals something reads; a source that only feeds an
         exported output would otherwise never be refreshed.
+    solver : {"ode4", "ode2", "ode1"}
+        Fixed-step solver of the continuous states; a variable-step one is refused (a stepper
+        advances one base step per call, in real time for live runs).
 
     Attributes
     ----------
@@ -71,6 +75,7 @@ class TickStepper:
         params: Mapping[str, Any] | None = None,
         chunk: int = 1000,
         watch: Sequence[str] = (),
+        solver: str = "ode4",
     ) -> None:
         if isinstance(diagram, Plan):
             cd = diagram
@@ -79,7 +84,9 @@ class TickStepper:
         else:
             cd = diagram.plan
         self.plan = self.cd = cd
+        check_fixed_step(solver, cd)
         self.ctx: Context = cd.create_context(params)
+        self.ctx.solver = solver
         if self.ctx.batched:
             raise ValueError("live runs take one member: the diagram has batched parameters")
         # Every block runs per tick: hoisting evaluates blocks fed only by inputs over a whole chunk,
