@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from types import SimpleNamespace
 from typing import Any
@@ -190,6 +191,12 @@ class Saturation(Block):
     -----
     u : in, shape ``shape``
     y : out, shape ``shape``; feeds through.
+
+    Notes
+    -----
+    Declares its corners as zero crossings (``u - lower`` and ``u - upper`` per element): a
+    variable-step run (``solver="dopri5"``) ends its step where the input reaches a limit, so the
+    step never spans the switch. Fixed-step runs clip at each stage.
     """
 
     #: a pure function of the inputs (no t, no state): may be evaluated over a chunk
@@ -204,6 +211,7 @@ class Saturation(Block):
             raise ParameterError("Saturation: parameter 'lower' must be <= 'upper'")
         self.declare_input("u", shape, unit)
         self.declare_output("y", shape, unit)
+        self.declare_zero_crossings(2 * math.prod(as_shape(shape)))
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
         nd = 1 + len(self.inputs["u"].shape)
@@ -214,6 +222,10 @@ class Saturation(Block):
 
     def output(self, t: float, x: None, u: tuple[np.ndarray, ...], c: Any) -> tuple[np.ndarray, ...]:
         return (np.minimum(np.maximum(u[0], c.lo), c.hi),)
+
+    def zero_crossings(self, t: float, x: None, u: tuple[np.ndarray, ...], c: Any) -> np.ndarray:
+        lo, hi = np.broadcast_arrays(u[0] - c.lo, u[0] - c.hi)
+        return np.concatenate((lo.reshape(lo.shape[0], -1), hi.reshape(hi.shape[0], -1)), axis=1)
 
 
 class DeadZone(Block):

@@ -14,10 +14,12 @@ from .errors import (
     SimulationError,
     WiringError,
 )
+from .events import ZeroCrossingWarning
 from .executors import RunRequest, executor_names, get_executor, register_executor
 from .linearize import linearize
 from .plan import Plan, StateSlot
 from .results import Results
+from .stability import StabilityWarning
 from .stepper import TickStepper
 
 __all__ = [
@@ -42,9 +44,11 @@ __all__ = [
     "RunRequest",
     "SampleTimeError",
     "SimulationError",
+    "StabilityWarning",
     "StateSlot",
     "TickStepper",
     "WiringError",
+    "ZeroCrossingWarning",
     "executor_names",
     "get_executor",
     "linearize",

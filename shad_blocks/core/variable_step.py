@@ -270,13 +270,16 @@ def integrate_tick(plan: Plan, ctx: Context, k: int) -> list[np.ndarray]:
                 tk.f(t0, Y)  # the probe moved the signals
         t, rejected_before, n_events, n_steps = t0, False, 0, 0
         r = np.zeros_like(Y)
+        # a located crossing (time, which): the step that found it is discarded, and the solver steps
+        # to the crossing afresh, so no stage sees the far side of the switch
+        pending: tuple[float, np.ndarray] | None = None
         while t < t1:
             n_steps += 1
             if n_steps > MAX_STEPS_PER_TICK:
                 raise _cannot_meet(tk, t, f"more than {MAX_STEPS_PER_TICK} steps within one base step", r)
+            stop = t1 if pending is None else pending[0]
             h = min(st.h, st.max_step)
-            last = t + h >= t1
-            tn = t1 if last else t + h
+            tn = stop if t + h >= stop else t + h
             h = tn - t
             K = [F]
             for i in range(1, 6):
@@ -296,29 +299,33 @@ def integrate_tick(plan: Plan, ctx: Context, k: int) -> list[np.ndarray]:
             factor = _MAX_FACTOR if norm == 0 else min(_MAX_FACTOR, _SAFETY * norm**-0.2)
             st.h = h * (min(1.0, factor) if rejected_before else factor)
             rejected_before = False
-            st.steps += 1
-            if tk.zc:
+            if tk.zc and pending is None:
                 assert G is not None
                 Gn = tk.g(tn, Yn)
                 if events.crossed(G, Gn, tk.direction).any():
-                    step = _Step(tk, t, h, Y, K, tn, Yn)
-                    te, which = events.locate(t, tn, G, step.g_at, tk.direction)
-                    XC = [np.array(x) for x in tk.split(step.state(te))]
-                    found = events.apply_resets(plan, ctx, tk.zc, te, XC, which, tk.x_of)
-                    st.events.extend(found)
-                    n_events += len(found)
-                    if n_events > events.MAX_EVENTS_PER_TICK:
-                        raise SimulationError(
-                            f"block {found[-1]['block']!r}: more than {events.MAX_EVENTS_PER_TICK} zero crossings "
-                            f"within the base step at t = {t0:.12g} s (chattering or Zeno behaviour)"
-                        )
-                    t, Y = te, tk.flat(XC)
-                    F = tk.f(t, Y)
-                    G = tk.g(t, Y)
-                    _record(st, S, moving, t, ctx.n_batch)
-                    continue
+                    te, which = events.locate(t, tn, G, _Step(tk, t, h, Y, K, tn, Yn).g_at, tk.direction)
+                    pending = (te, which)
+                    if te < tn:  # step to te instead
+                        st.h = te - t
+                        continue
+                    tk.f(tn, Yn)  # the signals of (tn, Yn) again, for the resets
                 G = Gn
+            st.steps += 1
             t, Y, F = tn, Yn, K[6]
+            if pending is not None and t == pending[0]:
+                XC = [np.array(x) for x in tk.split(Y)]
+                found = events.apply_resets(plan, ctx, tk.zc, t, XC, pending[1], tk.x_of)
+                pending = None
+                st.events.extend(found)
+                n_events += len(found)
+                if n_events > events.MAX_EVENTS_PER_TICK:
+                    raise SimulationError(
+                        f"block {found[-1]['block']!r}: more than {events.MAX_EVENTS_PER_TICK} zero crossings "
+                        f"within the base step at t = {t0:.12g} s (chattering or Zeno behaviour)"
+                    )
+                Y = tk.flat(XC)
+                F = tk.f(t, Y)
+                G = tk.g(t, Y)
             _record(st, S, moving, t, ctx.n_batch)
         return tk.split(np.array(Y))
     finally:
