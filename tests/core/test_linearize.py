@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import control
 import numpy as np
 import pytest
@@ -74,3 +76,66 @@ def test_linearize_errors() -> None:
     d.connect("lag", "h")
     with pytest.raises(sb.DiagramError, match=r"multi-rate blocks are not supported.*'h'"):
         sb.linearize(d, ["f"], ["h"])
+
+
+G_PLANT = control.tf([2.0, 1.0], [1.0, 0.5, 2.0])  # (2 s + 1) / (s^2 + 0.5 s + 2)
+
+
+def feedback_loop(dt: float = 0.01, K: float = 3.0) -> sb.Diagram:
+    # r -> (+) -> G (continuous) -> y, y -> K -> (-)
+    d = sb.Diagram("loop", dt=dt)
+    d.add("e", sb.Sum("+-"))
+    d.add("G", sb.TransferFunction(G_PLANT, method="continuous"))
+    d.add("K", sb.Gain(K))
+    d.connect("e", "G")
+    d.connect("G", "K")
+    d.connect("K", "e.u2")
+    d.export_input("r", "e.u1")
+    return d
+
+
+def _response(sys: control.StateSpace, w: np.ndarray) -> np.ndarray:
+    return np.asarray(control.frequency_response(sys, w).complex).reshape(-1)
+
+
+def test_a_continuous_diagram_gives_a_continuous_model_equal_to_control_feedback() -> None:
+    lin = sb.linearize(feedback_loop(), ["r"], ["G"])
+    ref = control.feedback(G_PLANT, 3.0)
+    assert lin.dt == 0 and lin.isctime()
+    w = np.logspace(-2, 2, 40)
+    np.testing.assert_allclose(_response(lin, w), _response(ref, w), rtol=1e-7)
+    np.testing.assert_allclose(np.sort_complex(lin.poles()), np.sort_complex(ref.poles()), rtol=1e-7)
+
+
+def test_the_discretised_model_is_the_runs_one_tick_map() -> None:
+    # ode4 with the input held over the step: x+ = T4(h A) x + h phi4(h A) B u, T4 the 4th-order Taylor
+    # polynomial of exp and phi4 = sum_{k<4} (h A)^k / (k + 1)!, of the closed loop (A, B) = control.feedback's
+    dt = 0.05
+    lin = sb.linearize(feedback_loop(dt), ["r"], ["G"], model="discrete")
+    ref = control.ss(control.feedback(G_PLANT, 3.0))
+    Ah = ref.A * dt
+    P = [np.linalg.matrix_power(Ah, k) for k in range(5)]
+    T4 = sum(P[k] / math.factorial(k) for k in range(5))
+    phi4 = sum(P[k] / math.factorial(k + 1) for k in range(4))
+    want = control.ss(T4, dt * phi4 @ ref.B, ref.C, ref.D, dt)
+    assert lin.dt == dt
+    w = np.logspace(-2, 1.5, 30)
+    np.testing.assert_allclose(_response(lin, w), _response(want, w), rtol=1e-7)
+    # and it differs from the exact zoh discretisation by the solver's O(dt^5) per step only
+    zoh = control.sample_system(control.feedback(G_PLANT, 3.0), dt, "zoh")
+    np.testing.assert_allclose(_response(lin, w), _response(zoh, w), rtol=1e-4)
+
+
+def test_continuous_linearisation_errors() -> None:
+    d = feedback_loop()
+    d.add("z", sb.UnitDelay())
+    d.connect("G", "z")
+    with pytest.raises(sb.DiagramError, match=r"model='continuous'\): block 'z' \(UnitDelay\) has discrete states"):
+        sb.linearize(d, ["r"], ["G"], model="continuous")
+    assert sb.linearize(d, ["r"], ["z"]).dt == 0.01  # auto: a hybrid diagram gives the discrete map
+    with pytest.raises(sb.DiagramError, match="model='continuous'\\): the diagram has no continuous states"):
+        sb.linearize(chain(), ["f"], ["lag"], model="continuous")
+    with pytest.raises(sb.ParameterError, match="model must be 'auto', 'continuous' or 'discrete', got 'zoh'"):
+        sb.linearize(chain(), ["f"], ["lag"], model="zoh")
+    with pytest.raises(sb.ParameterError, match=r"solver must be a fixed-step solver .* got 'dopri5'"):
+        sb.linearize(feedback_loop(), ["r"], ["G"], solver="dopri5")
