@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import control
 import numpy as np
 import pytest
@@ -171,3 +173,45 @@ def test_an_algebraic_loop_through_continuous_feedthrough_is_refused_with_the_cy
     d.connect("k", "tf")
     with pytest.raises(sb.AlgebraicLoopError, match=r"tf\.y -> k\.u|k\.y -> tf\.u"):
         d.compile()
+
+
+def _stiff(dt: float) -> sb.Diagram:
+    A = np.array([[0.0, 1.0], [-1000.0, -1001.0]])  # eigenvalues -1 and -1000
+    d = sb.Diagram("stiff", dt=dt)
+    d.add("zero", sb.Constant(0.0))
+    d.add("ss", sb.StateSpace(control.ss(A, [[0.0], [1.0]], np.eye(2), np.zeros((2, 1))), method="continuous", x0=X0))
+    d.connect("zero", "ss")
+    return d
+
+
+def test_a_step_outside_the_solvers_stability_region_warns_naming_the_block() -> None:
+    # lambda dt = -1000 * 0.01 = -10: outside ode4's region (real axis down to -2.785); the run does diverge
+    with pytest.warns(
+        sb.StabilityWarning,
+        match=r"block 'ss' \(StateSpace\): eigenvalue -1000 1/s of its Jacobian at t = 0 s times dt = 0\.01 s "
+        r"lies outside the stability region of solver 'ode4' \(\|R\(lambda dt\)\| = 291 > 1",
+    ):
+        res = _stiff(0.01).simulate(0.5, solver="ode4")
+    assert np.max(np.abs(res["ss"][-1])) > 1e6  # |R(-10)| = 291 per step: the warning was right
+    # at dt = 2 ms (lambda dt = -2) ode4 is stable and silent; Euler's region ends at -2 too: |1 - 2| = 1, stable
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", sb.StabilityWarning)
+        ok = _stiff(0.002).simulate(0.5, solver="ode4")
+        _stiff(0.002).simulate(0.5, solver="ode1")
+    assert np.max(np.abs(ok["ss"][-1])) < 1.0
+    # a nonlinear block: the finite-difference Jacobian at x0 = (2, 0), [[0, 1], [-1, -3]], eigenvalues
+    # (-3 +- sqrt 5) / 2; at dt = 1 s Euler gives |1 - 2.618| = 1.618
+    with pytest.warns(
+        sb.StabilityWarning,
+        match=r"block 'vdp' \(ODE\): eigenvalue -2\.618 1/s .* solver 'ode1' \(\|R\(lambda dt\)\| = 1\.62",
+    ):
+        _van_der_pol(1.0).simulate(1.0, solver="ode1")
+
+
+def test_the_stability_polynomials() -> None:
+    from shad_blocks.core.stability import amplification
+
+    z = np.array([-2.0, -2.785, -1.0 + 1.0j])
+    np.testing.assert_allclose(amplification("ode1", z), np.abs(1 + z))
+    np.testing.assert_allclose(amplification("ode4", z[:1]), [1 / 3])  # 1 - 2 + 2 - 4/3 + 2/3
+    assert abs(amplification("ode4", z[1:2])[0] - 1) < 1e-3  # the real-axis edge of the region
