@@ -102,6 +102,8 @@ class VariableStep:
     events: list[dict[str, Any]] = field(default_factory=list)
     step_t: list[float] = field(default_factory=list)
     step_sig: dict[int, list[np.ndarray]] = field(default_factory=dict)
+    #: the run's :class:`_Tick` (its layout is the plan's: built once per run)
+    tick: Any = field(default=None, repr=False)
 
 
 def check_options(solver: str, rtol: float | None, atol: float | None, max_step: float | None) -> VariableStep | None:
@@ -145,6 +147,7 @@ class _Tick:
         self.offsets = np.cumsum([0, *[e.block.num_cstates for e in self.cont]])
         self.zc = events.zc_entries(plan)
         self.direction = events.directions(self.zc) if self.zc else np.zeros(0, dtype=int)
+        self.single = len(self.cont) == 1 and self.cont[0].block.num_cstates == int(self.offsets[-1])
 
     def split(self, Y: np.ndarray) -> list[np.ndarray]:
         XC = list(self.ctx.cstates)
@@ -153,6 +156,9 @@ class _Tick:
         return XC
 
     def flat(self, XC: list[np.ndarray]) -> np.ndarray:
+        if self.single:  # one continuous block: its array is the flat state
+            e = self.cont[0]
+            return np.broadcast_to(XC[e.index], (self.ctx.n_batch, e.block.num_cstates))
         return np.concatenate(
             [np.broadcast_to(XC[e.index], (self.ctx.n_batch, e.block.num_cstates)) for e in self.cont], axis=1
         )
@@ -255,7 +261,9 @@ def integrate_tick(plan: Plan, ctx: Context, k: int) -> list[np.ndarray]:
             f"solver {ctx.solver!r} is variable-step: this run was not set up for it (the per-tick stepper "
             "of live runs and co-simulation is fixed-step only: use 'ode1', 'ode2' or 'ode4')"
         )
-    tk = _Tick(plan, ctx, st)
+    if st.tick is None or st.tick.ctx is not ctx:
+        st.tick = _Tick(plan, ctx, st)
+    tk: _Tick = st.tick
     t0, t1 = k * plan.dt, (k + 1) * plan.dt
     S = ctx.signals
     moving = [j for e in plan.minor_entries for j in e.out_idx]
