@@ -138,7 +138,7 @@ def noise_key(b: CBlock) -> str:
 
 
 def normal_samples(key: str, base: str, n: int, name: str, *, even_base: bool) -> list[str]:
-    """C lines filling ``double name[n]`` with samples ``base .. base + n - 1`` of the stream ``key``.
+    """C lines that fill ``double name[n]`` with the samples ``base`` to ``base + n - 1`` of the stream ``key``.
 
     Consecutive samples ``2p, 2p + 1`` are the two outputs of one Box-Muller
     pair (:mod:`shad_blocks.core.rng`), so they are computed together;

@@ -53,7 +53,7 @@ def partial_prefix(path: str | os.PathLike[str]) -> str:
     Returns
     -------
     str
-        The prefix for :func:`tempfile.mkstemp` / :func:`tempfile.mkdtemp`,
+        The prefix for ``tempfile.mkstemp`` / ``tempfile.mkdtemp``,
         which add a random part and the suffix.
     """
     return f".{Path(path).name}.{os.getpid()}-{_HOST}."
