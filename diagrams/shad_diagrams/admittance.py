@@ -27,6 +27,7 @@ from shad_blocks.shad import params as P
 from shad_blocks.shad.human import SimulatedOperator, TrialProcedure, operator_population
 from shad_blocks.shad.robot import simulated_robot
 
+from . import progress
 from ._io import write_json
 from .factories import admittance_loop, start_position
 
@@ -219,7 +220,7 @@ def run(out: Path, study: AdmittanceStudy | None = None) -> dict[str, Any]:
         The study's settings (default: the paper's Table III with the embedded defaults).
     """
     study = study or AdmittanceStudy()
-    res = simulate_study(study)
+    res = simulate_study(study, progress=progress.simulation())  # one bar over the simulated ticks, all members
     recs = records(study, res)
     found = findings(recs)
     out.mkdir(parents=True, exist_ok=True)

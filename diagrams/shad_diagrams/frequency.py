@@ -28,6 +28,7 @@ import shad_blocks as sb
 from shad_blocks.shad import params as P
 from shad_blocks.shad.robot import simulated_robot
 
+from . import progress
 from ._io import write_json
 from .factories import admittance_loop
 
@@ -163,7 +164,7 @@ def chirp_estimate(study: FrequencyStudy) -> tuple[np.ndarray, np.ndarray]:
         fx = a * np.sin(2 * np.pi * (f0 * t + (f1 - f0) * t**2 / (2 * T)))
         return np.stack([fx, np.zeros_like(t), np.zeros_like(t)], axis=-1)
 
-    res = d.simulate(T, inputs={"f_human": force}, log=["robot.x_handle"], progress=False)
+    res = d.simulate(T, inputs={"f_human": force}, log=["robot.x_handle"], progress=progress.simulation())
     x = res["robot.x_handle"][..., 0]
     v = np.diff(x, axis=1) / study.dt
     u = force(res.t[1:])[:, 0]

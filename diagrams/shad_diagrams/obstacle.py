@@ -33,6 +33,7 @@ from shad_blocks.shad.avoidance import Obstacle, link_clearances
 from shad_blocks.shad.robot import simulated_robot
 from shad_blocks.shad.trajectory import WaypointTrajectory
 
+from . import progress
 from ._io import write_json
 from .factories import tracking_loop
 
@@ -224,26 +225,39 @@ def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dic
     """
     study = study or ObstacleStudy()
     study.validate()
-    runs = {name: run_tracking(study, avoidance=(name == "with")) for name in ("without", "with")}
-    s = {name: _summaries(r) for name, r in runs.items()}
-    err_gap = abs(s["with"]["max_task_error_m"] - s["without"]["max_task_error_m"])
-    step_study: dict[str, Any] = {"dt_s": [study.dt], "task_error_gap_mm": [err_gap * 1e3]}
-    if fine:
-        fine_s = {a: _summaries(run_tracking(study, avoidance=a, dt=study.fine_dt)) for a in (False, True)}
-        step_study["dt_s"].append(study.fine_dt)
-        step_study["task_error_gap_mm"].append(
-            abs(fine_s[True]["max_task_error_m"] - fine_s[False]["max_task_error_m"]) * 1e3
-        )
-        step_study["max_task_error_mm"] = {
-            "without": fine_s[False]["max_task_error_m"] * 1e3,
-            "with": fine_s[True]["max_task_error_m"] * 1e3,
+    bar = progress.stages("obstacle", total=7 if fine else 5, unit="run")
+
+    def tracked(stage: str, **kwargs: Any) -> sb.Results:
+        bar.set_postfix_str(stage)
+        res = run_tracking(study, **kwargs)
+        bar.update()
+        return res
+
+    with bar:
+        runs = {name: tracked(f"tracking {name} avoidance", avoidance=(name == "with")) for name in ("without", "with")}
+        s = {name: _summaries(r) for name, r in runs.items()}
+        err_gap = abs(s["with"]["max_task_error_m"] - s["without"]["max_task_error_m"])
+        step_study: dict[str, Any] = {"dt_s": [study.dt], "task_error_gap_mm": [err_gap * 1e3]}
+        if fine:
+            fine_s = {
+                a: _summaries(tracked(f"fine step, avoidance {a}", avoidance=a, dt=study.fine_dt))
+                for a in (False, True)
+            }
+            step_study["dt_s"].append(study.fine_dt)
+            step_study["task_error_gap_mm"].append(
+                abs(fine_s[True]["max_task_error_m"] - fine_s[False]["max_task_error_m"]) * 1e3
+            )
+            step_study["max_task_error_mm"] = {
+                "without": fine_s[False]["max_task_error_m"] * 1e3,
+                "with": fine_s[True]["max_task_error_m"] * 1e3,
+            }
+        # drive model and analog noise: hold still, with and without the P compensation
+        hold = {"avoidance": True, "plant": "drive", "reference": False}
+        clean = tracked("drive model, noise-free", command_noise=False, **hold)
+        noisy = {
+            c: tracked(f"drive model, noise, compensation {c}", command_noise=True, compensation=c, **hold)
+            for c in (False, True)
         }
-    # drive model and analog noise: hold still, with and without the P compensation
-    clean = run_tracking(study, avoidance=True, plant="drive", command_noise=False, reference=False)
-    noisy = {
-        c: run_tracking(study, avoidance=True, plant="drive", command_noise=True, compensation=c, reference=False)
-        for c in (False, True)
-    }
     drift = {
         ("compensated" if c else "uncompensated"): float(np.abs(r["q_abs"] - clean["q_abs"]).max())
         for c, r in noisy.items()

@@ -30,7 +30,8 @@ from typing import Any
 
 from shad_fmi import export_fmu
 
-from .. import registry
+from .. import progress, registry
+from .._io import cannot_create, is_about
 from .params import (
     OneLineParser,
     UsageError,
@@ -71,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
         "the Python diagram (needs Python and shad-blocks at the importer)",
     )
     p.add_argument("-o", "--output", required=True, metavar="X.fmu", help="the FMU file to write")
+    p.add_argument("--quiet", action="store_true", help="no progress bar (drawn only on a terminal anyway)")
     add_param_option(p, "set a block parameter, e.g. adm.M=200 or vc.Kp=5,5,5 (repeatable)")
     add_config_option(p)
     p.add_argument("--dt", type=float, default=1e-3, help="base step of the diagram in s (default 0.001)")
@@ -128,7 +130,13 @@ def _export(args: argparse.Namespace, from_file: dict[str, Any]) -> int:
     check_names(diagram, params)
     version = int(args.fmi)
     route = "python" if args.route == "python" else "c"
-    path = export_fmu(diagram, out, version, params=params, route=route)
+    with progress.quiet(args.quiet), progress.stages("export", total=1, unit="step") as bar:
+        bar.set_postfix_str("generating C and compiling" if route == "c" else "packing the Python FMU")
+        try:
+            path = export_fmu(diagram, out, version, params=params, route=route)
+        except OSError as exc:  # name the user's -o, not the writer's temporary file
+            raise (cannot_create(out, exc) if is_about(exc, out) else exc) from exc
+        bar.update()
     ins = ", ".join(diagram.inputs) or "none"
     outs = ", ".join(diagram.outputs) or "none"
     needs = "; python route: the importer needs Python and shad-blocks" if route == "python" else ""
