@@ -9,8 +9,10 @@ OUT ?= out
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
+	@echo "Installing shad-blocks and its development tools into $(VENV) (numpy, scipy, python-control, matplotlib,"
+	@echo "pytest, ruff, mypy, sphinx and their dependencies: about 125 packages, 1.1 GB; a few minutes the first time)"
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[dev]"
+	$(PY) -m pip install --progress-bar on -e ".[dev]"
 	touch $@
 
 demo: $(VENV)/.installed
