@@ -1,0 +1,57 @@
+"""The closing banner of the suite names each skipped group and what it needs (tests/conftest.py)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import conftest as suite  # tests/conftest.py (tests/ is on sys.path under pytest's rootdir-relative imports)
+
+TESTS = Path(__file__).resolve().parents[1]
+
+
+def test_skips_are_grouped_by_what_they_need():
+    skips = [
+        ("tests/station/test_display_browser.py::test_a", "no Chromium at /usr/bin/chromium (install ...)"),
+        ("tests/station/test_display_browser.py::test_b", "the playwright package is not installed (dev extra)"),
+        ("tests/hw_io/test_hil.py::test_c[real]", "quanser.hardware is not installed (Quanser HIL SDK): no card"),
+        ("tests/x.py::test_d", "something else"),
+    ]
+    groups = suite.skipped_groups(skips)
+    assert {k: len(v) for k, v in groups.items()} == {"browser": 2, "real-card": 1, "other": 1}
+
+
+def _run(tmp_path: Path, env_extra: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    # a tiny suite with one browser-group skip, run under the real conftest
+    (tmp_path / "conftest.py").write_text((TESTS / "conftest.py").read_text())
+    (tmp_path / "test_x.py").write_text(
+        "import pytest\n\n"
+        "def test_ok():\n    assert 1 + 1 == 2\n\n"
+        "@pytest.mark.skip(reason='no Chromium at /usr/bin/chromium')\n"
+        "def test_browser():\n    pass\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "SHAD_REQUIRE_GROUPS"} | env_extra
+    return subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:randomly", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=env,
+        timeout=120,
+    )
+
+
+def test_banner_names_the_group_and_the_run_stays_green(tmp_path):
+    done = _run(tmp_path, {})
+    assert done.returncode == 0, done.stdout
+    assert "skipped groups: this run did not test everything" in done.stdout
+    assert "browser: 1 skipped; needs the display in headless Chromium: `apt-get install chromium`" in done.stdout
+    assert "1 passed, 1 skipped" in done.stdout
+
+
+def test_a_required_group_that_was_skipped_fails_the_run(tmp_path):
+    done = _run(tmp_path, {"SHAD_REQUIRE_GROUPS": "browser"})
+    assert done.returncode == 1, done.stdout
+    assert "FAILED: SHAD_REQUIRE_GROUPS asks for browser, which was skipped here" in done.stdout
