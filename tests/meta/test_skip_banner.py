@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
 from pathlib import Path
 
-import conftest as suite  # tests/conftest.py (tests/ is on sys.path under pytest's rootdir-relative imports)
-
 TESTS = Path(__file__).resolve().parents[1]
+# tests/conftest.py by its path: other folders' conftest modules share the name
+_spec = importlib.util.spec_from_file_location("suite_conftest", TESTS / "conftest.py")
+assert _spec is not None and _spec.loader is not None
+suite = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(suite)
 
 
 def test_skips_are_grouped_by_what_they_need():
