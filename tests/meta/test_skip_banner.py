@@ -12,7 +12,7 @@ TESTS = Path(__file__).resolve().parents[1]
 # tests/conftest.py by its path: other folders' conftest modules share the name
 _spec = importlib.util.spec_from_file_location("suite_conftest", TESTS / "conftest.py")
 assert _spec is not None and _spec.loader is not None
-suite = importlib.util.module_from_spec(_spec)
+suite = sys.modules.setdefault("suite_conftest", importlib.util.module_from_spec(_spec))  # dataclasses look it up
 _spec.loader.exec_module(suite)
 
 
