@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         ``reproduce`` parsed here; ``export``, ``live``, ``display`` and
         ``study`` listed for ``--help`` (their own parsers read their arguments).
     """
-    p = OneLineParser(prog="shad-blocks", description=(__doc__ or "").splitlines()[0])
+    p = OneLineParser(prog="shad-blocks", description=(__doc__ or "").splitlines()[0].replace("``", ""))
     sub = p.add_subparsers(dest="command", required=True)
     add_reproduce_parser(sub)
     # parsed by the front ends of shad_diagrams.commands (main() hands them the arguments); listed here for --help

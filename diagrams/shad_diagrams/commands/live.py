@@ -115,7 +115,9 @@ def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser
     """
     p = OneLineParser(prog=prog, description="Run a controller diagram live at 1 kHz on a backend.")
     p.add_argument("diagram", help="admittance, admittance-noavoid, or module:function returning a Diagram")
-    p.add_argument("--backend", choices=list(BACKENDS), required=True)
+    p.add_argument(
+        "--backend", choices=list(BACKENDS), required=True, help="where the loop's I/O goes: " + ", ".join(BACKENDS)
+    )
     p.add_argument(
         "--duration",
         type=number(above=0, at_most=MAX_DURATION_S),
@@ -128,7 +130,7 @@ def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser
     p.add_argument("--log", action="append", default=None, metavar="SIGNAL", help="diagram signal to log, repeatable")
     g = p.add_argument_group("quanser")
     g.add_argument("--card", default="q8_usb", help="card type (q8_usb, q8)")
-    g.add_argument("--card-id", default="0")
+    g.add_argument("--card-id", default="0", help="quanser: the card's identifier (default 0)")
     g.add_argument("--cal", help="ATI calibration file (.cal) of the F/T sensor (required for quanser)")
     g.add_argument("--tare", action="store_true", help="zero the F/T bias before starting (robot at rest)")
     g.add_argument("--watchdog", type=number(above=0, at_most=10), default=0.05, help="card watchdog timeout, s")
@@ -192,7 +194,13 @@ def build_live_parser(prog: str = "shad-blocks live") -> argparse.ArgumentParser
     g.add_argument("--priority", type=integer(at_least=1, at_most=99), default=80, help="SCHED_FIFO priority")
     g.add_argument("--mlock", action="store_true", help="mlockall")
     g.add_argument("--cpu", type=integer(at_least=0), default=None, help="pin the loop thread to this CPU")
-    g.add_argument("--gc", choices=["freeze", "disable", "none"], default="freeze")
+    g.add_argument(
+        "--gc",
+        choices=["freeze", "disable", "none"],
+        default="freeze",
+        help="Python's garbage collector during the loop: freeze the objects made so far (default), disable it, "
+        "or leave it alone",
+    )
     g = p.add_argument_group("safety")
     g.add_argument(
         "--disable",

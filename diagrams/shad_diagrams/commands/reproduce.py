@@ -35,7 +35,8 @@ def add_reproduce_parser(sub: Any) -> argparse.ArgumentParser:
         The parser of ``reproduce``.
     """
     studies = registry.names("reproduce")
-    r = sub.add_parser("reproduce", help="run a study of the paper with embedded defaults")
+    about = "run a study of the paper with embedded defaults"
+    r = sub.add_parser("reproduce", help=about, description=about[0].upper() + about[1:] + ".")
     r.add_argument("study", choices=["all", *studies], help="which study")
     r.add_argument("--out", default="out", help="output folder (default: out)")
     add_param_option(

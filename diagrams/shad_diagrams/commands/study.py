@@ -58,9 +58,15 @@ def build_study_parser(prog: str = "shad-blocks study") -> argparse.ArgumentPars
     """
     p = OneLineParser(prog=prog, description="The Sec. 4.2 admittance study on the station.")
     sub = p.add_subparsers(dest="action", required=True)
-    r = sub.add_parser("run", help="run one subject's session live (8 terms, counterbalanced)")
+    r = sub.add_parser(
+        "run",
+        help="run one subject's session live (8 terms, counterbalanced)",
+        description="run one subject's session live (8 terms, counterbalanced)",
+    )
     r.add_argument("--subject", required=True, help="subject ID (the only thing stored about the person)")
-    r.add_argument("--backend", choices=["fake", "emulator", "quanser", "canopen"], required=True)
+    r.add_argument(
+        "--backend", choices=["fake", "emulator", "quanser", "canopen"], required=True, help="where the loop's I/O goes"
+    )
     r.add_argument("--out", required=True, help="session folder (must not hold a session)")
     r.add_argument(
         "--simulated-operator",
@@ -92,12 +98,22 @@ def build_study_parser(prog: str = "shad-blocks study") -> argparse.ArgumentPars
     r.add_argument(
         "--port", type=integer(at_least=0, at_most=65535), default=8765, help="display port (with --display)"
     )
-    s = sub.add_parser("simulate", help="write a simulated subject's session (offline, no live loop)")
-    s.add_argument("--subject", required=True)
-    s.add_argument("--out", required=True)
+    s = sub.add_parser(
+        "simulate",
+        help="write a simulated subject's session (offline, no live loop)",
+        description="write a simulated subject's session (offline, no live loop)",
+    )
+    s.add_argument("--subject", required=True, help="subject ID written into the session (nothing else about them)")
+    s.add_argument("--out", required=True, help="session folder to write (must not hold a session)")
     s.add_argument("--seed", type=integer(at_least=0), default=0, help="population member (mod 10)")
-    s.add_argument("--trial-scale", type=_positive, default=1.0)
-    g = sub.add_parser("report", help="Fig. 10-style figure and table over session folders")
+    s.add_argument(
+        "--trial-scale", type=_positive, default=1.0, help="scale every phase of a trial by this factor (default 1)"
+    )
+    g = sub.add_parser(
+        "report",
+        help="Fig. 10-style figure and table over session folders",
+        description="Fig. 10-style figure and table over session folders",
+    )
     g.add_argument("sessions", nargs="+", help="session folders (live and/or simulated)")
     g.add_argument("--out", required=True, help="output folder")
     return p
