@@ -155,7 +155,43 @@ def records(study: AdmittanceStudy, res: sb.Results) -> list[dict[str, Any]]:
         rec["min_clearance_mm"] = float(res["vc.D"][sel].min() * 1e3)
         rec["limit_hits"] = int(res["robot.limit"][sel].max())
         rec["subjects"] = subjects
+        with_units(rec)
     return out
+
+
+#: SI key of a record -> (its unit-suffixed copy in the units the README shows, factor from SI)
+UNIT_KEYS = {
+    "M": ("M_kg", 1.0),
+    "B": ("B_Ns_per_m", 1.0),
+    "corner_frequency": ("corner_frequency_rad_s", 1.0),
+    "mse_mean": ("mse_mean_cm2", 1e4),
+    "mse_std": ("mse_std_cm2", 1e4),
+    "effort_mean": ("effort_mean_Ns", 1.0),
+    "effort_std": ("effort_std_Ns", 1.0),
+    "effort_sample_sum_mean": ("effort_sample_sum_mean_N", 1.0),
+}
+
+
+def with_units(rec: dict[str, Any]) -> dict[str, Any]:
+    """Add to ``rec`` a unit-suffixed copy of each SI metric, in the README's units (MSE in cm^2).
+
+    The unsuffixed SI keys (``mse_mean`` in m^2, ``effort_mean`` in N s, ...)
+    stay for the readers that use them; docs/guide/studies.md lists every field.
+
+    Parameters
+    ----------
+    rec : dict
+        One record of :func:`records` (changed in place).
+
+    Returns
+    -------
+    dict
+        ``rec``.
+    """
+    for key, (suffixed, factor) in UNIT_KEYS.items():
+        if key in rec:
+            rec[suffixed] = None if rec[key] is None else rec[key] * factor
+    return rec
 
 
 def findings(recs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
@@ -229,7 +265,11 @@ def run(out: Path, study: AdmittanceStudy | None = None) -> dict[str, Any]:
     _figure(out, recs)
     return {
         "experiments": [
-            {k: r[k] for k in ("experiment", "M", "B", "corner_frequency", "mse_mean", "effort_mean")} for r in recs
+            {
+                k: r[k]
+                for k in ("experiment", "M_kg", "B_Ns_per_m", "corner_frequency_rad_s", "mse_mean_cm2", "effort_mean_Ns")
+            }
+            for r in recs
         ],
         "findings": {k: v["holds"] for k, v in found.items()},
     }

@@ -281,6 +281,12 @@ def run(out: Path, study: FrequencyStudy | None = None, chirp: bool = True) -> d
     fig.savefig(out / "corner_sweep.png", dpi=110)
     plt.close(fig)
 
+    for r in [*records, *sweep]:  # unit-suffixed copies (rad/s; the chirp's gain in m/(N s)); SI keys kept
+        for key in ("corner_frequency", "corner_measured", "closed_loop_bandwidth", "chirp_corner_fit"):
+            if key in r:
+                r[f"{key}_rad_s"] = r[key]
+        if "chirp_dc_gain" in r:
+            r["chirp_dc_gain_m_per_Ns"] = r["chirp_dc_gain"]
     write_json(out / "frequency.json", records)
     write_json(out / "frequency_sweep.json", sweep)
     return {"records": records, "sweep": sweep}

@@ -211,6 +211,25 @@ def _summaries(res: sb.Results) -> dict[str, Any]:
     }
 
 
+#: the units of obstacle_avoidance.json's fields without a unit suffix (docs/guide/studies.md lists every field)
+UNITS = {
+    "max_null_space_task_effect": "m/s (task-space velocity caused by the null-space term)",
+    "drive_and_noise.max_joint_drift": "m for the prismatic joint, rad for the revolute ones",
+    "config.start_xy": "m",
+    "config.z": "m",
+    "config.th4_start": "rad",
+    "config.moves": "[distance m, direction deg, duration s] per move",
+    "config.hold": "s",
+    "config.Kp": "1/s (task-space P gain)",
+    "config.gamma": "avoidance gain of eq. 7a",
+    "config.kg": "avoidance gain of eq. 7b",
+    "config.U": "link weights of eq. 7b",
+    "config.dt": "s",
+    "config.fine_dt": "s",
+    "config.noise_hold": "s",
+}
+
+
 def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dict[str, Any]:
     """Run the whole study; write ``obstacle_avoidance.json`` and Fig. 6-8 PNGs into ``out``.
 
@@ -290,6 +309,7 @@ def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dic
             "ee_speed_mm_s": {"nominal": 18.7, "max": 46.6},
         },
         "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(study).items()},
+        "units": UNITS,
     }
     out.mkdir(parents=True, exist_ok=True)
     _figures(out, study, runs)

@@ -66,6 +66,11 @@ def test_study_run_writes_json_and_figure(tmp_path) -> None:
         >= {"experiment", "M", "B", "corner_frequency", "mse_mean", "mse_std", "effort_mean", "effort_std", "subjects"}
         for r in recs
     ] == [True, True]
+    for r, (M, B) in zip(recs, study.table):  # the unit-suffixed copies, in the README's units (MSE in cm^2)
+        assert (r["M_kg"], r["B_Ns_per_m"], r["corner_frequency_rad_s"]) == (M, B, pytest.approx(B / M))
+        assert r["mse_mean_cm2"] == pytest.approx(1e4 * np.mean([s["mse"] for s in r["subjects"]]), rel=1e-12)
+        assert r["mse_std_cm2"] == pytest.approx(1e4 * r["mse_std"], rel=1e-12)
+        assert r["effort_mean_Ns"] == pytest.approx(np.mean([s["effort"] for s in r["subjects"]]), rel=1e-12)
     assert (tmp_path / "fig10_admittance_study.png").stat().st_size > 10_000
     assert json.loads((tmp_path / "admittance_findings.json").read_text())
 

@@ -46,5 +46,7 @@ def test_run_writes_the_records(tmp_path) -> None:
     for r in recs:
         assert set(r) >= {"experiment", "M", "B", "corner_frequency", "corner_measured", "closed_loop_bandwidth"}
         assert r["corner_measured"] == pytest.approx(r["B"] / r["M"], rel=0.01)
+        assert r["corner_measured_rad_s"] == pytest.approx(r["corner_frequency_rad_s"], rel=0.01)
+        assert r["corner_frequency_rad_s"] == pytest.approx(r["B"] / r["M"])
     for png in ("bode_admittance.png", "loop_response.png", "corner_sweep.png"):
         assert (tmp_path / png).stat().st_size > 10_000
