@@ -267,7 +267,8 @@ def run(out: Path, study: AdmittanceStudy | None = None) -> dict[str, Any]:
         "experiments": [
             {
                 k: r[k]
-                for k in ("experiment", "M_kg", "B_Ns_per_m", "corner_frequency_rad_s", "mse_mean_cm2", "effort_mean_Ns")
+                for k in ("experiment", "M_kg", "B_Ns_per_m", "corner_frequency_rad_s")
+                + ("mse_mean_cm2", "effort_mean_Ns")
             }
             for r in recs
         ],

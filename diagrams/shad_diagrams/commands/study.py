@@ -107,7 +107,10 @@ def build_study_parser(prog: str = "shad-blocks study") -> argparse.ArgumentPars
     s.add_argument("--out", required=True, help="session folder to write (must not hold a session)")
     s.add_argument("--seed", type=integer(at_least=0), default=0, help="population member (mod 10)")
     s.add_argument(
-        "--trial-scale", type=_positive, default=1.0, help="scale the procedure's times and distances (default 1: the paper's 24 s; tests only)"
+        "--trial-scale",
+        type=_positive,
+        default=1.0,
+        help="scale the procedure's times and distances (default 1: the paper's 24 s; tests only)",
     )
     g = sub.add_parser(
         "report",
