@@ -131,7 +131,7 @@ def _quanser_or_fake(name: str, o: dict[str, Any]) -> Any:
     plant.force[:] = o["force"]
     clock = RealClock() if o["fake_clock"] == "real" else VirtualClock()
     card = FakeCard(o["card"], path=o["fake_card"], clock=clock, plant=plant)
-    return QuanserBackend(
+    be = QuanserBackend(
         o["card"],
         o["card_id"],
         ft=FTInput(cal),
@@ -140,6 +140,8 @@ def _quanser_or_fake(name: str, o: dict[str, Any]) -> Any:
         hil_module=fake_quanser((o["card"], o["card_id"], card)),
         clock_ns=clock.now_ns,
     )
+    be.name = "fake"  # the Quanser backend's code on the fake card: records must not say "quanser"
+    return be
 
 
 def _canopen(o: dict[str, Any]) -> tuple[Any, list[Any]]:

@@ -111,6 +111,16 @@ class Backend(ABC):
         """Backend values of the last tick, one per :attr:`telemetry_channels`."""
         return {}
 
+    def describe(self) -> dict[str, str]:
+        """What the run's record says about this backend: its ``name`` and the class that ran.
+
+        Returns
+        -------
+        dict
+            ``{"name": ..., "class": "module.Class"}``.
+        """
+        return {"name": self.name, "class": f"{type(self).__module__}.{type(self).__qualname__}"}
+
     def outputs_safe(self) -> bool | None:
         """Whether the outputs are verifiably at 0 V with drives disabled (None: cannot tell)."""
         return None

@@ -24,113 +24,30 @@ Output folder::
 
 from __future__ import annotations
 
-import json
+import math
 import signal
 import threading
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from shad_blocks.core import CompiledDiagram, Diagram, ExecutorUnavailable, WiringError
-from shad_blocks.core.results import Results
 
 from .device import Backend, BackendError, Sample
 from .realtime import RealtimeOptions, RealtimeSession, summarise_timing, wait_until
+from .records import FeedbackStats, LiveResult, discard_run_folder, new_run_folder, write_final_record
 from .safety import SafetyConfig, State, Supervisor, Trigger
 from .stepper import TickStepper
-from .telemetry import Column, TelemetryWriter, read_log
+from .telemetry import Column, SpaceReserve, TelemetryWriter
 
 __all__ = ["LiveResult", "LiveRun", "run_live"]
 
 SAMPLE_FIELDS: dict[str, tuple[int, ...]] = {"q_enc": (4,), "f_meas": (3,), "f_saturated": (3,)}
-
-
-@dataclass
-class LiveResult:
-    """How a live run ended.
-
-    Attributes
-    ----------
-    trigger : Trigger
-        ``Trigger.END`` for a normal end, otherwise the safety trigger.
-    detail : str
-        What the trigger saw.
-    ticks : int
-        Ticks run (the stop sequence included).
-    trip_tick, zero_tick, disable_tick : int
-        Tick of the trigger, of the first zero command, of the drive disable.
-    outputs_safe : bool or None
-        The backend confirmed 0 V and disabled drives at the end (None: cannot tell).
-    later : list
-        Triggers seen after the first one: (tick, name, detail).
-    timing : dict
-        The timing summary (also in ``timing.json``).
-    out_dir : Path
-        The run folder.
-    dropped_rows : int
-        Telemetry rows lost because the log writer fell behind (the ring
-        buffer was full; the loop ran on).
-    realtime : dict
-        What the real-time setup achieved (the ``report`` of
-        :class:`~shad_hw.realtime.RealtimeSession`).
-    """
-
-    trigger: Trigger
-    detail: str
-    ticks: int
-    trip_tick: int
-    zero_tick: int
-    disable_tick: int
-    outputs_safe: bool | None
-    later: list[tuple[int, str, str]]
-    timing: dict[str, Any]
-    out_dir: Path
-    dropped_rows: int = 0
-    realtime: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def normal(self) -> bool:
-        """True when the run reached its duration without a safety trigger."""
-        return self.trigger == Trigger.END
-
-    def results(self) -> Results:
-        """The telemetry log as :class:`shad_blocks.core.results.Results`."""
-        return read_log(self.out_dir)
-
-    def message(self) -> str:
-        """One paragraph for a person: how it stopped and whether the outputs reached the safe state."""
-        dt = self.timing.get("dt_s", 1e-3)
-        if self.normal:
-            head = f"normal end after {self.trip_tick} ticks ({self.trip_tick * dt:.3f} s)"
-        else:
-            head = (
-                f"safety trigger {self.trigger.name} at tick {self.trip_tick} (t = {self.trip_tick * dt:.3f} s): "
-                f"{self.detail}"
-            )
-        if self.zero_tick >= 0 and self.disable_tick >= 0:
-            tail = (
-                f"; commands reached 0 at tick {self.zero_tick} ({self.zero_tick - self.trip_tick} ticks after), "
-                f"drives disabled at tick {self.disable_tick}"
-            )
-        else:
-            tail = "; the stop sequence did not complete"
-        safe = {
-            True: "outputs in the safe state (0 V, drives disabled)",
-            False: "OUTPUTS NOT CONFIRMED SAFE: check the card (the watchdog holds 0 V if it expired)",
-            None: "outputs assumed safe (the backend cannot confirm)",
-        }[self.outputs_safe]
-        extra = "".join(f"; then {name} at tick {k}" for k, name, _ in self.later[:3])
-        t = self.timing
-        timing = (
-            f" Timing ({t.get('clock')} clock): late p99 {t['late_us']['p99']:.0f} us, compute p99 "
-            f"{t['compute_us']['p99']:.0f} us, {t['overruns']} overruns, {t['misses']} misses."
-        )
-        return f"stopped: {head}{tail}{extra}; {safe}.{timing}"
 
 
 class SteppingWarning(UserWarning):
@@ -215,12 +132,24 @@ class LiveRun:
         the GIL, see :class:`shad_blocks.cgen.stepper.CStepper`) when every block has a C emitter and a
         C compiler is found, else the Python stepper with a :class:`SteppingWarning` saying why;
         ``"c"`` or ``"python"`` force one. The log header records which ran (``stepper``).
+    stale_max : float
+        Fraction of stale samples in any ``stale_window`` ticks that trips STALE, in (0, 1]
+        (the consecutive-sample limit is ``SafetyConfig.stale_ticks``).
+    stale_window : int
+        Ticks of the window of ``stale_max`` (>= 10).
+    writer_timeout : float
+        Seconds without progress of the telemetry writer process that trip LOG_WRITE.
 
     Raises
     ------
     ValueError
-        ``duration`` is not a positive number, the diagram's step differs
-        from the backend's sample period, or ``flush_interval`` is out of range.
+        ``duration`` is not a positive finite number, the diagram's step differs
+        from the backend's sample period, ``flush_interval``, ``stale_max`` or
+        ``stale_window`` is out of range, or ``out_dir`` is not empty (a run
+        folder is never reused).
+    OSError
+        The run folder cannot be created, or the space for the final record
+        cannot be reserved in it (nothing is left behind).
     WiringError
         The diagram exports no ``w_cmd`` of shape (4,), or has an input the
         backend does not provide (or of another shape).
@@ -242,11 +171,20 @@ class LiveRun:
         handle_signals: bool = True,
         meta: Mapping[str, Any] | None = None,
         executor: str = "auto",
+        stale_max: float = 0.5,
+        stale_window: int = 1000,
+        writer_timeout: float = 3.0,
     ) -> None:
         if callable(diagram) and not isinstance(diagram, (Diagram, CompiledDiagram)):
             diagram = diagram()
-        if not (isinstance(duration, (int, float)) and duration > 0):
-            raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+        if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be a positive finite number of seconds, got {duration!r}")
+        if not (isinstance(stale_max, (int, float)) and 0 < stale_max <= 1):
+            raise ValueError(f"stale_max must be a fraction in (0, 1], got {stale_max!r}")
+        if not (isinstance(stale_window, int) and stale_window >= 10):
+            raise ValueError(f"stale_window must be an integer >= 10 ticks, got {stale_window!r}")
+        if not 0 < flush_interval <= 0.1:
+            raise ValueError(f"flush_interval must be in (0, 0.1] s, got {flush_interval!r}")
         self.backend = backend
         self.stepper, self.stepper_reason = make_stepper(diagram, params, list(log or ()), executor)
         cd = self.stepper.cd
@@ -276,8 +214,10 @@ class LiveRun:
                 )
         self.duration = float(duration)
         self.n_ticks = round(self.duration / self.dt)
-        self.out_dir = Path(out_dir)
         self.sup = Supervisor(safety, self.dt)
+        if Trigger.LOG_WRITE in self.sup.off:
+            raise ValueError("the LOG_WRITE trigger cannot be disabled: a run that cannot keep its record stops")
+        self.feedback = FeedbackStats(window=stale_window, limit=float(stale_max))
         self.rt = RealtimeSession(realtime or RealtimeOptions())
         self.on_tick = on_tick
         self.handle_signals = handle_signals
@@ -310,6 +250,7 @@ class LiveRun:
         self.meta = {
             "diagram": cd.diagram.name,
             "backend": backend.name,
+            "backend_record": backend.describe(),
             "stepper": getattr(self.stepper, "executor", "python"),
             "stepper_reason": self.stepper_reason,
             "duration_s": self.duration,
@@ -320,7 +261,18 @@ class LiveRun:
             "post_ticks": self.sup.post_ticks,
             **dict(meta or {}),
         }
-        self.writer = TelemetryWriter(self.out_dir, cols, self.dt, self.meta, flush_interval=flush_interval)
+        # the files last: every check above fails before anything is written
+        self.out_dir, self._created = new_run_folder(out_dir)
+        try:
+            self.reserve = SpaceReserve(self.out_dir)
+            self.writer = TelemetryWriter(
+                self.out_dir, cols, self.dt, self.meta, flush_interval=flush_interval, stall_timeout=writer_timeout
+            )
+        except BaseException as exc:
+            discard_run_folder(self.out_dir, self._created)
+            if isinstance(exc, OSError):
+                raise OSError(exc.errno, f"run folder {self.out_dir}: cannot start its record ({exc})") from exc
+            raise
         self.k = 0
 
     # -- helpers ----------------------------------------------------------------------------------
@@ -352,14 +304,27 @@ class LiveRun:
 
     # -- the loop ---------------------------------------------------------------------------------
     def run(self) -> LiveResult:
-        """Run until the stop sequence after the duration (or a trigger) has finished."""
+        """Run until the stop sequence after the duration (or a trigger) has finished.
+
+        Returns
+        -------
+        LiveResult
+            How the run stopped (also in ``run.json``, the ``stop`` event and a line on stderr).
+
+        Raises
+        ------
+        Exception
+            Whatever stopped the loop itself (a backend that cannot open, a
+            bug in ``on_tick``). Before the first tick the run folder is
+            removed again; after it the exception carries the run's record as
+            ``live_result`` (and a note), written like any other stop.
+        """
         be, sup, st, wr = self.backend, self.sup, self.stepper, self.writer
         P = round(self.dt * 1e9)
         cap = self.n_ticks + sup.ramp_ticks + sup.hold_ticks + sup.post_ticks + 16
         late = np.zeros(cap, dtype=np.int64)
         comp = np.zeros(cap, dtype=np.int64)
         over = np.zeros(cap, dtype=bool)
-        st.warm_up()
         sl = {c.name: slice(c.offset, c.offset + c.size) for c in wr.columns}
         fixed = ["tick", "late_us", "compute_us", "overrun", "state", "trigger", "enable"]
         assert [wr.by_name[n].offset for n in fixed] == list(range(7))
@@ -369,20 +334,29 @@ class LiveRun:
         i_vm, i_vc = wr.by_name["ee_speed_meas"].offset, wr.by_name["ee_speed_cmd"].offset
         sl_be = {n: sl[f"backend.{n}"] for n in be.telemetry_channels}
         sl_sig = [(sl[f"diagram.{n}"], j) for n, j in zip(self.log_names, self.log_idx)]
-        wr.event("start", diagram=self.meta["diagram"], backend=be.name, duration_s=self.duration)
+        fb = self.feedback
+        stale_win = np.zeros(fb.window, dtype=bool)  # the last window's stale flags, a ring
+        n_stale_win = 0
+        stale_run = 0
         opened = False
         k = 0
+        done = 0  # ticks whose row is committed
         outputs_safe: bool | None = None
         old_handlers: dict[int, Any] = {}
+        other_threads: list[str] = []
+        failure: BaseException | None = None
         if self.handle_signals and threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old_handlers[sig] = signal.signal(sig, self._on_signal)
         try:
+            st.warm_up()
+            wr.event("start", diagram=self.meta["diagram"], backend=be.name, duration_s=self.duration)
+            wr.start()  # the writer process, before the real-time switch
             be.open()
             opened = True
-            wr.start()  # before the real-time switch: the writer thread keeps the normal policy
             self.rt.apply()
-            wr.event("realtime", **self.rt.report)
+            other_threads = [t.name for t in threading.enumerate() if t is not threading.current_thread()]
+            wr.event("realtime", other_threads=other_threads, **self.rt.report)
             spin = round(self.rt.options.spin_us * 1e3)
             hw = be.hardware_clock
             now = be.now_ns if hw else time.perf_counter_ns
@@ -393,10 +367,17 @@ class LiveRun:
             w = np.zeros(4)
             diagram_ok = True
             read_ok = True
+            ring_full = False
+            n_later = 0
             while True:
                 self.k = k
+                was_running = sup.running
                 if self.on_tick is not None:
                     self.on_tick(k, self)
+                # 0. the log: a failed writer or a full ring stops the run like any other fault
+                why = wr.check()
+                if why or ring_full:
+                    sup.trip(k, Trigger.LOG_WRITE, why or f"telemetry ring buffer full ({wr.capacity} rows)")
                 # 1. the sample of tick k (the hardware clock, or our own deadline)
                 sample: Sample | None = None
                 if hw and read_ok:
@@ -431,6 +412,26 @@ class LiveRun:
                     sup.check_sample(
                         k, sample.q_enc, sample.f_meas, sample.f_saturated, sample.stale, sample.extra.get("limit")
                     )
+                # freshness: the age of the data acted on, and the stale share of the last window
+                stale = bool(sample.stale)
+                stale_run = stale_run + 1 if stale else 0
+                i_win = k % fb.window
+                n_stale_win += stale - int(stale_win[i_win])
+                stale_win[i_win] = stale
+                fb.stale += stale
+                if stale_run > fb.max_age_ticks:
+                    fb.max_age_ticks = stale_run
+                if k + 1 >= fb.window:
+                    frac = n_stale_win / fb.window
+                    if frac > fb.worst_window_fraction:
+                        fb.worst_window_fraction = frac
+                    if frac > fb.limit and sup.running:
+                        sup.trip(
+                            k,
+                            Trigger.STALE,
+                            f"{100 * frac:.1f} % of the samples of the last {fb.window} ticks stale "
+                            f"(limit {100 * fb.limit:.0f} %)",
+                        )
                 # 2. the diagram
                 vals = self._inputs(sample, last_vals)
                 if diagram_ok:
@@ -458,7 +459,6 @@ class LiveRun:
                 if k >= self.n_ticks and sup.running:
                     sup.trip(k, Trigger.END, f"duration {self.duration:g} s reached")
                 # 3. the output
-                state_before = sup.state
                 w_out, enable = sup.output(k, w)
                 try:
                     be.write(w_out, enable)
@@ -468,8 +468,12 @@ class LiveRun:
                 t_end = now()
                 comp[k] = time.perf_counter_ns() - c_start
                 over[k] = t_end > deadline + P
-                if state_before == State.RUN and sup.state != State.RUN:
+                if was_running and not sup.running:
                     wr.event("trip", tick=k, trigger=sup.trigger.name, detail=sup.detail)
+                while n_later < len(sup.later):  # triggers after the first: recorded too
+                    kk, trig, det = sup.later[n_later]
+                    wr.event("trip_later", tick=kk, trigger=trig.name, detail=det)
+                    n_later += 1
                 # 4. telemetry (precomputed slices into the row: a few us)
                 row[0] = k
                 row[1] = late[k] / 1e3
@@ -491,10 +495,16 @@ class LiveRun:
                     row[sl_be[name]] = v
                 for sl_j, j in sl_sig:
                     row[sl_j] = st.signal(j)
-                wr.commit()
+                ring_full = not wr.commit() or ring_full
+                done = k + 1
                 if sup.finished(k) or k + 1 >= cap:
                     break
                 k += 1
+        except BaseException as exc:
+            failure = exc
+            if sup.running and done > 0:
+                sup.trip(k, Trigger.EXCEPTION, f"{type(exc).__name__}: {exc}")
+            raise
         finally:
             self.rt.restore()
             for sig, h in old_handlers.items():
@@ -505,18 +515,32 @@ class LiveRun:
                 if confirmed is not None:
                     outputs_safe = bool(outputs_safe) and confirmed
                 be.close()
-            n = k + 1
-            timing = summarise_timing(
-                late[:n], comp[:n], over[:n], self.dt, "hardware" if be.hardware_clock else "software", self.rt.report
-            )
-            wr.event("stop", tick=k, trigger=sup.trigger.name, detail=sup.detail, outputs_safe=outputs_safe)
-            timing["telemetry"] = {
-                "dropped_rows": wr.dropped,
-                "flushes": wr.flushes,
-                "max_write_ms": wr.max_write_s * 1e3,
-            }
-            wr.close()
-            (self.out_dir / "timing.json").write_text(json.dumps(timing, indent=2))
+            result = self._finish(failure, done, late, comp, over, outputs_safe, other_threads)
+        return result
+
+    def _finish(
+        self,
+        failure: BaseException | None,
+        done: int,
+        late: np.ndarray,
+        comp: np.ndarray,
+        over: np.ndarray,
+        outputs_safe: bool | None,
+        other_threads: list[str],
+    ) -> LiveResult:
+        """The final record of the run (or, before the first tick, no record at all)."""
+        sup, wr, be = self.sup, self.writer, self.backend
+        if failure is not None and done == 0:
+            wr.close(raise_errors=False)  # nothing ran: leave no half-filled folder behind
+            self.reserve.release()
+            discard_run_folder(self.out_dir, self._created)
+            return None  # type: ignore[return-value]  # the exception propagates
+        n = done
+        timing = summarise_timing(
+            late[:n], comp[:n], over[:n], self.dt, "hardware" if be.hardware_clock else "software", self.rt.report
+        )
+        timing["telemetry"] = {"dropped_rows": wr.dropped, "max_write_ms": wr.max_write_s * 1e3}
+        self.feedback.ticks = n
         result = LiveResult(
             trigger=sup.trigger,
             detail=sup.detail,
@@ -528,13 +552,17 @@ class LiveRun:
             later=[(kk, t.name, d) for kk, t, d in sup.later],
             timing=timing,
             out_dir=self.out_dir,
-            dropped_rows=wr.dropped,
             realtime=dict(self.rt.report),
+            backend=be.describe(),
+            feedback=self.feedback.record(self.dt),
+            other_threads=other_threads,
         )
-        run_info = {k2: v for k2, v in asdict(result).items() if k2 not in ("timing", "out_dir")}
-        run_info["trigger"] = result.trigger.name
-        run_info["message"] = result.message()
-        (self.out_dir / "run.json").write_text(json.dumps(run_info, indent=2, default=str))
+        stop = {"tick": sup.trip_tick, "trigger": sup.trigger.name, "detail": sup.detail, "outputs_safe": outputs_safe}
+        stop["last_tick"] = n - 1
+        write_final_record(result, wr, self.reserve, stop)
+        if failure is not None:
+            failure.add_note(result.message())
+            failure.live_result = result  # type: ignore[attr-defined]
         return result
 
 

@@ -25,6 +25,7 @@ EXCEPTION       the diagram raised
 BAD_OUTPUT      the diagram's command is not finite
 SIGINT/SIGTERM  the process was asked to stop
 IO_ERROR        the backend failed (lost device, watchdog, buffer overflow)
+LOG_WRITE       the telemetry log cannot be written (full disk, writer process dead or hung, ring full)
 END             the run reached its duration (a normal stop, same sequence)
 ==============  =================================================================
 
@@ -73,6 +74,7 @@ class Trigger(IntEnum):
     SIGTERM = 15
     IO_ERROR = 16
     USER = 17
+    LOG_WRITE = 18
 
 
 class State(IntEnum):

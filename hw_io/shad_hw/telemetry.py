@@ -1,4 +1,4 @@
-"""Telemetry of a live run: a ring buffer filled by the loop, drained by a writer thread to a crash-safe log.
+"""Telemetry of a live run: a ring buffer filled by the loop, drained by a writer process to a crash-safe log.
 
 File format (``telemetry.shlog``), little-endian, append-only:
 
@@ -14,34 +14,46 @@ bytes      content
 12+H-...   rows of N float64 values, one per tick, in tick order
 =========  =====================================================================
 
-The header is written and flushed before the first row. The writer thread
-appends whatever rows the loop has produced every ``flush_interval``
-(default 50 ms) with one ``write`` and a ``flush``, so a killed process
+The header is written and flushed before the first row. During a run the
+ring lives in shared memory and a writer process of its own
+(:mod:`shad_hw.log_writer`: the loop thread never waits for an interpreter
+lock held by file I/O) appends whatever rows the loop has produced every
+``flush_interval`` (default 50 ms) with one ``write``, so a killed process
 loses at most the rows of the last interval (the kernel keeps everything
 written); ``fsync_interval`` (default 1 s) bounds the loss on a power cut.
+A write error, a full ring, or a writer that dies or hangs is reported by
+:meth:`TelemetryWriter.check` (the runner trips ``LOG_WRITE`` on it), never
+dropped silently; a failed write leaves no torn row or line behind.
 A torn last row (killed mid-write) is dropped by the reader.
 :func:`read_log` returns a :class:`shad_blocks.core.results.Results` with
 ``t = tick * dt`` and every column as ``(T, 1, *shape)``.
 
-Events (trips, messages) go to ``events.jsonl`` (one JSON object a line,
-flushed on every line) next to it.
+Events (trips, messages) go to ``events.jsonl`` (one JSON object a line)
+next to it, through the same writer process.
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
+import select
 import struct
-import threading
+import subprocess
+import sys
 import time
 from collections import deque
+from multiprocessing import shared_memory
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Column", "TelemetryWriter", "read_events", "read_log"]
+from . import log_writer as lw
+
+__all__ = ["Column", "SpaceReserve", "TelemetryWriter", "read_events", "read_log"]
 
 MAGIC = b"SHADLOG1"
 LOG_NAME = "telemetry.shlog"
@@ -71,7 +83,14 @@ class Column:
 
 
 class TelemetryWriter:
-    """Ring buffer (written by the loop, no allocation) drained by a writer thread.
+    """Ring buffer (written by the loop, no allocation, no lock) drained to the log by a writer process.
+
+    Before :meth:`start` the ring is private memory and :meth:`close` writes
+    it out in this process (how tests and the station's segment files use
+    it). :meth:`start` moves the ring into shared memory and starts the
+    writer process (:mod:`shad_hw.log_writer`), which appends the rows and
+    events every ``flush_interval``; :meth:`check` tells the loop whether it
+    is still writing; :meth:`close` stops it and writes what is left.
 
     Parameters
     ----------
@@ -89,6 +108,9 @@ class TelemetryWriter:
         Seconds between writes to the file (at most 0.1 s for the crash guarantee).
     fsync_interval : float
         Seconds between ``fsync`` calls (0 disables them).
+    stall_timeout : float
+        Seconds without a sign of life from the writer process after which
+        :meth:`check` reports it hung (or dead), > ``flush_interval``.
     """
 
     def __init__(
@@ -100,9 +122,12 @@ class TelemetryWriter:
         capacity: int = 1 << 14,
         flush_interval: float = 0.05,
         fsync_interval: float = 1.0,
+        stall_timeout: float = 3.0,
     ) -> None:
         if not 0 < flush_interval <= 0.1:
             raise ValueError(f"flush_interval must be in (0, 0.1] s, got {flush_interval!r}")
+        if not stall_timeout > flush_interval:
+            raise ValueError(f"stall_timeout must exceed flush_interval ({flush_interval} s), got {stall_timeout!r}")
         self.dir = Path(out_dir)
         self.dt = float(dt)  # tick period (s), for readers of the ring (scope, display feed)
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -120,11 +145,11 @@ class TelemetryWriter:
         self.capacity = int(capacity)
         self.ring = np.zeros((self.capacity, self.width))
         self.row = np.zeros(self.width)  # the loop fills this, then commit() copies it into the ring
-        self.head = 0  # rows committed (monotonic)
-        self.tail = 0  # rows written to the file
+        self._ctl = np.zeros(lw.CTL_WORDS, dtype=np.uint64)  # head, tail, ... (shared once started)
         self.dropped = 0
         self.flush_interval = float(flush_interval)
         self.fsync_interval = float(fsync_interval)
+        self.stall_timeout = float(stall_timeout)
         self.path = self.dir / LOG_NAME
         self.events_path = self.dir / EVENTS_NAME
         header = {
@@ -142,80 +167,312 @@ class TelemetryWriter:
         text = json.dumps(header, default=str).encode()
         pad = (-(12 + len(text))) % 8
         text += b" " * pad
-        self._f = open(self.path, "wb")  # noqa: SIM115 - held for the run, closed in close()
-        self._f.write(MAGIC + struct.pack("<I", len(text)) + text)
-        self._f.flush()
-        os.fsync(self._f.fileno())
-        self._ev = open(self.events_path, "a", encoding="utf-8")  # noqa: SIM115
-        self._events: deque[dict[str, Any]] = deque()
-        self._stop = threading.Event()
-        self._lock = threading.Lock()  # serialises file writes between the thread and close()
-        self._thread = threading.Thread(target=self._run, name="shad-telemetry", daemon=True)
+        with open(self.path, "wb") as f:
+            f.write(MAGIC + struct.pack("<I", len(text)) + text)
+            f.flush()
+            os.fsync(f.fileno())
+        self.events_path.touch()
+        self._events: deque[str] = deque()  # lines not yet handed to the writer process or written
+        self._shm: shared_memory.SharedMemory | None = None
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._pipe = -1
+        self._failure = ""
         self.flushes = 0
         self.max_write_s = 0.0
+        self.errors: list[str] = []  # write errors met by close(raise_errors=False)
+
+    # -- the shared counters ----------------------------------------------------------------------
+    @property
+    def head(self) -> int:
+        """Rows committed so far (monotonic)."""
+        return int(self._ctl[lw.HEAD])
+
+    @head.setter
+    def head(self, value: int) -> None:
+        self._ctl[lw.HEAD] = value
+
+    @property
+    def tail(self) -> int:
+        """Rows written to the file so far."""
+        return int(self._ctl[lw.TAIL])
+
+    @property
+    def running(self) -> bool:
+        """The writer process has been started and not yet stopped."""
+        return self._proc is not None
 
     # -- loop side (no allocation, no locks) ------------------------------------------------------
     def put(self, name: str, value: Any) -> None:
-        """Set one column of the current row."""
+        """Set one column of the current row.
+
+        Parameters
+        ----------
+        name : str
+            The column.
+        value : float or array_like
+            Its value (``prod(shape)`` values).
+        """
         c = self.by_name[name]
         if c.size == 1:
             self.row[c.offset] = value
         else:
             self.row[c.offset : c.offset + c.size] = np.ravel(value)
 
-    def commit(self) -> None:
-        """Append the current row to the ring (the writer thread takes it from there)."""
-        if self.head - self.tail >= self.capacity:
-            self.dropped += 1  # the writer is stalled: keep the loop running, count the loss
-            return
-        self.ring[self.head % self.capacity] = self.row
-        self.head += 1
+    def commit(self) -> bool:
+        """Append the current row to the ring; False (and counted in ``dropped``) when the ring is full.
+
+        Returns
+        -------
+        bool
+            True when the row is in the ring. A full ring means the writer
+            has fallen ``capacity`` rows behind: the live runner treats it as
+            a log failure and stops the run.
+        """
+        ctl = self._ctl
+        head = int(ctl[lw.HEAD])
+        if head - int(ctl[lw.TAIL]) >= self.capacity:
+            self.dropped += 1
+            return False
+        self.ring[head % self.capacity] = self.row
+        ctl[lw.HEAD] = head + 1
+        return True
 
     def event(self, kind: str, **fields: Any) -> None:
-        """Queue an event line for ``events.jsonl``."""
-        self._events.append({"kind": kind, "unix": time.time(), **fields})
+        """Queue an event line for ``events.jsonl`` (handed to the writer process when it runs).
 
-    # -- writer thread ----------------------------------------------------------------------------
-    def start(self) -> None:
-        """Start the writer thread (before the loop switches to a real-time policy, so it stays normal)."""
-        self._thread.start()
+        Parameters
+        ----------
+        kind : str
+            What happened (``"start"``, ``"trip"``, ``"stop"``, ...).
+        **fields
+            free-form fields of the logged event
+        """
+        line = json.dumps({"kind": kind, "unix": time.time(), **fields}, default=str) + "\n"
+        data = line.encode()
+        if self._pipe >= 0 and not self._events and len(data) <= select.PIPE_BUF:
+            try:
+                if os.write(self._pipe, data) == len(data):  # all or nothing up to PIPE_BUF
+                    return
+            except (BlockingIOError, BrokenPipeError):
+                pass  # the pipe is full or the writer is gone: keep it for close()
+        self._events.append(line)
+
+    def check(self) -> str:
+        """Why the log is not being written (``""``: all is well); a few hundred ns, for every tick.
+
+        Returns
+        -------
+        str
+            ``""``, or a one-line reason: the writer process failed (its
+            error, e.g. a full disk), died, or showed no sign of life for
+            ``stall_timeout`` s.
+        """
+        if self._failure or self._proc is None:
+            return self._failure
+        ctl = self._ctl
+        status = int(ctl[lw.STATUS])
+        if status == lw.FAILED:
+            self._failure = f"telemetry writer failed: {lw.read_message(self._shm.buf)}"  # type: ignore[union-attr]
+        elif time.monotonic_ns() - int(ctl[lw.HEARTBEAT]) > self.stall_timeout * 1e9:
+            code = self._proc.poll()
+            self._failure = (
+                f"telemetry writer process died (exit status {code})"
+                if code is not None
+                else f"telemetry writer process hung: no progress for more than {self.stall_timeout:g} s"
+            )
+        return self._failure
+
+    # -- the writer process -----------------------------------------------------------------------
+    def start(self, timeout: float = 30.0) -> None:
+        """Move the ring into shared memory and start the writer process; returns once it writes.
+
+        Parameters
+        ----------
+        timeout : float
+            Seconds to wait for the process to start.
+
+        Raises
+        ------
+        RuntimeError
+            The process did not start within ``timeout`` or exited at once.
+        """
+        if self._proc is not None:
+            raise RuntimeError("TelemetryWriter already started")
+        self._drain()  # the events queued so far, in this process
+        shm = shared_memory.SharedMemory(create=True, size=lw.block_size(self.capacity, self.width))
+        ctl = np.ndarray((lw.CTL_WORDS,), np.uint64, shm.buf, 0)
+        ctl[:] = self._ctl
+        ctl[lw.STATUS] = lw.STARTING
+        ring = np.ndarray((self.capacity, self.width), np.float64, shm.buf, lw.RING_OFFSET)
+        ring[:] = self.ring
+        self._shm, self._ctl, self.ring = shm, ctl, ring
+        r, w = os.pipe()
+        fcntl.fcntl(w, fcntl.F_SETFL, fcntl.fcntl(w, fcntl.F_GETFL) | os.O_NONBLOCK)
+        args = [str(self.capacity), str(self.width), repr(self.flush_interval), repr(self.fsync_interval), str(r)]
+        try:
+            # a fresh interpreter on the script (standard library only): never the user's script
+            self._proc = subprocess.Popen(
+                [sys.executable, lw.__file__, shm.name, str(self.path), str(self.events_path), *args],
+                pass_fds=(r,),
+                stdin=subprocess.DEVNULL,
+            )
+        finally:
+            os.close(r)
+        self._pipe = w
+        deadline = time.monotonic() + timeout
+        while int(ctl[lw.STATUS]) == lw.STARTING:
+            if self._proc.poll() is not None or time.monotonic() > deadline:
+                code = self._proc.poll()
+                self._stop_process()
+                raise RuntimeError(
+                    f"the telemetry writer process did not start (exit status {code}) within {timeout:g} s"
+                )
+            time.sleep(0.005)
+
+    def _stop_process(self) -> None:
+        """Ask the writer process to finish (EOF on its pipe), wait, and take the ring back into this process."""
+        if self._pipe >= 0:
+            os.close(self._pipe)
+            self._pipe = -1
+        proc, shm = self._proc, self._shm
+        if proc is not None:
+            self._ctl[lw.STOP] = 1
+            try:
+                proc.wait(10.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()  # hung in a write: nothing more will come from it
+                proc.wait(5.0)
+            self._proc = None
+        if shm is not None:
+            if int(self._ctl[lw.STATUS]) == lw.FAILED and not self._failure:
+                self._failure = f"telemetry writer failed: {lw.read_message(shm.buf)}"
+            self.flushes = int(self._ctl[lw.FLUSHES])
+            self.max_write_s = max(self.max_write_s, int(self._ctl[lw.MAX_WRITE_NS]) * 1e-9)
+            self.ring, self._ctl = self.ring.copy(), self._ctl.copy()  # readable after close
+            shm.close()
+            shm.unlink()
+            self._shm = None
+
+    # -- in this process --------------------------------------------------------------------------
+    @staticmethod
+    def _open(path: Path) -> Any:
+        """The files of the in-process drain (a seam for tests that make writes fail)."""
+        return open(path, "ab")  # noqa: SIM115 - closed by the caller
 
     def _drain(self) -> None:
-        with self._lock:
-            head = self.head
-            t0 = time.perf_counter()
-            if head > self.tail:
-                a, b = self.tail % self.capacity, head % self.capacity
-                if head - self.tail == self.capacity or b <= a:
-                    chunk = np.concatenate((self.ring[a:], self.ring[:b])) if b else self.ring[a:].copy()
-                else:
-                    chunk = self.ring[a:b]
-                self._f.write(chunk.astype("<f8", copy=False).tobytes())
-                self._f.flush()
-                self.tail = head
-                self.flushes += 1
-            while self._events:
-                self._ev.write(json.dumps(self._events.popleft(), default=str) + "\n")
-                self._ev.flush()
-            self.max_write_s = max(self.max_write_s, time.perf_counter() - t0)
+        """Write the committed rows and the queued events in this process; on an error cut back and raise."""
+        head, tail = self.head, self.tail
+        t0 = time.perf_counter()
+        if head > tail:
+            a, b = tail % self.capacity, head % self.capacity
+            if b <= a:
+                chunk = np.concatenate((self.ring[a:], self.ring[:b])) if b else self.ring[a:].copy()
+            else:
+                chunk = self.ring[a:b]
+            _append(self._open(self.path), chunk.astype("<f8", copy=False).tobytes())
+            self._ctl[lw.TAIL] = head
+            self.flushes += 1
+        if self._events:
+            _append(self._open(self.events_path), "".join(self._events).encode())
+            self._events.clear()
+        self.max_write_s = max(self.max_write_s, time.perf_counter() - t0)
 
-    def _run(self) -> None:
-        last_sync = time.monotonic()
-        while not self._stop.wait(self.flush_interval):
+    def close(self, raise_errors: bool = True) -> None:
+        """Stop the writer process, write what is left in this process, fsync and close.
+
+        Parameters
+        ----------
+        raise_errors : bool
+            Raise a write error (``OSError``); when False it is appended to
+            ``errors`` instead and the rows or events it could not write stay
+            queued (:meth:`flush_events` may retry the events).
+        """
+        self._stop_process()
+        try:
             self._drain()
-            if self.fsync_interval and time.monotonic() - last_sync >= self.fsync_interval:
-                os.fsync(self._f.fileno())
-                last_sync = time.monotonic()
+        except OSError as exc:
+            if raise_errors:
+                raise
+            self.errors.append(f"{exc.strerror or exc} (errno {exc.errno}) writing the log in {self.dir}")
 
-    def close(self) -> None:
-        """Stop the thread, write what is left, fsync and close."""
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=5.0)
-        self._drain()
-        os.fsync(self._f.fileno())
-        self._f.close()
-        self._ev.close()
+    def flush_events(self) -> bool:
+        """Write the queued events in this process (after :meth:`close`); True when none is left.
+
+        Returns
+        -------
+        bool
+            All events are in ``events.jsonl``.
+        """
+        if not self._events:
+            return True
+        try:
+            _append(self._open(self.events_path), "".join(self._events).encode())
+        except OSError as exc:
+            self.errors.append(f"{exc.strerror or exc} (errno {exc.errno}) writing {self.events_path}")
+            return False
+        self._events.clear()
+        return True
+
+
+def _append(f: Any, data: bytes) -> None:
+    """Append ``data`` to the open file ``f`` and fsync; on an error cut it back to its old size and raise."""
+    with f:
+        size = os.fstat(f.fileno()).st_size
+        try:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        except OSError:
+            try:
+                os.ftruncate(f.fileno(), size)  # no torn row or line left behind
+            except OSError:
+                pass
+            raise
+
+
+class SpaceReserve:
+    """Disk space held for a run's final record, given back just before that record is written.
+
+    A full disk must not cost the record of how a run stopped: the runner
+    reserves ``size`` bytes in the run folder before the first tick (a
+    hidden file, allocated with ``posix_fallocate``) and removes it right
+    before it writes the stop event, ``timing.json`` and ``run.json``.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The run folder.
+    size : int
+        Bytes to hold.
+
+    Raises
+    ------
+    OSError
+        The space is not there (the disk is already full).
+    """
+
+    NAME = ".final-record-reserve"
+
+    def __init__(self, folder: str | os.PathLike[str], size: int = 256 * 1024) -> None:
+        self.path = Path(folder) / self.NAME
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            try:
+                os.posix_fallocate(fd, 0, size)
+            except OSError as exc:
+                if exc.errno not in (errno.EOPNOTSUPP, errno.EINVAL):
+                    raise
+                os.write(fd, bytes(size))  # a file system without fallocate: real blocks then
+                os.fsync(fd)
+        except OSError:
+            os.close(fd)
+            self.path.unlink(missing_ok=True)
+            raise
+        os.close(fd)
+
+    def release(self) -> None:
+        """Give the space back (idempotent)."""
+        self.path.unlink(missing_ok=True)
 
 
 def _read_header(buf: bytes, path: Path) -> tuple[dict[str, Any], int]:
