@@ -5,7 +5,11 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= out
 
-.PHONY: demo test lint typecheck docs bench bench-peers clean
+# the hardware, station and browser tests on a loaded machine: two CPU hogs run meanwhile
+# (started and stopped here); every test must check behaviour from logs and events, never wall-clock luck
+STRESS_TESTS ?= tests/hw_io tests/station
+
+.PHONY: demo test test-stress lint typecheck docs bench bench-peers clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,6 +27,11 @@ test: $(VENV)/.installed
 	$(VENV)/bin/mypy
 	$(PY) -m pytest --cov=shad_blocks --cov=shad_diagrams --cov=shad_fmi --cov=shad_hw --cov=shad_station --cov-report=term:skip-covered
 	$(MAKE) docs
+
+test-stress: $(VENV)/.installed
+	$(PY) -c "while True: pass" & h1=$$!; $(PY) -c "while True: pass" & h2=$$!; \
+	trap 'kill $$h1 $$h2 2>/dev/null' EXIT INT TERM; \
+	$(PY) -m pytest -q -p no:cacheprovider $(STRESS_TESTS)
 
 lint: $(VENV)/.installed
 	$(VENV)/bin/ruff check .

@@ -149,6 +149,10 @@ def serve(
     finally:
         os.close(log_fd)
         os.close(ev_fd)
+        d.ctl.release()  # every view first: the block cannot be unmapped under one
+        ctl.release()
+        del d, ctl, buf
+        shm.close()
     return status
 
 

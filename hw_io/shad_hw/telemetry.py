@@ -176,6 +176,7 @@ class TelemetryWriter:
         self._shm: shared_memory.SharedMemory | None = None
         self._proc: subprocess.Popen[bytes] | None = None
         self._pipe = -1
+        self._pipe_r = -1
         self._failure = ""
         self.flushes = 0
         self.max_write_s = 0.0
@@ -307,7 +308,9 @@ class TelemetryWriter:
         ring[:] = self.ring
         self._shm, self._ctl, self.ring = shm, ctl, ring
         r, w = os.pipe()
-        fcntl.fcntl(w, fcntl.F_SETFL, fcntl.fcntl(w, fcntl.F_GETFL) | os.O_NONBLOCK)
+        for fd in (r, w):
+            fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) | os.O_NONBLOCK)
+        self._pipe_r = os.dup(r)  # kept: what a dead writer left in the pipe is read back at close
         args = [str(self.capacity), str(self.width), repr(self.flush_interval), repr(self.fsync_interval), str(r)]
         try:
             # a fresh interpreter on the script (standard library only): never the user's script
@@ -338,11 +341,12 @@ class TelemetryWriter:
         if proc is not None:
             self._ctl[lw.STOP] = 1
             try:
-                proc.wait(10.0)
+                proc.wait(1.0 if self._failure else 10.0)
             except subprocess.TimeoutExpired:
                 proc.kill()  # hung in a write: nothing more will come from it
                 proc.wait(5.0)
             self._proc = None
+            self._recover_events()
         if shm is not None:
             if int(self._ctl[lw.STATUS]) == lw.FAILED and not self._failure:
                 self._failure = f"telemetry writer failed: {lw.read_message(shm.buf)}"
@@ -352,6 +356,25 @@ class TelemetryWriter:
             shm.close()
             shm.unlink()
             self._shm = None
+
+    def _recover_events(self) -> None:
+        """Event lines still in the pipe (the writer died or hung before reading them) go first in the queue."""
+        chunks = []
+        while True:
+            try:
+                data = os.read(self._pipe_r, 1 << 16)
+            except BlockingIOError:
+                break
+            if not data:
+                break
+            chunks.append(data)
+        os.close(self._pipe_r)
+        self._pipe_r = -1
+        text = b"".join(chunks).decode(errors="replace")
+        if text and not text.startswith("{"):  # the dead writer had taken the start of this line
+            text = text[text.find("\n") + 1 :]
+        if text:
+            self._events.appendleft(text)
 
     # -- in this process --------------------------------------------------------------------------
     @staticmethod

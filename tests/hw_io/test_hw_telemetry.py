@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
 import subprocess
@@ -54,14 +55,76 @@ def test_torn_last_row_is_dropped(tmp_path: Path) -> None:
     assert len(read_events(tmp_path)) == 1
 
 
-def test_ring_keeps_running_when_the_writer_stalls(tmp_path: Path) -> None:
+def test_a_full_ring_refuses_rows_and_counts_them(tmp_path: Path) -> None:
     wr = TelemetryWriter(tmp_path, [Column("tick")], 1e-3, capacity=8)
-    for k in range(12):  # writer thread never started: the ring fills, the loop goes on
+    stored = []
+    for k in range(12):  # writer never started: the ring fills; commit says so (the runner trips LOG_WRITE)
         wr.put("tick", k)
-        wr.commit()
-    assert wr.dropped == 4
+        stored.append(wr.commit())
+    assert stored == [True] * 8 + [False] * 4 and wr.dropped == 4
     wr.close()
     np.testing.assert_array_equal(read_log(tmp_path)["tick"], np.arange(8))
+
+
+class _FullDisk:
+    """A file that takes nothing: every write raises ENOSPC, as a full disk does."""
+
+    def __init__(self, path: Path) -> None:
+        self._f = open(path, "ab")  # noqa: SIM115
+
+    def fileno(self) -> int:
+        return self._f.fileno()
+
+    def write(self, data: bytes) -> int:
+        self._f.write(data[: len(data) // 2])  # part of it reached the file before the disk was full
+        self._f.flush()
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    def flush(self) -> None:
+        pass
+
+    def __enter__(self) -> _FullDisk:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._f.close()
+
+
+def test_a_write_that_meets_a_full_disk_leaves_no_torn_row_and_keeps_the_events(tmp_path: Path, monkeypatch) -> None:
+    wr = TelemetryWriter(tmp_path, [Column("tick"), Column("v", (3,))], 1e-3)
+    size = (tmp_path / "telemetry.shlog").stat().st_size
+    for k in range(5):
+        wr.put("tick", k)
+        wr.commit()
+    wr.event("stop", tick=4, trigger="LOG_WRITE")
+    monkeypatch.setattr(TelemetryWriter, "_open", staticmethod(_FullDisk))
+    with pytest.raises(OSError, match="No space left"):
+        wr._drain()
+    wr.close(raise_errors=False)
+    assert wr.errors and "No space left on device (errno 28)" in wr.errors[0]
+    assert (tmp_path / "telemetry.shlog").stat().st_size == size  # cut back: no half row
+    assert wr.head - wr.tail == 5  # the rows are still counted as not written
+    assert not wr.flush_events()  # still full: the stop event stays queued
+    monkeypatch.undo()  # space again (the runner frees its reserve here)
+    assert wr.flush_events()
+    assert read_events(tmp_path)[-1] == {**read_events(tmp_path)[-1], "kind": "stop", "trigger": "LOG_WRITE"}
+    assert read_log(tmp_path).meta["rows"] == 0 and read_log(tmp_path).meta["torn_bytes"] == 0
+
+
+def test_the_writer_process_reports_enospc(tmp_path: Path) -> None:
+    wr = TelemetryWriter(tmp_path, [Column("tick")], 1e-3)
+    (tmp_path / "telemetry.shlog").unlink()
+    (tmp_path / "telemetry.shlog").symlink_to("/dev/full")  # the kernel's ENOSPC on every write
+    wr.start()
+    assert wr.check() == ""
+    wr.put("tick", 1)
+    wr.commit()
+    deadline = time.monotonic() + 60
+    while not wr.check() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert wr.check().startswith("telemetry writer failed: No space left on device (errno 28)")
+    wr.close(raise_errors=False)
+    assert wr.head - wr.tail == 1 and wr.errors
 
 
 def test_bad_arguments(tmp_path: Path) -> None:

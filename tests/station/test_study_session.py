@@ -1,7 +1,9 @@
 """A whole study session on the emulator with a simulated operator (shortened trials), one abort, one safety trip.
 
-Real time on a shared machine: the overrun trigger is off and up to 100
-stale samples in a row are tolerated (as in tests/hw_io/test_hw_emulator.py).
+Real time on a shared machine: the overrun and stale triggers are off (an
+emulator process starved by a loaded machine sends late samples; whether a
+trial completes must not depend on that), so the only stops are the abort
+and the encoder jump injected here; both are checked from the stored record.
 """
 
 from __future__ import annotations
@@ -49,7 +51,7 @@ def session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, A
         lambda seg: EmulatorBackend(operator=spec, max_runtime_s=300),
         station_controller,
         CFG,
-        safety=SafetyConfig(disabled={"OVERRUN"}, stale_ticks=100),
+        safety=SafetyConfig(disabled={"OVERRUN", "STALE"}),
         backend_name="emulator",
         simulated_operator=spec,
         on_tick=inject,
