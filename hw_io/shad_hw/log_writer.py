@@ -38,6 +38,8 @@ import sys
 import time
 from multiprocessing import resource_tracker, shared_memory
 
+__all__ = ["block_size", "read_message", "serve"]
+
 # control words (uint64 each)
 HEAD, TAIL, HEARTBEAT, STATUS, STOP, FLUSHES, MAX_WRITE_NS, ERRNO, LOG_BYTES = range(9)
 CTL_WORDS = 16
@@ -107,7 +109,32 @@ class _Drainer:
 def serve(
     shm_name: str, log_path: str, events_path: str, capacity: int, width: int, flush: float, fsync: float, pipe_fd: int
 ) -> int:
-    """Drain the ring and the event pipe until EOF, ``STOP`` or the parent's death; the exit status."""
+    """Drain the ring and the event pipe until EOF, ``STOP`` or the parent's death.
+
+    Parameters
+    ----------
+    shm_name : str
+        Name of the shared block (created and unlinked by the parent).
+    log_path : str
+        The telemetry log, its header already written.
+    events_path : str
+        ``events.jsonl``.
+    capacity : int
+        Rows in the ring.
+    width : int
+        float64 values per row.
+    flush : float
+        Seconds between drains.
+    fsync : float
+        Seconds between ``fsync`` calls (0: only at the end).
+    pipe_fd : int
+        Read end of the event pipe.
+
+    Returns
+    -------
+    int
+        The exit status: 0 stopped as asked, 1 a write failed (``STATUS`` is ``FAILED``).
+    """
     parent = os.getppid()
     shm = shared_memory.SharedMemory(name=shm_name)
     # the parent owns (and unlinks) the block: this process must not count as an owner too

@@ -25,6 +25,7 @@ Output folder::
 from __future__ import annotations
 
 import math
+import os
 import signal
 import threading
 import time
@@ -41,7 +42,7 @@ from shad_blocks.core import CompiledDiagram, Diagram, ExecutorUnavailable, Wiri
 from .device import Backend, BackendError, Sample
 from .realtime import RealtimeOptions, RealtimeSession, summarise_timing, wait_until
 from .records import FeedbackStats, LiveResult, discard_run_folder, new_run_folder, write_final_record
-from .safety import SafetyConfig, State, Supervisor, Trigger
+from .safety import SafetyConfig, Supervisor, Trigger
 from .stepper import TickStepper
 from .telemetry import Column, SpaceReserve, TelemetryWriter
 
@@ -143,7 +144,8 @@ class LiveRun:
     Raises
     ------
     ValueError
-        ``duration`` is not a positive finite number, the diagram's step differs
+        ``duration`` is not a positive finite number (or too long for this machine's
+        memory), the diagram's step differs
         from the backend's sample period, ``flush_interval``, ``stale_max`` or
         ``stale_window`` is out of range, or ``out_dir`` is not empty (a run
         folder is never reused).
@@ -214,6 +216,13 @@ class LiveRun:
                 )
         self.duration = float(duration)
         self.n_ticks = round(self.duration / self.dt)
+        need = 17 * self.n_ticks  # bytes of the per-tick timing record (lateness, compute, overrun)
+        room = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 4
+        if need > room:
+            raise ValueError(
+                f"duration {duration:g} s is too long: its {self.n_ticks} ticks need {need / 2**30:.3g} GiB of "
+                f"timing record, more than a quarter of this machine's memory (at most {room / 17 * self.dt:.0f} s)"
+            )
         self.sup = Supervisor(safety, self.dt)
         if Trigger.LOG_WRITE in self.sup.off:
             raise ValueError("the LOG_WRITE trigger cannot be disabled: a run that cannot keep its record stops")
@@ -250,7 +259,6 @@ class LiveRun:
         self.meta = {
             "diagram": cd.diagram.name,
             "backend": backend.name,
-            "backend_record": backend.describe(),
             "stepper": getattr(self.stepper, "executor", "python"),
             "stepper_reason": self.stepper_reason,
             "duration_s": self.duration,

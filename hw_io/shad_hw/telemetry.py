@@ -44,8 +44,8 @@ import subprocess
 import sys
 import time
 from collections import deque
-from multiprocessing import shared_memory
 from collections.abc import Mapping, Sequence
+from multiprocessing import shared_memory
 from pathlib import Path
 from typing import Any
 

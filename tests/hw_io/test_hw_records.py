@@ -103,7 +103,12 @@ def test_a_dead_writer_process_trips_and_its_rows_are_written_after(tmp_path: Pa
 
     rig = make_rig(force=(0.0, 3.0, 0.0))
     res = run_live(
-        controller(), rig.backend, 60.0, tmp_path, safety=safety(disabled={"OVERRUN"}), on_tick=kill_writer,
+        controller(),
+        rig.backend,
+        60.0,
+        tmp_path,
+        safety=safety(disabled={"OVERRUN"}),
+        on_tick=kill_writer,
         writer_timeout=0.5,
     )
     err = capfd.readouterr().err
@@ -119,7 +124,12 @@ def test_a_hung_writer_process_trips(tmp_path: Path, capfd: Any) -> None:
 
     rig = make_rig(force=(0.0, 3.0, 0.0))
     res = run_live(
-        controller(), rig.backend, 60.0, tmp_path, safety=safety(disabled={"OVERRUN"}), on_tick=stop_writer,
+        controller(),
+        rig.backend,
+        60.0,
+        tmp_path,
+        safety=safety(disabled={"OVERRUN"}),
+        on_tick=stop_writer,
         writer_timeout=0.5,
     )
     err = capfd.readouterr().err
@@ -205,6 +215,13 @@ def test_an_error_before_the_first_tick_leaves_no_run_folder(tmp_path: Path) -> 
     with pytest.raises(ValueError, match="LOG_WRITE trigger cannot be disabled"):
         LiveRun(controller(), _NoDevice(), 1.0, tmp_path / "c", safety=safety(disabled={"LOG_WRITE"}))
     assert not (tmp_path / "c").exists()
+
+
+def test_durations_that_cannot_run_are_refused_before_anything_is_written(tmp_path: Path) -> None:
+    for bad, match in ((float("inf"), "positive finite"), (float("nan"), "positive finite"), (1e12, "too long")):
+        with pytest.raises(ValueError, match=match):
+            LiveRun(controller(), make_rig().backend, bad, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
 
 
 def test_the_record_of_a_fake_run_names_the_fake_backend(tmp_path: Path) -> None:
