@@ -224,8 +224,6 @@ class LiveRun:
                 f"timing record, more than a quarter of this machine's memory (at most {room / 17 * self.dt:.0f} s)"
             )
         self.sup = Supervisor(safety, self.dt)
-        if Trigger.LOG_WRITE in self.sup.off:
-            raise ValueError("the LOG_WRITE trigger cannot be disabled: a run that cannot keep its record stops")
         self.feedback = FeedbackStats(window=stale_window, limit=float(stale_max))
         self.rt = RealtimeSession(realtime or RealtimeOptions())
         self.on_tick = on_tick

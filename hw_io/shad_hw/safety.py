@@ -157,7 +157,7 @@ class SafetyConfig:
     """Limits and the stop sequence of the supervisor (SI units; defaults documented in the module).
 
     ``disabled`` names triggers to ignore (e.g. ``{"OVERRUN"}`` on a VM);
-    SIGINT, SIGTERM, EXCEPTION, BAD_OUTPUT, IO_ERROR, END and USER cannot be disabled.
+    SIGINT, SIGTERM, EXCEPTION, BAD_OUTPUT, IO_ERROR, END, USER and LOG_WRITE cannot be disabled.
 
     Joint quantities are per joint s1, theta2, theta3, theta4 (m for s1,
     rad for the revolute joints); a scalar given for one applies to all.
@@ -234,7 +234,7 @@ class SafetyConfig:
     post_s: float = 0.05
     disabled: set[str] = field(default_factory=set)
 
-    _ALWAYS = frozenset({"SIGINT", "SIGTERM", "EXCEPTION", "BAD_OUTPUT", "IO_ERROR", "END", "USER"})
+    _ALWAYS = frozenset({"SIGINT", "SIGTERM", "EXCEPTION", "BAD_OUTPUT", "IO_ERROR", "END", "USER", "LOG_WRITE"})
 
     def __post_init__(self) -> None:
         unknown = {d.upper() for d in self.disabled} - set(Trigger.__members__)

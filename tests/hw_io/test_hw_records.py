@@ -212,7 +212,7 @@ def test_an_error_before_the_first_tick_leaves_no_run_folder(tmp_path: Path) -> 
     with pytest.raises(BackendError, match="can0 not found"):
         run_live(controller(), _NoDevice(), 1.0, tmp_path / "b")
     assert list((tmp_path / "b").iterdir()) == []  # the folder the user made stays, empty
-    with pytest.raises(ValueError, match="LOG_WRITE trigger cannot be disabled"):
+    with pytest.raises(ValueError, match=r"\['LOG_WRITE'\] cannot be disabled"):
         LiveRun(controller(), _NoDevice(), 1.0, tmp_path / "c", safety=safety(disabled={"LOG_WRITE"}))
     assert not (tmp_path / "c").exists()
 
