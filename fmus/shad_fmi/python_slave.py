@@ -16,7 +16,6 @@ the native route: ``f[0]``, ``K.k[0,1]``).
 from __future__ import annotations
 
 import json
-import math
 import pickle
 import sys
 from dataclasses import dataclass
@@ -37,6 +36,11 @@ BUNDLE_FILE = "shad_diagram.pkl"
 MODULES_DIR = "modules"
 #: bumped when the bundle or the serialised FMU state changes layout
 BUNDLE_FORMAT = 1
+#: Tolerance, as a fraction of ``dt``, of the step size, communication point
+#: and start time checks (the native FMUs' ``SBW_TICK_TOL``): a master that
+#: accumulates ``t += h`` is a few ulps off ``k * dt``; such a value is rounded
+#: to the nearest tick count and the FMU's time stays ``tick * dt``.
+TICK_TOL = 1e-3
 #: a numeric parameter with more elements (a lookup table, a waypoint list) stays embedded
 MAX_PARAMETER_ELEMENTS = 64
 
@@ -298,7 +302,7 @@ class ShadDiagramSlave(Fmi2Slave):
             logged as an FMI error).
         """
         k = round(start_time / self.dt)
-        if not math.isclose(k * self.dt, start_time, rel_tol=1e-9, abs_tol=1e-12) or k < 0:
+        if not abs(k * self.dt - start_time) <= TICK_TOL * self.dt or k < 0:
             self._error(
                 f"start time {start_time!r} s is not a non-negative multiple of the diagram step dt = {self.dt!r} s"
             )
@@ -328,10 +332,11 @@ class ShadDiagramSlave(Fmi2Slave):
         ----------
         current_time : float
             Time of the start of the step, s: must be the FMU's current
-            time (its tick times ``dt``, to within ``dt / 1000``).
+            time (its tick times ``dt``, to within ``TICK_TOL * dt``).
         step_size : float
             Length of the step, s: a non-negative integer multiple of the
-            diagram's ``dt`` (0 recomputes the outputs only).
+            diagram's ``dt`` to within ``TICK_TOL * dt``, rounded to the
+            nearest tick count (0 recomputes the outputs only).
 
         Returns
         -------
@@ -344,13 +349,13 @@ class ShadDiagramSlave(Fmi2Slave):
         if self._failed is not None:
             return self._error(f"doStep refused after an earlier failure: {self._failed}")
         n = round(step_size / self.dt)
-        if n < 0 or not math.isclose(n * self.dt, step_size, rel_tol=1e-9, abs_tol=0.0):
+        if n < 0 or not abs(n * self.dt - step_size) <= TICK_TOL * self.dt:
             return self._error(
                 f"doStep(t = {current_time!r}, h = {step_size!r}): h is not a non-negative "
                 f"integer multiple of the diagram step dt = {self.dt!r} s"
             )
         ctx = self._context()
-        if abs(current_time - ctx.tick * self.dt) > 1e-3 * self.dt:
+        if not abs(current_time - ctx.tick * self.dt) <= TICK_TOL * self.dt:
             return self._error(
                 f"doStep(t = {current_time!r}, h = {step_size!r}): the FMU is at "
                 f"t = {ctx.tick * self.dt!r} s (tick {ctx.tick})"

@@ -51,14 +51,14 @@ static sbw_status sbw_model_failed(const sbw_inst *c, const char *fn) {
 
 /* -- modes and stepping ------------------------------------------------------------------------ */
 
-/* t = n * dt for a whole n >= 0, to within max(1e-9 * max(|n dt|, |t|), 1e-12), as shad_blocks'
- * t_end check: masters that accumulate time hand over steps such as 0.0010000000028735911 */
+/* t = n * dt for a whole n >= 0, to within SBW_TICK_TOL * dt (the same tolerance for the step size,
+ * the communication point and the start time): a master that accumulates t += h hands over steps
+ * such as 0.0010000000028735911 and points a few ulps off k * dt. Such a value is rounded to the
+ * nearest tick count; the FMU's time stays tick * dt, never accumulated. */
 static int sbw_ticks_of(double t, int64_t *n) {
     if (!isfinite(t) || t < 0.0) return 0;
     const double q = nearbyint(t / SB_DT);
-    const double tq = q * SB_DT;
-    const double tol = fmax(1e-9 * fmax(fabs(tq), fabs(t)), 1e-12);
-    if (fabs(tq - t) > tol) return 0;
+    if (!(fabs(q * SB_DT - t) <= SBW_TICK_TOL * SB_DT)) return 0;
     *n = (int64_t)q;
     return 1;
 }
@@ -117,7 +117,7 @@ sbw_status sbw_do_step(sbw_inst *c, const char *fn, double t, double h) {
                 fn, h, SB_DT);
         return SBW_ERROR;
     }
-    if (!(fabs(t / SB_DT - (double)c->m.tick) <= 1e-3)) {
+    if (!(fabs(t / SB_DT - (double)c->m.tick) <= SBW_TICK_TOL)) {
         sbw_log(c, SBW_ERROR,
                 "%s: currentCommunicationPoint %.17g s does not match the FMU's time %.17g s (tick %lld of dt = "
                 "%.17g s)",

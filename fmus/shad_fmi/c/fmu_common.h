@@ -89,6 +89,9 @@ sbw_status sbw_set_start_time(sbw_inst *c, const char *fn, double start_time);
 sbw_status sbw_exit_initialization(sbw_inst *c, const char *fn);
 sbw_status sbw_terminate(sbw_inst *c);
 sbw_status sbw_reset(sbw_inst *c);
+/* The tolerance, as a fraction of dt, of the step size, communication point and start time checks:
+ * a value within SBW_TICK_TOL * dt of a whole number of ticks counts as that number of ticks. */
+#define SBW_TICK_TOL 1e-3
 /* the time and step checks of doStep, then h / dt ticks of the model */
 sbw_status sbw_do_step(sbw_inst *c, const char *fn, double t, double h);
 double sbw_time(const sbw_inst *c);
