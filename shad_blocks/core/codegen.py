@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from .errors import SimulationError
+from .errors import SimulationError, StopSimulation
 
 if TYPE_CHECKING:
     from .graph import Entry
@@ -110,9 +110,13 @@ def make_runner(
         block_at = {
             n: int(line.rsplit("# block ", 1)[1]) for n, line in enumerate(source.splitlines(), 1) if "# block " in line
         }
+        update_lines = {n for n, line in enumerate(source.splitlines(), 1) if n in block_at and " = U" in line}
 
         def fail(line: int, k: int, dt: float, exc: Exception) -> Exception:
             b = block_at.get(line, -1)
+            if isinstance(exc, StopSimulation) and b >= 0:  # an update line comes after the tick's log row
+                exc.block, exc.tick, exc.logged = entries[b].path, k, line in update_lines
+                return exc
             if isinstance(exc, SimulationError) or b < 0:
                 return exc
             e = entries[b]

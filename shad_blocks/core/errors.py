@@ -38,6 +38,31 @@ class SimulationError(RuntimeError):
     """A block raised while the diagram was running; names the block and the time."""
 
 
+class StopSimulation(SimulationError):
+    """Raised by a block's ``output`` or ``update`` to end the run early (an FMU that asks to terminate).
+
+    ``simulate()`` (the Python interpreter, logging in memory) catches it and
+    returns the results up to the tick it was raised at: through that tick's
+    log row when raised in ``update``, up to the tick before when raised in
+    ``output``. ``res.meta["stopped"]`` then holds the block, the tick, the
+    time and the message. Elsewhere (a stepper, a streamed log) it is the
+    :class:`SimulationError` it derives from.
+
+    Parameters
+    ----------
+    message : str
+        Why the run stops, naming the thing that stopped it.
+    """
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
+        #: filled in by the interpreter: the stopping block's path, the tick, whether its log row was written
+        self.block: str | None = None
+        self.tick: int | None = None
+        self.logged = False
+
+
 def suggest(name: str, candidates: Iterable[str]) -> str:
     """Return a ' Did you mean ...?' hint with the closest candidates, or ''."""
     close = difflib.get_close_matches(name, list(candidates), n=3, cutoff=0.5)

@@ -16,7 +16,7 @@ import numpy as np
 
 from .block import shape_str
 from .context import Context
-from .errors import DiagramError, SimulationError
+from .errors import DiagramError, SimulationError, StopSimulation
 from .executors import RunRequest, register_executor
 from .graph import Entry
 from .plan import Plan
@@ -52,9 +52,24 @@ class PythonExecutor:
                 return writer.commit(ctx.batched, plan.aliases, plan.single_output, meta)
         plan.check_log_size(n_log, ctx.n_batch, log_sig, run.max_log_bytes)
         buffers = [np.empty((n_log, ctx.n_batch, *plan.signals[j].shape)) for j in log_sig]
-        li = advance(plan, ctx, n, providers=providers, log=(log_sig, buffers, dec), progress=run.progress)
-        assert li == n_log or not log_sig, (li, n_log)
-        meta.update(solver_meta(plan, ctx))
+        try:
+            li = advance(plan, ctx, n, providers=providers, log=(log_sig, buffers, dec), progress=run.progress)
+            assert li == n_log or not log_sig, (li, n_log)
+            meta.update(solver_meta(plan, ctx))
+        except StopSimulation as stop:
+            if stop.tick is None:  # raised where the tick is not known (the continuous solver's stages)
+                raise SimulationError(stop.message) from stop
+            # a block ended the run: keep the rows logged so far (through the stopping tick's row if
+            # it was raised in an update, which comes after the tick's log)
+            last = stop.tick if stop.logged else stop.tick - 1
+            n_log = last // dec + 1 if last >= 0 else 0
+            buffers = [buf[:n_log] for buf in buffers]
+            meta["stopped"] = {
+                "block": stop.block,
+                "tick": stop.tick,
+                "t": stop.tick * plan.dt,
+                "message": stop.message,
+            }
         t = np.arange(n_log) * dec * plan.dt
         data = {plan.signals[j].name: buf for j, buf in zip(log_sig, buffers)}
         return Results(t, data, ctx.batched, plan.aliases, plan.single_output, meta)
@@ -277,6 +292,9 @@ def checked_tick(
         u = tuple(S[j] for j in e.in_idx)
         try:
             outs = e.block.output(t, X[e.index] if e.stateful else None, u, C[e.index])
+        except StopSimulation as stop:
+            stop.block, stop.tick, stop.logged = e.path, k, False
+            raise
         except Exception as exc:
             raise block_failure(plan, e, k, exc) from exc
         if not isinstance(outs, tuple) or len(outs) != len(e.out_idx):
@@ -303,6 +321,9 @@ def checked_tick(
                 u = tuple(S[j] for j in e.in_idx)
                 try:
                     xn = e.block.update(t, X[e.index], u, C[e.index])
+                except StopSimulation as stop:
+                    stop.block, stop.tick, stop.logged = e.path, k, True
+                    raise
                 except Exception as exc:
                     raise block_failure(plan, e, k, exc) from exc
                 xn = np.asarray(xn, dtype=float)

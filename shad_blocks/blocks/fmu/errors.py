@@ -9,6 +9,11 @@ __all__ = ["FMUError", "FMUSimulationError", "status_name"]
 #: FMI 2 / FMI 3 status codes (the same numbers in both)
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
+#: the status with which an FMI 2 doStep may ask to terminate (with fmi2GetBooleanStatus(fmi2Terminated))
+DISCARD = 2
+#: fmi2StatusKind fmi2Terminated
+FMI2_TERMINATED = 3
+
 #: statuses up to this one are success (Warning included, as fmpy does)
 WORST_SUCCESS = 1
 

@@ -28,8 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from ...core.errors import StopSimulation
 from .description import FMUDescription
-from .errors import WORST_SUCCESS, FMUError, FMUSimulationError, status_name
+from .errors import DISCARD, FMI2_TERMINATED, WORST_SUCCESS, FMUError, FMUSimulationError, status_name
 from .variables import FMUVariable
 
 __all__ = ["FMUInstances"]
@@ -226,6 +227,31 @@ class FMUInstances:
         self._res.ok[m] = False
         at = f"at t = {t!r} s, h = {self.h!r} s" if "DoStep" in call else f"at t = {t!r} s"
         raise FMUSimulationError(self._error(call, status, m, at + (f" ({what})" if what else "")))
+
+    def _step_failed(self, status: int, t: float, m: int, comp: ctypes.c_void_p) -> None:
+        """Raise for a doStep that failed or asked to terminate (FMI 3's flag, FMI 2's Discard + fmi2Terminated).
+
+        A request to terminate ends the run with the results so far (:class:`StopSimulation`); anything
+        else is an :class:`FMUSimulationError`.
+        """
+        call = self._names[1]
+        if self.v3:
+            asked = bool(self._terminate is not None and self._terminate.value)
+        else:
+            asked = False
+            if status == DISCARD:  # FMI 2: a Discard of doStep is a request to stop if fmi2Terminated says so
+                flag = ctypes.c_int(0)
+                got = self._res.function("fmi2GetBooleanStatus")(comp, FMI2_TERMINATED, ctypes.byref(flag))
+                asked = got <= WORST_SUCCESS and bool(flag.value)
+        if not asked:
+            self._fail(call, status, t, m)
+        self._res.ok[m] = False  # the FMU is done: no Terminate call at release
+        member = f" (batch member {m})" if self.n > 1 else ""
+        raise StopSimulation(
+            f"{self.label}{member}: the FMU asked to terminate the simulation ({call} at t = {t!r} s, "
+            f"h = {self.h!r} s, status {status_name(status)}); the run ends there with its results so far."
+            + self.messages()
+        )
 
     def _check(self, call: str, status: int, m: int, where: str) -> None:
         """Raise FMUError for a failed call outside a step (setting up, states)."""
@@ -466,10 +492,8 @@ class FMUInstances:
                 if st > WORST_SUCCESS:
                     self._fail(self._names[0], st, t, m)
             st = do_step(*da)
-            if st > WORST_SUCCESS:
-                self._fail(self._names[1], st, t, m)
-            if terminate is not None and terminate.value:
-                self._fail(self._names[1], 0, t, m, "the FMU asked to terminate the simulation")
+            if st > WORST_SUCCESS or (terminate is not None and terminate.value):
+                self._step_failed(st, t, m, da[0])
             if read and ga is not None:
                 st = get(*ga)
                 if st > WORST_SUCCESS:
