@@ -244,3 +244,20 @@ def test_main_module_function_is_refused(tmp_path: Path, monkeypatch: pytest.Mon
     ):
         shad_fmi.export_fmu(d, tmp_path / "m.fmu", 2, route="python")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("name", ["admittance", "tracking", "controller_admittance", "plant"])
+def test_both_routes_give_every_parameter_the_same_causality_and_variability(name: str, tmp_path: Path) -> None:
+    # initial states (robot/plant.q0, pcomp.th_i, adm.x_d0) and seeds are fixed on both routes
+    from shad_diagrams import examples
+
+    kinds = {}
+    for route in ("native", "python"):
+        path = shad_fmi.export_fmu(getattr(examples, name)(), tmp_path / f"{route}.fmu", 2, route=route)
+        md = read_model_description(str(path))
+        kinds[route] = {v.name: (v.causality, v.variability) for v in md.modelVariables if v.causality == "parameter"}
+    assert kinds["python"] == kinds["native"]
+    fixed = {n for n, (_, var) in kinds["native"].items() if var == "fixed"}
+    assert fixed and all(var == "tunable" for n, (_, var) in kinds["native"].items() if n not in fixed)
+    if name == "admittance":
+        assert {"adm.x_d0[0]", "pcomp.th_i[0]"} <= fixed and "adm.M" not in fixed
