@@ -2,11 +2,40 @@
 
 from __future__ import annotations
 
+import os
 import zipfile
 from pathlib import Path
 from typing import Any
 
 from shad_blocks.core.files import atomic_write
+
+from .errors import ExportError
+
+
+def output_path(path: str | os.PathLike[str]) -> Path:
+    """The ``.fmu`` to write, checked before any work: its folder must exist (no folders are made).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The FMU file to write.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+
+    Raises
+    ------
+    ExportError
+        The folder of ``path`` does not exist, or ``path`` is a folder.
+    """
+    out = Path(path)
+    if not out.parent.is_dir():
+        raise ExportError(f"cannot write the FMU {str(out)!r}: the folder {str(out.parent)!r} does not exist")
+    if out.is_dir():
+        raise ExportError(f"cannot write the FMU {str(out)!r}: it is a directory")
+    return out
 
 
 def write_fmu_zip(root: Path, out: Path) -> None:

@@ -21,7 +21,7 @@ import shad_blocks as sb
 from shad_blocks import cgen
 from shad_blocks.cgen import GeneratedModel
 
-from .archive import write_fmu_zip
+from .archive import output_path, write_fmu_zip
 from .errors import ExportError
 from .model_description import build_description, model_description
 from .python_route import FMI3_REFUSAL, export_python_fmu
@@ -188,9 +188,8 @@ def export_fmu(
                 "with diagram.export_output instead)"
             )
         return export_python_fmu(diagram, path, params, model_identifier=model_identifier)
-    out = Path(path)
+    out = output_path(path)
     gm = generate_model(diagram, params, expose_signals=expose_signals, model_identifier=model_identifier)
-    out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="shad_fmi-") as tmp:
         root = Path(tmp) / "fmu"
         c_files = write_sources(gm, fmi_version, root / "sources", fmi3_arrays)

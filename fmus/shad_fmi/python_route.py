@@ -48,7 +48,7 @@ from shad_blocks.core.block import Batch
 from shad_blocks.core.compile import CompiledDiagram
 
 from . import __version__
-from .archive import write_fmu_zip
+from .archive import output_path, write_fmu_zip
 from .errors import ExportError
 from .model_description import model_description
 
@@ -277,6 +277,7 @@ def export_python_fmu(
     for key, value in (params or {}).items():
         if isinstance(value, Batch):
             raise ExportError(f"params: {key!r} is batched; an FMU runs one member (pass a plain value)")
+    out = output_path(path)
     cd = diagram.compile()
     ctx = cd.create_context(params)  # checks the overrides, naming the block
     if ctx.batched or ctx.n_batch != 1:
@@ -313,8 +314,6 @@ def export_python_fmu(
         "guid": guid,
         "identifier": ident,
     }
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="shad_fmi-py-") as tmp:
         root = Path(tmp) / "fmu"
         res = root / "resources"

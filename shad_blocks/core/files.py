@@ -130,13 +130,21 @@ def remove_stale_partials(path: str | os.PathLike[str], suffix: str, now: float 
     return removed
 
 
+def _umask() -> int:
+    """The process's umask (read by setting it and setting it back: there is no other portable way)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write(
     path: str | os.PathLike[str], write: Callable[[IO[Any]], object], *, binary: bool = False, fsync: bool = False
 ) -> Path:
     """Call ``write(f)`` on a temporary file next to ``path``, then rename it onto ``path``.
 
     On any error (Ctrl-C included) the temporary file is removed and ``path``
-    is left as it was. Temporary files of ``path`` left by killed writers
+    is left as it was. The file gets the mode ``open(path, "w")`` would give
+    it (0666 less the umask). Temporary files of ``path`` left by killed writers
     are removed first (:func:`remove_stale_partials`).
 
     Parameters
@@ -159,6 +167,7 @@ def atomic_write(
     remove_stale_partials(path, ".tmp")
     fd, tmp = tempfile.mkstemp(prefix=partial_prefix(path), suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600: give the mode an ordinary open() would
         with os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", encoding="utf-8") as f:
             write(f)
             if fsync:

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import ast
 import json
+import os
 import re
+import stat
 import subprocess
 import tomllib
 import xml.etree.ElementTree as ET
@@ -462,3 +464,22 @@ def test_batched_params_are_refused(tmp_path: Path) -> None:
     with pytest.raises(shad_fmi.ExportError, match="batched"):
         shad_fmi.export_fmu(DIAGRAMS["loop_benchmark"](), tmp_path / "b.fmu", 2, params={"kp.k": sb.Batch([1.0, 2.0])})
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_exported_fmu_respects_the_umask(umask: int, tmp_path: Path) -> None:
+    old = os.umask(umask)
+    try:
+        path = shad_fmi.export_fmu(DIAGRAMS["admittance"](), tmp_path / "adm.fmu", 2)
+        (tmp_path / "plain").write_text("x")  # what an ordinary open() gives
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask == stat.S_IMODE((tmp_path / "plain").stat().st_mode)
+
+
+@pytest.mark.parametrize("route", ["native", "python"])
+def test_missing_output_folder_is_an_error(route: str, tmp_path: Path) -> None:
+    out = tmp_path / "nonexistent" / "dir" / "x.fmu"
+    with pytest.raises(shad_fmi.ExportError, match=r"cannot write the FMU .*x\.fmu'.*the folder .*dir' does not exist"):
+        shad_fmi.export_fmu(DIAGRAMS["admittance"](), out, 2, route=route)
+    assert not (tmp_path / "nonexistent").exists()

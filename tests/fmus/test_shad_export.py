@@ -505,6 +505,7 @@ def test_cli_exports(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     from shad_diagrams.cli import main
 
     out = tmp_path / "sub" / "ctrl.fmu"
+    out.parent.mkdir()  # export makes no folders (a missing one is an error, see CLI_ERRORS)
     rc = main(
         [
             "export",
@@ -563,6 +564,7 @@ CLI_ERRORS = [
     ),
     (["tracking", "--fmi", "2", "--param", "vc.mode=bogus"], "parameter 'mode' must be one of ['segment', 'paper']"),
     (["plant", "--fmi", "2", "--dt", "0"], "--dt 0.0: the base step must be > 0"),
+    (["plant", "--fmi", "2", "-o", "{tmp}/nonexistent/dir/x.fmu"], "/nonexistent/dir' does not exist"),
 ]
 
 
