@@ -695,10 +695,10 @@ class _Settings:
     ngamma: Any  # -gamma
     kgg: Any  # kg * gamma
     beta: Any
-    nbeta: Any  # -beta, against (..., 3)
+    nbeta: Any  # -beta per link, (..., 3)
     logU: Any  # log(U) of the soft-min, (..., 3)
-    center: Any  # obstacle centre, against (..., 2, 3)
-    offset: Any  # radius +- link_width / 2 (_clearance_offset), against (..., 3)
+    center: Any  # obstacle centre per link, (..., 2, 3)
+    offset: Any  # radius +- link_width / 2 (_clearance_offset) per link, (..., 3)
     lam2: Any  # damping^2 (damped), against (..., 2)
     inv1: Any  # 1 / (1 + damping^2) (damped)
     threshold: Any  # min_manipulability (exact)
@@ -707,6 +707,16 @@ class _Settings:
 
 def _member(value: ArrayLike) -> NDArray[np.float64]:
     return np.asarray(value, dtype=float)
+
+
+def _per_link(value: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``value`` repeated along a new last axis of the three links.
+
+    Stored at the full shape of the per-link arrays (a member's (3,) or
+    (2, 3)) rather than as a broadcasting column: numpy combines arrays of
+    equal shapes about twice as fast as it broadcasts, on every tick.
+    """
+    return np.repeat(value[..., None], 3, axis=-1)
 
 
 def _settings(
@@ -741,7 +751,7 @@ def _settings(
     s.ngamma = -g  # (-gamma) * sum, as eq. 7b reads
     s.kgg = _member(kg) * g
     s.beta = _member(beta)
-    s.nbeta = -s.beta[..., None]
+    s.nbeta = _per_link(-s.beta)
     s.logU = None
     if s.softmin:
         with np.errstate(divide="ignore"):  # a zero weight removes its link: exp(-inf) = 0
@@ -750,9 +760,9 @@ def _settings(
         center, radius, link_width = obstacle.center, obstacle.radius, obstacle.link_width
     s.clear = center is not None
     if center is not None:
-        s.center = _member(center)[..., None]
+        s.center = _per_link(_member(center))
         r, half = _member(radius), 0.5 * _member(link_width)
-        s.offset = (r - half if s.paper else r + half)[..., None]  # as _clearance_offset
+        s.offset = _per_link(r - half if s.paper else r + half)  # as _clearance_offset
     lam2 = _member(damping) ** 2
     s.lam2 = lam2[..., None]
     s.inv1 = 1.0 / (1.0 + lam2)

@@ -15,6 +15,7 @@ parameters and state. Units are SI: m, rad, s, N.
 from __future__ import annotations
 
 import functools
+import math
 from types import SimpleNamespace
 from typing import Any
 
@@ -38,6 +39,20 @@ def _links(p: ParamView) -> np.ndarray:
     if a.shape != (3,):
         raise ParameterError(f"parameter 'a' (link lengths a2, a3, a4) must have shape (3,), got shape {a.shape}")
     return a
+
+
+def _surely_finite(*arrays: np.ndarray) -> bool:
+    """True if every element of ``arrays`` is finite; False if one may not be.
+
+    ``sum x^2`` over all the elements is finite exactly when they all are,
+    unless it overflows (an element beyond 1e154): then False sends the caller
+    to its exact check. One dot product per array is the cheapest of numpy's
+    whole-array tests, which the blocks run on every tick.
+    """
+    total = 0.0
+    for v in arrays:
+        total += np.vdot(v, v)
+    return math.isfinite(total)
 
 
 class ForwardKinematics(Block):
@@ -70,11 +85,11 @@ class ForwardKinematics(Block):
         self.declare_output("x", 3, "m", "end-effector position", feedthrough=("q",))
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
-        return _links(p)
+        return kin._link_scale(_links(p))
 
     def output(self, t: float, x: np.ndarray | None, u: tuple, c: np.ndarray) -> tuple:
         q = u[0]
-        if not np.isfinite(q).all():
+        if not _surely_finite(q):
             kin._as_batch("q", q, 4)  # raises, naming q
         return (kin._forward_kinematics(q, c),)
 
@@ -384,13 +399,14 @@ class VelocityCommand(Block):
             subtask_form=form,
             pinv_method=pinv,
         )
-        return SimpleNamespace(Kp=member_vector(p, "Kp", 3), U=U, a=_links(p), s=settings, refused=refused)
+        a = kin._link_scale(_links(p))
+        return SimpleNamespace(Kp=member_vector(p, "Kp", 3), U=U, a=a, s=settings, refused=refused)
 
     def output(self, t: float, x: np.ndarray | None, u: tuple, c: Any) -> tuple:
         x_d, v_d, q = u
         if c.refused:
             raise ValueError(c.refused)
-        if not (np.isfinite(q).all() and np.isfinite(x_d).all() and np.isfinite(v_d).all()):
+        if not _surely_finite(q, x_d, v_d):
             for name, value, n in (("X_d", x_d, 3), ("V_d", v_d, 3), ("q", q, 4)):
                 kin._as_batch(name, value, n)  # raises, naming the input
         return av._velocity_command(q, x_d, v_d, c.Kp, c.U, c.s, c.a)

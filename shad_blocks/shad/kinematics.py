@@ -142,7 +142,9 @@ def _planar_points(q: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np
     :func:`joint_points`, :func:`jacobian`, the avoidance and the blocks all
     start here. ``q`` (..., 4) must be finite and ``a`` (3,) validated; nothing
     is checked. The (xy, point) layout keeps every later sum over the points a
-    reduction along the last axis.
+    reduction along the last axis. ``a`` may also be :func:`_link_scale` of
+    the lengths (the blocks' per-run constant, for ``q`` of two dimensions):
+    the same values, without numpy's broadcast of a (3,) row on every call.
     """
     phi = np.add.accumulate(q[..., 1:], axis=-1)  # absolute link angles (np.cumsum without its wrapper)
     pts = np.empty(q.shape[:-1] + (2, 3))
@@ -151,6 +153,11 @@ def _planar_points(q: NDArray[np.float64], a: NDArray[np.float64]) -> NDArray[np
     pts *= a  # the link vectors; their running sum gives the joint positions
     np.add.accumulate(pts, axis=-1, out=pts)
     return pts
+
+
+def _link_scale(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Validated link lengths as a (1, 2, 3) array, the shape of one member's points in :func:`_planar_points`."""
+    return np.array(np.broadcast_to(a, (1, 2, 3)))
 
 
 def _link_starts(pts: NDArray[np.float64]) -> NDArray[np.float64]:
