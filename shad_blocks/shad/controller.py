@@ -197,7 +197,10 @@ class Admittance(Block):
         mats = np.array([_discretised_axis(float(mi), float(bi), dt, self.method, who) for mi, bi in uniq])
         abcd = mats[inv.reshape(-1)].reshape(M.shape + (4,))
         a, b, cc, d = (abcd[..., i] for i in range(4))
-        return SimpleNamespace(a=a, b=b, c=cc, d=d, has_d=bool(np.any(d != 0)), dt=dt, x_d0=member_vector(p, "x_d0", 3))
+        # dt at the (B, 3) shape of the states: numpy combines equal shapes fastest.
+        return SimpleNamespace(
+            a=a, b=b, c=cc, d=d, has_d=bool(np.any(d != 0)), dt=np.full(a.shape, dt), x_d0=member_vector(p, "x_d0", 3)
+        )
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         x_d0 = c.x_d0
@@ -224,9 +227,8 @@ class Admittance(Block):
         return out
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
-        dF = u[0] - u[1]
         out = np.empty(x.shape)
-        np.add(c.a * x[:, :3], c.b * dF, out=out[:, :3])
+        np.add(c.a * x[:, :3], c.b * (u[0] - u[1]), out=out[:, :3])
         np.add(x[:, 3:], c.dt * self._velocity(x, u, c), out=out[:, 3:])
         return out
 

@@ -154,13 +154,16 @@ class DrivePlant(Block):
         v = {name: member_vector(p, name, 4) for name in self.params}
         _check_start(v["q0"], v["q_min"], v["q_max"])
         a = np.exp(-dt / v["tau"])
+        # Every constant at the (B, 4) shape of the signals: numpy combines equal shapes fastest.
         c = SimpleNamespace(
             q0=v["q0"],
             q_min=v["q_min"],
             q_max=v["q_max"],
             v_limit=v["v_limit"],
-            dt=dt,
+            neg_v_limit=-v["v_limit"],
+            dt=np.full(a.shape, dt),
             a=a,
+            one_minus_a=1.0 - a,
             tau_1ma=v["tau"] * (1.0 - a),
             volts_per_unit=v["volts_at_rated"] * v["transmission"] / v["rated_speed"],
         )
@@ -175,26 +178,23 @@ class DrivePlant(Block):
         return (q, x[:, :4], at_limit.astype(float), x[:, 8:])
 
     def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+        out = np.empty(x.shape)  # (w, q, sat) of the next step
         wanted = u[0] * c.volts_per_unit  # analog command before the DAQ's range
-        sat = np.abs(wanted) > c.v_limit
+        out[:, 8:] = np.abs(wanted) > c.v_limit
         # np.clip(wanted, -v_limit, v_limit) without its wrapper (the bounds are nonzero: same values)
-        volts = np.minimum(np.maximum(wanted, -c.v_limit), c.v_limit)
+        volts = np.minimum(np.maximum(wanted, c.neg_v_limit), c.v_limit)
         if self.noise_input:
             volts = volts + u[1]
         r = volts / c.volts_per_unit  # speed the drive is asked for, joint units
         w, q = x[:, :4], x[:, 4:8]
-        w_next = c.a * w + (1.0 - c.a) * r
-        q_next = q + c.dt * r + c.tau_1ma * (w - r)
+        w_next = np.add(c.a * w, c.one_minus_a * r, out=out[:, :4])
+        q_next = np.add(q + c.dt * r, c.tau_1ma * (w - r), out=out[:, 4:8])
         # End stops: hold the joint there; a stalled motor has zero speed unless backing off.
         hi = q_next >= c.q_max
         lo = q_next <= c.q_min
-        if (hi | lo).any():
-            q_next = np.where(hi, c.q_max, np.where(lo, c.q_min, q_next))
-            w_next = np.where(hi, np.minimum(w_next, 0.0), np.where(lo, np.maximum(w_next, 0.0), w_next))
-        out = np.empty(x.shape)  # (w, q, sat) of the next step, as np.concatenate(np.broadcast_arrays(...))
-        out[:, :4] = w_next
-        out[:, 4:8] = q_next
-        out[:, 8:] = sat
+        if np.count_nonzero(hi | lo):
+            q_next[...] = np.where(hi, c.q_max, np.where(lo, c.q_min, q_next))
+            w_next[...] = np.where(hi, np.minimum(w_next, 0.0), np.where(lo, np.maximum(w_next, 0.0), w_next))
         return out
 
 

@@ -76,11 +76,11 @@ class Encoder(Block):
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
         counts_per_unit = member_vector(p, "counts_per_rev", 4) * member_vector(p, "transmission", 4) / (2.0 * math.pi)
         th_i = member_vector(p, "th_i", 4)
-        return SimpleNamespace(th_i=th_i, counts_per_unit=counts_per_unit)
+        return SimpleNamespace(th_i=th_i, counts_per_unit=counts_per_unit, half=np.full(counts_per_unit.shape, 0.5))
 
     def output(self, t: float, x: np.ndarray | None, u: tuple, c: Any) -> tuple:
         # floor(v + 0.5): round half up, the same way on both sides of zero (np.round rounds half to even).
-        counts = np.floor((u[0] - c.th_i) * c.counts_per_unit + 0.5)
+        counts = np.floor((u[0] - c.th_i) * c.counts_per_unit + c.half)
         return (counts / c.counts_per_unit,)
 
 
@@ -199,7 +199,9 @@ class FTSensor(Block):
             ranges=ranges,
             bias=bias,
             std=member_vector(p, "noise_std", 3),
-            sign=member_scalar(p, "sign")[:, None],
+            # per axis, like the signals: numpy combines equal shapes fastest
+            sign=np.repeat(member_scalar(p, "sign")[:, None], 3, axis=1),
+            neg_ranges=-ranges,
             alpha=alpha,
             filtered=bool(np.any(alpha != 1.0)),
             key=stream_key(p.seed.reshape(-1), p.path)[:, None],
@@ -216,25 +218,24 @@ class FTSensor(Block):
     _NOISE_CHUNK = 512
 
     def _noise(self, k: int, c: Any) -> np.ndarray:
-        """The standard-normal samples of tick ``k``, (B, 3).
+        """The noise of tick ``k``, ``noise_std`` times standard-normal samples, (B, 3).
 
-        They are a pure function of (key, sample number), so drawing the
-        samples of the next ticks together, one vectorised call, gives
-        exactly the values of one call per tick.
+        The samples are a pure function of (key, sample number), so drawing
+        the samples of the next ticks together, one vectorised call (and
+        scaling them at once), gives exactly the values of one call per tick.
         """
         cache = self.__dict__.get("_noise_cache")
         if cache is None or cache[0] is not c or not 0 <= k - cache[1] < len(cache[2]):
             m = max(1, min(self._NOISE_CHUNK, 2**16 // c.key.size))
             ticks = np.arange(k, k + m, dtype=np.uint64)
-            cache = (c, k, standard_normal(c.key[None], ticks[:, None, None] * np.uint64(3) + c.el))
+            cache = (c, k, c.std * standard_normal(c.key[None], ticks[:, None, None] * np.uint64(3) + c.el))
             self._noise_cache = cache
         return cache[2][k - cache[1]]
 
     def _clipped(self, t: float, u: tuple, c: Any) -> tuple[np.ndarray, np.ndarray]:
-        noise = c.std * self._noise(tick_of(t, c.dt), c)
-        raw = c.sign * u[0] + c.bias + noise
+        raw = c.sign * u[0] + c.bias + self._noise(tick_of(t, c.dt), c)
         # np.clip(raw, -ranges, ranges) without its wrapper (the bounds are nonzero: same values)
-        return np.minimum(np.maximum(raw, -c.ranges), c.ranges), np.abs(raw) > c.ranges
+        return np.minimum(np.maximum(raw, c.neg_ranges), c.ranges), np.abs(raw) > c.ranges
 
     @staticmethod
     def _filtered(x: np.ndarray, clipped: np.ndarray, c: Any) -> np.ndarray:
