@@ -226,7 +226,7 @@ class FTSensor(Block):
         """
         cache = self.__dict__.get("_noise_cache")
         if cache is None or cache[0] is not c or not 0 <= k - cache[1] < len(cache[2]):
-            m = max(1, min(self._NOISE_CHUNK, 2**16 // c.key.size))
+            m = max(1, min(self._NOISE_CHUNK, 2**16 // max(c.key.size, len(c.std))))  # rows of std * samples
             ticks = np.arange(k, k + m, dtype=np.uint64)
             cache = (c, k, c.std * standard_normal(c.key[None], ticks[:, None, None] * np.uint64(3) + c.el))
             self._noise_cache = cache
