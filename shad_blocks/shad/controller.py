@@ -456,7 +456,9 @@ class PCompensation(Block):
         self.declare_state(4)  # th_d
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
-        return SimpleNamespace(th_i=member_vector(p, "th_i", 4), Kq=member_vector(p, "Kq", 4), dt=dt)
+        th_i = member_vector(p, "th_i", 4)
+        # dt at the (B, 4) shape of the state: numpy combines equal shapes fastest
+        return SimpleNamespace(th_i=th_i, Kq=member_vector(p, "Kq", 4), dt=np.full(th_i.shape, dt))
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         return c.th_i

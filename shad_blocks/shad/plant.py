@@ -231,7 +231,8 @@ class IdealKinematicPlant(Block):
         self.declare_state(4)
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
-        return SimpleNamespace(q0=member_vector(p, "q0", 4), dt=dt)
+        q0 = member_vector(p, "q0", 4)
+        return SimpleNamespace(q0=q0, dt=np.full(q0.shape, dt))  # dt at the state's shape, as DrivePlant
 
     def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
         return c.q0
