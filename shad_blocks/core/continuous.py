@@ -11,8 +11,9 @@ Semantics of a tick k (``t_k = k dt``) in a diagram with continuous states:
 3. **Continuous integration** from ``t_k`` to ``t_{k+1}`` by the run's solver
    (``ode1`` Euler, ``ode2`` Heun, ``ode4`` classic Runge-Kutta). Each stage
    (a *minor step* at ``t_k + c_i dt``) re-evaluates the outputs of the
-   continuous blocks and of the stateless, unsampled blocks on the
-   feedthrough paths downstream of them (``Plan.minor_entries``), then every
+   continuous blocks and of the stateless blocks without a ``sample_period``
+   on the feedthrough paths downstream of them (``Plan.minor_entries``; a
+   block given a sample period, even ``dt``, is sampled), then every
    continuous block's ``derivative``. Everything else is held over the step at
    its major-step value: discrete blocks' outputs, sources and exported
    inputs (sampled at the ticks). After the step the signals hold the major

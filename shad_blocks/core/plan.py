@@ -116,13 +116,14 @@ single_output, aliases
         self.state_layout: list[StateSlot] = layout
         #: whether any block has continuous states (the run then integrates them with a solver)
         self.has_continuous = coffset > 0
-        #: blocks re-evaluated at the solver's minor steps: the continuous blocks and the stateless,
-        #: unsampled blocks downstream of them (feedthrough paths); every other output is held
+        #: blocks re-evaluated at the solver's minor steps: the continuous blocks and the stateless
+        #: blocks without a sample_period downstream of them (feedthrough paths); every other output is held
+        #: (a block given a sample_period, even dt, is sampled: a discrete controller)
         self.minor_entries: list[Entry] = []
         moving: set[int] = set()
         for e in self.entries:
             fed = any(j in moving for j in e.in_idx)
-            if e.continuous or (fed and not e.stateful and e.period == 1):
+            if e.continuous or (fed and not e.stateful and e.block.sample_period is None):
                 self.minor_entries.append(e)
                 moving.update(e.out_idx)
         self.executor_cache: dict[str, Any] = {}

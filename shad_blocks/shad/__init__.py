@@ -4,7 +4,7 @@ Blocks (see each docstring for its port table):
 
 * controller: :class:`ForwardKinematics`, :class:`Admittance`,
   :class:`VelocityCommand`, :class:`PCompensation`
-* plant: :class:`DrivePlant`, :class:`IdealKinematicPlant`
+* plant: :class:`DrivePlant`, :class:`ContinuousDrivePlant`, :class:`IdealKinematicPlant`
 * sensors: :class:`Encoder`, :class:`EncoderToAbsolute`, :class:`FTSensor`,
   :class:`SpeedCommandNoise`
 * :func:`simulated_robot`: the plant side as one subsystem with fixed ports.
@@ -14,7 +14,7 @@ Defaults are documented in :mod:`shad_blocks.shad.params`.
 
 from . import params
 from .controller import Admittance, ForwardKinematics, PCompensation, VelocityCommand
-from .plant import DrivePlant, IdealKinematicPlant
+from .plant import ContinuousDrivePlant, DrivePlant, IdealKinematicPlant
 from .robot import ROBOT_INPUTS, ROBOT_OUTPUTS, simulated_robot
 from .sensors import Encoder, EncoderToAbsolute, FTSensor, SpeedCommandNoise
 
@@ -23,6 +23,7 @@ from . import c_emitters as _c_emitters  # noqa: E402, F401  isort: skip
 
 __all__ = [
     "Admittance",
+    "ContinuousDrivePlant",
     "DrivePlant",
     "Encoder",
     "EncoderToAbsolute",

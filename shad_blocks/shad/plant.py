@@ -198,6 +198,106 @@ class DrivePlant(Block):
         return out
 
 
+class ContinuousDrivePlant(DrivePlant):
+    """:class:`DrivePlant` written as a continuous system, integrated by the run's solver.
+
+    Same ports, parameters and conversions; the speed loop is the continuous
+    lag ``dw/dt = (r - w) / tau`` and the joints integrate their speed,
+    ``dq/dt = w`` (continuous states ``w``, ``q``), while the analog command
+    ``r`` (the DAQ output) and the saturation flags are discrete: held over
+    each base step when the controller is sampled (give it a ``sample_period``,
+    or feed the plant from discrete blocks, sources or exported inputs: those
+    are held over the step; an unsampled stateless controller downstream of
+    the plant would be re-run at the solver's minor steps, a continuous
+    controller). :class:`DrivePlant`
+    discretises the same equations exactly for that held command, so the two
+    agree to the solver's error (``O(dt^4)`` per step with ``ode4``; the test
+    holds them to 1e-9 rad over 2 s at 1 kHz). At an end stop the joint's
+    speed and position derivatives are zero while it pushes outward (the
+    discrete plant clamps at the step; here the solver may overshoot the
+    limit by at most one step's motion, then the joint holds).
+
+    Parameters
+    ----------
+    q0, tau, transmission, rated_speed, volts_at_rated, v_limit, q_min, q_max, noise_input
+        As :class:`DrivePlant`.
+
+    Ports
+    -----
+    =======  =======  =========  =====================================================
+    name     shape    unit       meaning
+    =======  =======  =========  =====================================================
+    w_cmd    (4,)     m/s,rad/s  in: joint speed command
+    v_noise  (4,)     V          in: noise added to the analog command (if declared)
+    q        (4,)     m,rad      out: true joint positions; no feedthrough
+    qd       (4,)     m/s,rad/s  out: true joint speeds; no feedthrough
+    limit    (4,)     1          out: 1 where the joint is held at a limit; no feedthrough
+    sat      (4,)     1          out: 1 where the command of the previous step
+                                 exceeded +-v_limit; no feedthrough
+    =======  =======  =========  =====================================================
+    """
+
+    def __init__(
+        self,
+        q0: Any = P.TH_I,
+        tau: Any = P.SPEED_LOOP_TAU,
+        transmission: Any = P.TRANSMISSION,
+        rated_speed: Any = P.RATED_SPEED,
+        volts_at_rated: Any = P.VOLTS_AT_RATED,
+        v_limit: Any = P.V_LIMIT,
+        q_min: Any = P.JOINT_MIN,
+        q_max: Any = P.JOINT_MAX,
+        noise_input: bool = True,
+    ) -> None:
+        super().__init__(q0, tau, transmission, rated_speed, volts_at_rated, v_limit, q_min, q_max, noise_input)
+        # discrete: the saturation flags of the last step (4); continuous: w (4), q (4)
+        self.declare_state(4)
+        self.declare_continuous_state(8)
+
+    def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
+        c = super().setup(p, n_batch, dt)
+        c.tau = member_vector(p, "tau", 4)
+        return c
+
+    def initial_state(self, c: Any, n_batch: int) -> np.ndarray:
+        return np.zeros((c.q0.shape[0], 4))
+
+    def initial_continuous_state(self, c: Any, n_batch: int) -> np.ndarray:
+        return np.concatenate((np.zeros_like(c.q0), c.q0), axis=1)
+
+    def _request(self, u: tuple, c: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The drive's speed request r (joint units) for a command, and the saturation flags."""
+        wanted = u[0] * c.volts_per_unit
+        volts = np.minimum(np.maximum(wanted, c.neg_v_limit), c.v_limit)
+        if self.noise_input:
+            volts = volts + u[1]
+        return volts / c.volts_per_unit, (np.abs(wanted) > c.v_limit).astype(float)
+
+    def output(self, t: float, x: np.ndarray, u: tuple, c: Any) -> tuple:
+        # x: sat (0:4) discrete; w (4:8), q (8:12) continuous
+        w, q = x[:, 4:8], x[:, 8:12]
+        at_limit = (q <= c.q_min) | (q >= c.q_max)
+        return (q, w, at_limit.astype(float), x[:, :4])
+
+    def update(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+        return self._request(u, c)[1]
+
+    def derivative(self, t: float, x: np.ndarray, u: tuple, c: Any) -> np.ndarray:
+        # the command is held over the step when it comes from a sampled controller (a block with a
+        # sample_period, a discrete block, a source or an exported input): the request is the step's
+        r, _ = self._request(u, c)
+        w, q = x[:, 4:8], x[:, 8:12]
+        dw = (r - w) / c.tau
+        dq = w.copy()
+        pushing_hi = (q >= c.q_max) & (w > 0.0)
+        pushing_lo = (q <= c.q_min) & (w < 0.0)
+        stop = pushing_hi | pushing_lo
+        if np.count_nonzero(stop):
+            dq[stop] = 0.0
+            dw = np.where(pushing_hi, np.minimum(dw, 0.0), np.where(pushing_lo, np.maximum(dw, 0.0), dw))
+        return np.concatenate((dw, dq), axis=1)
+
+
 class IdealKinematicPlant(Block):
     """The ideal plant of the paper's appendix: ``q[k+1] = q[k] + dt w_cmd[k]``.
 

@@ -215,3 +215,17 @@ def test_the_stability_polynomials() -> None:
     np.testing.assert_allclose(amplification("ode1", z), np.abs(1 + z))
     np.testing.assert_allclose(amplification("ode4", z[:1]), [1 / 3])  # 1 - 2 + 2 - 4/3 + 2/3
     assert abs(amplification("ode4", z[1:2])[0] - 1) < 1e-3  # the real-axis edge of the region
+
+
+def test_a_block_with_a_sample_period_is_sampled_not_re_run_at_minor_steps() -> None:
+    d = sb.Diagram("sampled_gain", dt=0.01)
+    d.add("x", sb.Integrator(x0=1.0, method="continuous"))
+    k = sb.Gain(-3.0)
+    k.sample_period = 0.01  # a controller at the base rate: held over the step
+    d.add("k", k)
+    d.connect("x", "k")
+    d.connect("k", "x")
+    assert [e.path for e in d.compile().plan.minor_entries] == ["x"]
+    res = d.simulate(1.0, solver="ode4")
+    # u held over each step: x_{k+1} = x_k (1 - 3 dt) exactly
+    np.testing.assert_allclose(res["x"], (1 - 0.03) ** np.arange(101), rtol=1e-13)
