@@ -13,6 +13,7 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 import threading
 from pathlib import Path
 from typing import Any
@@ -234,15 +235,24 @@ def test_the_record_of_a_fake_run_names_the_fake_backend(tmp_path: Path) -> None
 
 
 def test_no_other_python_thread_runs_during_the_loop(tmp_path: Path) -> None:
+    # in this process other tests may have left idle threads (a progress bar's monitor, a thread pool):
+    # the run must start none of its own (the log writer is a process, not a thread) ...
+    before = {t.name for t in threading.enumerate()}
     seen: set[int] = set()
 
     def count(k: int, run: LiveRun) -> None:
         seen.add(threading.active_count())
 
     rig = make_rig(force=(0.0, 3.0, 0.0))
-    res = run_live(controller(), rig.backend, 0.3, tmp_path, safety=safety(), on_tick=count)
-    assert seen == {1} and res.other_threads == []  # the log writer is a process, not a thread
-    assert json.loads((tmp_path / "run.json").read_text())["other_threads"] == []
+    res = run_live(controller(), rig.backend, 0.3, tmp_path / "here", safety=safety(), on_tick=count)
+    assert max(seen) <= len(before) and set(res.other_threads) <= before - {threading.current_thread().name}
+    # ... and in a process of its own (the command line) the loop thread is the only Python thread
+    out = tmp_path / "cli"
+    cmd = [sys.executable, "-m", "shad_diagrams", "live", "admittance-noavoid", "--backend", "fake"]
+    cmd += ["--fake-clock", "virtual", "--duration", "0.3", "--out", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((out / "run.json").read_text())["other_threads"] == []
 
 
 class _Stale(Backend):
