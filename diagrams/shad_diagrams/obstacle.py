@@ -20,6 +20,7 @@ segment clearance) every clearance stays positive.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -36,6 +37,19 @@ from shad_blocks.shad.trajectory import WaypointTrajectory
 from . import progress
 from ._io import write_json
 from .factories import tracking_loop
+
+
+def _fitted(name: str) -> Any:
+    """One field of the committed trajectory fit (``python -m shad_diagrams.fit_trajectory`` writes it)."""
+    from .fit_trajectory import PARAMS_FILE
+
+    try:
+        return json.loads(PARAMS_FILE.read_text())["study"][name]
+    except (OSError, KeyError, ValueError) as exc:
+        raise sb.ParameterError(
+            f"ObstacleStudy: cannot read {name!r} from the trajectory fit {PARAMS_FILE.name} ({exc}); "
+            "run python -m shad_diagrams.fit_trajectory"
+        ) from None
 
 
 def _polar(p: np.ndarray, length: float, deg: float) -> np.ndarray:
@@ -57,7 +71,9 @@ class ObstacleStudy:
     moves : list of (length m, direction deg, duration s)
         Minimum-jerk moves after the first hold.
     hold : float
-        Hold at the start and at the end (s).
+        Hold at the start (s).
+    end_hold : float
+        Hold at the end (s); the defaults make the run 15 s.
     Kp, gamma, kg : float
         Task gain (1/s) and avoidance gains (eq. 7a-7b).
     U : tuple of float
@@ -74,12 +90,13 @@ class ObstacleStudy:
 
     start_xy: tuple[float, float] = (1.3, 0.0)
     z: float = 1.0
-    th4_start: float = -0.2
-    moves: list[tuple[float, float, float]] = field(default_factory=lambda: [(0.15, 210.0, 6.0), (0.15, 230.0, 6.0)])
-    hold: float = 1.5
+    th4_start: float = field(default_factory=lambda: _fitted("th4_start"))
+    moves: list[tuple[float, float, float]] = field(default_factory=lambda: [tuple(m) for m in _fitted("moves")])
+    hold: float = field(default_factory=lambda: _fitted("hold"))
+    end_hold: float = field(default_factory=lambda: _fitted("end_hold"))
     Kp: float = 5.0
     gamma: float = 3.0
-    kg: float = 5.0
+    kg: float = field(default_factory=lambda: _fitted("kg"))
     U: tuple[float, float, float] = (1.0, 1.0, 1.0)
     mode: str = "segment"
     dt: float = 1e-3
@@ -103,8 +120,9 @@ class ObstacleStudy:
         for length, deg, dur in self.moves:
             pts.append(_polar(pts[-1], length, deg))
             durations.append(dur)
-        pts.append(pts[-1])
-        durations.append(self.hold)
+        if self.end_hold > 0:
+            pts.append(pts[-1])
+            durations.append(self.end_hold)
         w = np.array([[p[0], p[1], self.z] for p in pts])
         return w, np.array(durations)
 
@@ -143,7 +161,7 @@ class ObstacleStudy:
         self.trajectory()  # refuses an out-of-reach reference
 
 
-LOGGED = ["vc.D", "vc.e", "vc.f", "q_abs", "traj.x_d", "traj.v_d"]
+LOGGED = ["vc.D", "vc.e", "vc.f", "vc.ya", "q_abs", "traj.x_d", "traj.v_d"]
 
 
 def run_tracking(
@@ -211,6 +229,124 @@ def _summaries(res: sb.Results) -> dict[str, Any]:
     }
 
 
+def ee_speed(res: sb.Results) -> np.ndarray:
+    """Planar end-effector speed (m/s) between logged ticks, from the logged joints through the kinematics.
+
+    Parameters
+    ----------
+    res : Results
+        A tracking run logging ``q_abs``.
+    """
+    x = K.forward_kinematics(res["q_abs"])[:, :2]
+    return np.hypot(*np.diff(x, axis=0).T) / np.diff(res.t)
+
+
+def exponential_fit(t: np.ndarray, y: np.ndarray) -> dict[str, float]:
+    """Least-squares fit ``y = c + a exp(-t / tau)`` and its residual.
+
+    Parameters
+    ----------
+    t, y : ndarray
+        Times (s) and values.
+    """
+    from scipy.optimize import curve_fit
+
+    def model(t: np.ndarray, a: float, tau: float, c: float) -> np.ndarray:
+        return c + a * np.exp(-t / tau)
+
+    p0 = (float(y[0] - y[-1]), max(0.1, float(t[-1]) / 3), float(y[-1]))
+    (a, tau, c), _ = curve_fit(model, t, y, p0=p0, maxfev=20000)
+    resid = y - model(t, a, tau, c)
+    return {
+        "a": float(a),
+        "tau_s": float(tau),
+        "c": float(c),
+        "rms_residual": float(np.sqrt(np.mean(resid**2))),
+        "max_abs_residual": float(np.abs(resid).max()),
+        "relative_rms_residual": float(np.sqrt(np.mean(resid**2)) / (np.ptp(y) or 1.0)),
+    }
+
+
+def paper_figures(without: sb.Results, with_: sb.Results, fit: bool = True) -> dict[str, Any]:
+    """The figures Sec. 4.1 gives, from a run without and one with avoidance (mm, mm/s, s).
+
+    ``nominal_speed_mm_s`` is the mean end-effector speed over the run (path length / duration).
+
+    Parameters
+    ----------
+    without, with_ : Results
+        Tracking runs without and with avoidance, logging ``vc.D``, ``vc.ya`` and ``q_abs``.
+    fit : bool
+        Also fit an exponential to y_a (``ya_exponential_fit``).
+    """
+    D, t = without["vc.D"] * 1e3, without.t
+    speed = ee_speed(without) * 1e3
+    ya = with_["vc.ya"]
+    out = {
+        "D2_at_9.7s_mm": float(np.interp(9.7, t, D[:, 1])),
+        "D3_at_10.4s_mm": float(np.interp(10.4, t, D[:, 2])),
+        "min_clearance_without_mm": D.min(axis=0).tolist(),
+        "t_min_clearance_without_s": t[D.argmin(axis=0)].tolist(),
+        "nominal_speed_mm_s": float(speed.mean()),
+        "max_speed_mm_s": float(speed.max()),
+        "nominal_speed_with_mm_s": float((ee_speed(with_) * 1e3).mean()),
+        "min_clearance_with_mm": float(with_["vc.D"].min() * 1e3),
+        "ya_start_end": [float(ya[0]), float(ya[-1])],
+        "ya_total_rise": float(np.clip(np.diff(ya), 0, None).sum()),
+    }
+    if fit:
+        out["ya_exponential_fit"] = exponential_fit(with_.t, ya)
+    return out
+
+
+#: the paper's "at the initialization" is read as the first second of the run
+INITIAL_S = 1.0
+
+
+def drive_experiment(res: sb.Results) -> dict[str, Any]:
+    """Task-error peak at start-up and band afterwards (mm), and the minimum clearance, of a drive-plant run.
+
+    Parameters
+    ----------
+    res : Results
+        A tracking run on the drive plant logging ``vc.e`` and ``vc.D``.
+    """
+    e = res["vc.e"][:, :2] * 1e3
+    early = res.t <= INITIAL_S
+    return {
+        "initial_window_s": INITIAL_S,
+        "initial_peak_mm": np.abs(e[early]).max(axis=0).tolist(),
+        "later_band_mm": [e[~early].min(axis=0).tolist(), e[~early].max(axis=0).tolist()],
+        "min_clearance_mm": float(res["vc.D"].min() * 1e3),
+        "paper": {"initial_peak_mm": 0.188, "later_band_mm": [-0.1, 0.1], "min_clearance": "> 0"},
+        "noise": "the model's default command noise and encoder resolution (shad_blocks.shad.params: assumptions)",
+    }
+
+
+def fig8_drive(res: sb.Results) -> Any:
+    """The task error of the drive-plant run (Fig. 8's experiment, simulated) as a matplotlib figure.
+
+    Parameters
+    ----------
+    res : Results
+        A tracking run on the drive plant logging ``vc.e``.
+    """
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i, label in enumerate(("e_x", "e_y")):
+        ax.plot(res.t, res["vc.e"][:, i] * 1e3, label=label)
+    for y in (-0.1, 0.1):
+        ax.axhline(y, color="k", lw=0.8, ls="--")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("task error [mm]")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("Fig. 8's experiment, simulated: drive plant, command noise, quantised encoders (paper band dashed)")
+    fig.tight_layout()
+    return fig
+
+
 #: the units of obstacle_avoidance.json's fields without a unit suffix (docs/guide/studies.md lists every field)
 UNITS = {
     "max_null_space_task_effect": "m/s (task-space velocity caused by the null-space term)",
@@ -244,7 +380,7 @@ def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dic
     """
     study = study or ObstacleStudy()
     study.validate()
-    bar = progress.stages("obstacle", total=7 if fine else 5, unit="run")
+    bar = progress.stages("obstacle", total=8 if fine else 6, unit="run")
 
     def tracked(stage: str, **kwargs: Any) -> sb.Results:
         bar.set_postfix_str(stage)
@@ -270,6 +406,14 @@ def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dic
                 "without": fine_s[False]["max_task_error_m"] * 1e3,
                 "with": fine_s[True]["max_task_error_m"] * 1e3,
             }
+        # Fig. 8's experiment in simulation: drive plant, command noise, quantised encoders, same trajectory
+        drive_run = tracked(
+            "Fig. 8 in simulation (drive, noise)",
+            avoidance=True,
+            plant="drive",
+            command_noise=True,
+            compensation=True,
+        )
         # drive model and analog noise: hold still, with and without the P compensation
         hold = {"avoidance": True, "plant": "drive", "reference": False}
         clean = tracked("drive model, noise-free", command_noise=False, **hold)
@@ -296,6 +440,8 @@ def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dic
             "max_with": s["with"]["max_speed"] * 1e3,
         },
         "max_null_space_task_effect": s["with"]["max_null_space_task_effect"],
+        "paper_figures": paper_figures(runs["without"], runs["with"]),
+        "fig8_drive_experiment": drive_experiment(drive_run),
         "step_study": step_study,
         "drive_and_noise": {
             "duration_s": study.noise_hold,
@@ -313,6 +459,11 @@ def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dic
     }
     out.mkdir(parents=True, exist_ok=True)
     _figures(out, study, runs)
+    fig = fig8_drive(drive_run)
+    fig.savefig(out / "fig8_drive_experiment.png", dpi=110)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
     write_json(out / "obstacle_avoidance.json", summary)
     return summary
 
@@ -353,25 +504,54 @@ def _figures(out: Path, study: ObstacleStudy, runs: dict[str, sb.Results]) -> No
     fig.tight_layout()
     fig.savefig(out / "fig6_snapshots.png", dpi=110)
     plt.close(fig)
-    _time_panels(
-        out / "fig7_clearances.png",
-        runs,
-        "vc.D",
-        ["D1", "D2", "D3"],
-        "clearance [mm]",
-        "Fig. 7 (reproduced): link clearances D_i",
-        "{} avoidance",
-        zero_line=True,
-    )
+    fig = fig7(runs, study.mode)
+    fig.savefig(out / "fig7_clearances.png", dpi=110)
+    plt.close(fig)
     _time_panels(
         out / "fig8_task_error.png",
         runs,
         "vc.e",
         ["e_x", "e_y"],
         "task error [mm]",
-        "Fig. 8 (reproduced): task-space position error",
-        "{} avoidance (ideal plant, 1 kHz)",
+        "Fig. 8 counterpart, simulated with an ideal plant (the paper's Fig. 8 is the real robot)",
+        "{} avoidance (simulated, ideal plant, 1 kHz)",
     )
+
+
+def fig7(runs: dict[str, sb.Results], mode: str = "segment") -> Any:
+    """Fig. 7a (clearances without avoidance) and 7b (clearances and y_a with avoidance) as a matplotlib figure.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{"without": Results, "with": Results}`` logging ``vc.D`` and ``vc.ya``.
+    mode : str
+        The clearance model of the runs (for the title).
+    """
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    for ax, name, tag in zip(axes[:2], ("without", "with"), ("a", "b")):
+        res = runs[name]
+        for i in range(3):
+            ax.plot(res.t, res["vc.D"][:, i] * 1e3, label=f"D{i + 1}")
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_title(f"Fig. 7{tag}: clearances, {name} avoidance")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("clearance [mm]")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    res = runs["with"]
+    ax = axes[2]
+    ax.plot(res.t, res["vc.ya"], label="y_a")
+    ax.set_title("Fig. 7b: subtask y_a, with avoidance")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("y_a")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.suptitle(f"Fig. 7 (reproduced in simulation, ideal plant): clearances D_i ({mode} model) and y_a")
+    fig.tight_layout()
+    return fig
 
 
 def _time_panels(
