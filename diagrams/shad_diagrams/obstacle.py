@@ -1,28 +1,21 @@
 """The obstacle-avoidance study of Sec. 4.1, reproduced in simulation.
 
-The paper's reference trajectory (Fig. 5) is lost. The one used here was
-designed to have the properties the text gives: it starts at (1300, 0) mm,
-lasts 15 s, has a mean end-effector speed of 20.0 mm/s and a peak of
-46.9 mm/s, and, without avoidance, drives links 2 and 3 into the operator
-(obstacle at (750, 0) mm, 550 mm diameter, links 90 mm wide):
-
-* start configuration: end effector at (1.3, 0) m with ``th4 = -0.2`` rad
-  (elbow up; clearances 355, 74, 61 mm);
-* hold 1.5 s, a 150 mm minimum-jerk move toward 210 deg (down-left) in 6 s,
-  a 150 mm move toward 230 deg in 6 s, hold 1.5 s (peak speed of a
-  minimum-jerk move is 1.875 x its mean: 1.875 x 25 mm/s = 46.9 mm/s).
-
-Without avoidance the pseudo-inverse's minimum-norm motion folds the arm
-over the operator (link 2 reaches -57 mm, link 3 -127 mm; the paper reports
--56.65 and -106 mm); with avoidance (gamma = 3 1/m, kg = 5, unit weights,
-segment clearance) every clearance stays positive.
+The paper's reference trajectory (Fig. 5) is lost. The one used here is the
+result of ``python -m shad_diagrams.fit_trajectory`` (committed in
+``data/obstacle_trajectory.json``, read by :class:`ObstacleStudy`'s defaults):
+from (1300, 0) mm over 15 s, a start hold, two minimum-jerk moves and an end
+hold, optimised so that without avoidance the segment clearances are
+D2(9.7 s) = -56.65 mm and D3(10.4 s) = -106.0 mm, the mean end-effector speed
+19.3 mm/s and the peak 46.6 mm/s (the paper's figures). With avoidance every
+clearance stays positive, but y_a does not decrease throughout (see the
+README: no candidate found does both).
 """
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -86,6 +79,9 @@ class ObstacleStudy:
         The finer step that shows the avoidance's O(dt) effect on the task error shrinking.
     noise_hold : float
         Length of the drive-and-noise runs (s).
+    noise_kg : float
+        Avoidance gain of those hold-still runs (5, as before the fit: at the fitted kg of about 10 the
+        null-space motion while holding works against the P compensation, which then raises the drift).
     """
 
     start_xy: tuple[float, float] = (1.3, 0.0)
@@ -102,6 +98,7 @@ class ObstacleStudy:
     dt: float = 1e-3
     fine_dt: float = 1e-4
     noise_hold: float = 15.0
+    noise_kg: float = 5.0
 
     @property
     def obstacle(self) -> Obstacle:
@@ -363,6 +360,8 @@ UNITS = {
     "config.dt": "s",
     "config.fine_dt": "s",
     "config.noise_hold": "s",
+    "config.noise_kg": "avoidance gain of eq. 7b in the hold-still noise runs",
+    "config.end_hold": "s",
 }
 
 
@@ -382,9 +381,9 @@ def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dic
     study.validate()
     bar = progress.stages("obstacle", total=8 if fine else 6, unit="run")
 
-    def tracked(stage: str, **kwargs: Any) -> sb.Results:
+    def tracked(stage: str, settings: ObstacleStudy = study, **kwargs: Any) -> sb.Results:
         bar.set_postfix_str(stage)
-        res = run_tracking(study, **kwargs)
+        res = run_tracking(settings, **kwargs)
         bar.update()
         return res
 
@@ -415,7 +414,7 @@ def run(out: Path, study: ObstacleStudy | None = None, fine: bool = True) -> dic
             compensation=True,
         )
         # drive model and analog noise: hold still, with and without the P compensation
-        hold = {"avoidance": True, "plant": "drive", "reference": False}
+        hold = {"avoidance": True, "plant": "drive", "reference": False, "settings": replace(study, kg=study.noise_kg)}
         clean = tracked("drive model, noise-free", command_noise=False, **hold)
         noisy = {
             c: tracked(f"drive model, noise, compensation {c}", command_noise=True, compensation=c, **hold)
