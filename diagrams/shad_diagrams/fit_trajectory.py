@@ -35,7 +35,12 @@ import numpy as np
 PARAMS_FILE = Path(__file__).with_name("data") / "obstacle_trajectory.json"
 
 #: the paper's figures (Sec. 4.1)
-TARGETS = {"D2_at_9.7s_mm": -56.65, "D3_at_10.4s_mm": -106.0, "nominal_speed_mm_s": (18.7, 20.4), "max_speed_mm_s": 46.6}
+TARGETS = {
+    "D2_at_9.7s_mm": -56.65,
+    "D3_at_10.4s_mm": -106.0,
+    "nominal_speed_mm_s": (18.7, 20.4),
+    "max_speed_mm_s": 46.6,
+}
 DURATION = 15.0
 NAMES = ("th4_start", "hold", "L1", "dir1", "T1", "L2", "dir2", "T2", "log10_kg")
 
@@ -94,7 +99,9 @@ def _cost(x: np.ndarray, mode: str, avoidance_weight: float = 1.0) -> float:
     lo, hi = TARGETS["nominal_speed_mm_s"]
     nominal = f["nominal_speed_mm_s"]
     cost = (f["D2_at_9.7s_mm"] - TARGETS["D2_at_9.7s_mm"]) ** 2 + (f["D3_at_10.4s_mm"] - TARGETS["D3_at_10.4s_mm"]) ** 2
-    cost += 100 * (max(0.0, lo - nominal, nominal - hi)) ** 2 + 100 * (f["max_speed_mm_s"] - TARGETS["max_speed_mm_s"]) ** 2
+    cost += (
+        100 * (max(0.0, lo - nominal, nominal - hi)) ** 2 + 100 * (f["max_speed_mm_s"] - TARGETS["max_speed_mm_s"]) ** 2
+    )
     # with avoidance: a clearance below 5 mm, any rise of y_a (0.01 of rise costs as much as 10 mm of miss)
     cost += avoidance_weight * (10 * max(0.0, 5.0 - f["min_clearance_with_mm"]) ** 2 + 1e6 * f["ya_total_rise"] ** 2)
     return float(cost)

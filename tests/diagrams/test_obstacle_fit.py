@@ -28,7 +28,9 @@ def _clearances_mm(res: sb.Results, mode: str) -> np.ndarray:
 def test_committed_fit_is_what_the_study_runs() -> None:
     fit = json.loads(ft.PARAMS_FILE.read_text())
     s = ObstacleStudy()
-    assert (s.th4_start, s.hold, s.end_hold, s.kg) == tuple(fit["study"][k] for k in ("th4_start", "hold", "end_hold", "kg"))
+    assert (s.th4_start, s.hold, s.end_hold, s.kg) == tuple(
+        fit["study"][k] for k in ("th4_start", "hold", "end_hold", "kg")
+    )
     assert s.duration == pytest.approx(15.0)
     assert np.allclose(s.waypoints()[0][0, :2], (1.3, 0.0))
 
