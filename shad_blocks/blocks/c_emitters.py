@@ -16,14 +16,20 @@ Sum, Product, Mux, Demux, ZeroOrderHold    none
 Saturation                                 lower, upper
 DeadZone                                   start, end
 Quantizer                                  interval
-Integrator (forward/backward, trapezoid)   gain (tunable), x0 (fixed)
+Integrator (forward/backward, trapezoid,   gain (tunable), x0 (fixed)
+continuous)
 UnitDelay                                  x0 (fixed)
 RateLimiter                                rising, falling (tunable), x0 (fixed)
-StateSpace / TransferFunction              x0 (fixed); the discretised A, B, C, D are embedded
-                                           (runtime data when compiled)
+StateSpace / TransferFunction              x0 (fixed); the discretised (or, with
+(discretised or continuous)                method="continuous", continuous) A, B, C, D are
+                                           embedded (runtime data when compiled)
 WhiteNoise                                 std, mean (tunable), seed (fixed)
 BandLimitedNoise                           noise_power, mean (tunable), seed (fixed)
 =========================================  ==============================================
+
+A continuous block (``method="continuous"``) keeps its states in ``m->XC``:
+its output reads them and its ``derivative`` section writes ``dx/dt`` with the
+arithmetic of its Python ``derivative``; the generated solver integrates them.
 """
 
 from __future__ import annotations
@@ -285,13 +291,19 @@ def _demux(b: CBlock) -> None:
 
 
 # -- memory -------------------------------------------------------------------------
-@register(sb.Integrator)
+@register(sb.Integrator, continuous=True)
 def _integrator(b: CBlock) -> None:
     x0 = b.param("x0")
     gain = b.param("gain", scalar=True)
     assert b.x is not None
     u, y, x = b.u[0], b.y[0], b.x
     b.state_init_from(x0)
+    if b.continuous:  # dx/dt = gain u, y = x (Integrator.derivative)
+        assert b.dx is not None
+        for i in range(x.size):
+            b.output.append(f"{y[i]} = {x[i]};")
+            b.derivative.append(f"{b.dx[i]} = {gain[0]} * {u[i]};")
+        return
     tg, ctg = b.const(), b.const()
     b.setup.append(f"{tg[0]} = {cfloat(b.dt_block)} * {gain[0]};")
     if b.block.c:
@@ -338,10 +350,10 @@ def _rate_limiter(b: CBlock) -> None:
 
 
 # -- LTI ----------------------------------------------------------------------------
-@register(sb.StateSpace, sb.TransferFunction)
+@register(sb.StateSpace, sb.TransferFunction, continuous=True)
 def _state_space(b: CBlock) -> None:
-    # the discretised A, B, C, D: embedded in an FMU (only x0 is an FMU parameter, fixed),
-    # runtime data of a compiled run (a batch of systems compiles once)
+    # the discretised (or continuous) A, B, C, D: embedded in an FMU (only x0 is an FMU parameter,
+    # fixed), runtime data of a compiled run (a batch of systems compiles once)
     c = b.c
     A, B, C, D = (b.run_const(attr(n)) for n in "ABCD")
     nx = A.shape[0]
@@ -360,6 +372,13 @@ def _state_space(b: CBlock) -> None:
         if has_d:
             e += " + " + np_sum([f"({D[r * m + j]} * {u[j]})" for j in range(m)])
         b.output.append(f"{y[r]} = {e};")
+    if b.continuous:  # dx/dt = A x + B u (StateSpace.derivative): the update's sums into dx
+        assert b.dx is not None
+        for r in range(nx):
+            ax = np_sum([f"({A[r * nx + j]} * {x[j]})" for j in range(nx)])
+            bu = np_sum([f"({B[r * m + j]} * {u[j]})" for j in range(m)])
+            b.derivative.append(f"{b.dx[r]} = {ax} + {bu};")
+        return
     b.update.append(f"double xn[{nx}];")
     for r in range(nx):
         ax = np_sum([f"({A[r * nx + j]} * {x[j]})" for j in range(nx)])

@@ -47,7 +47,25 @@ def host_cflags() -> tuple[str, ...]:
     return ()
 
 
-_LAYOUT_FIELDS = ("size", "S", "X", "P", "K", "U", "msg", "tick", "ns", "nx", "np", "nk", "nu", "msg_len")
+_LAYOUT_FIELDS = (
+    "size",
+    "S",
+    "X",
+    "P",
+    "K",
+    "U",
+    "msg",
+    "tick",
+    "ns",
+    "nx",
+    "np",
+    "nk",
+    "nu",
+    "msg_len",
+    "XC",
+    "solver",
+    "nxc",
+)
 
 #: the run wrapper around the generated model (package data: C kept as C)
 _RUN_C = (resources.files(__package__) / "c" / "run.c").read_text()

@@ -13,7 +13,13 @@ sections:
 * ``output`` -- the outputs at the current tick (``m->S``); ``k`` is the tick,
   and for a source block ``kh`` (the held tick) and ``th = kh * dt`` are in
   scope;
-* ``update`` -- the next state from the old state and the current signals.
+* ``update`` -- the next state from the old state and the current signals;
+* ``derivative`` -- a block with continuous states (``b.x`` is then its slot
+  in ``m->XC``): the time derivative of those states into ``b.dx`` (a slot of
+  the solver's stage array ``dx``), from ``m->XC`` and the signals; ``t`` (the
+  stage's time) is in scope. Only emitters registered with
+  ``register(..., continuous=True)`` write it; the solver
+  (:func:`.source.integrator_c`) calls it at every stage.
 
 The arithmetic mirrors the numpy code of each block operation by operation
 (same association, same constants, ``0.0 + pairwise`` sums as numpy's
@@ -64,28 +70,45 @@ Emitter = Callable[["CBlock"], None]
 
 #: block class -> emitter; looked up by exact type (a subclass may change behaviour)
 C_EMITTERS: dict[type, Emitter] = {}
+#: block classes whose emitter writes the ``derivative`` section of an instance with continuous states
+C_CONTINUOUS: set[type] = set()
 
 
-def register(*classes: type) -> Callable[[Emitter], Emitter]:
-    """Decorator: register ``fn`` as the C emitter of the given block classes."""
+def register(*classes: type, continuous: bool = False) -> Callable[[Emitter], Emitter]:
+    """Decorator: register ``fn`` as the C emitter of the given block classes.
+
+    Parameters
+    ----------
+    *classes : type
+        The block classes (exact types).
+    continuous : bool
+        The emitter also handles instances with continuous states (it writes their ``derivative``
+        section); without it such instances have no emitter and run interpreted.
+    """
 
     def deco(fn: Emitter) -> Emitter:
         for cls in classes:
             C_EMITTERS[cls] = fn
+            if continuous:
+                C_CONTINUOUS.add(cls)
         return fn
 
     return deco
 
 
 def emitter_for(block: Block) -> Emitter | None:
-    """The C emitter of ``block``'s exact class, or None (also for a block with continuous states).
+    """The C emitter of ``block``'s exact class, or None.
+
+    A block with continuous states has one only when its class was registered
+    with ``continuous=True`` and it has no discrete states besides (the
+    solver's minor steps run after the discrete updates, in place).
 
     Parameters
     ----------
     block : Block
         A leaf block.
     """
-    if block.num_cstates:  # the generated C integrates no continuous states yet: the interpreter runs them
+    if block.num_cstates and (type(block) not in C_CONTINUOUS or block.num_states):
         return None
     return C_EMITTERS.get(type(block))
 
@@ -197,7 +220,8 @@ class Slot:
     Attributes
     ----------
     array : str
-        The C array: ``"m->S"`` (signals), ``"m->X"`` (states), ``"m->P"`` (parameters),
+        The C array: ``"m->S"`` (signals), ``"m->X"`` (states), ``"m->XC"`` (continuous states),
+        ``"dx"`` (their derivatives, in the solver's stage array), ``"m->P"`` (parameters),
         ``"m->K"`` (run constants) or ``"m->U"`` (uint64 run constants).
     offset : int
         Index of the first element.
@@ -205,7 +229,7 @@ class Slot:
         Shape of the value (``()`` for a scalar).
     """
 
-    array: str  # "m->S", "m->X", "m->P", "m->K", "m->U"
+    array: str  # "m->S", "m->X", "m->XC", "dx", "m->P", "m->K", "m->U"
     offset: int
     shape: tuple[int, ...]
 
@@ -378,7 +402,8 @@ class CBlock:
     inputs, outputs : list of Slot
         Where the block's input and output signals live, in port order.
     state : Slot or None
-        Where its state lives (None: no state).
+        Where its state lives (None: no state); for a block with continuous states their slot in
+        ``m->XC``.
     consts : Any
         Its run constants (what ``Block.setup`` returned).
     params : dict
@@ -393,6 +418,8 @@ class CBlock:
         True for a compiled run (values filled per member at run time), False for an FMU.
     const_index : int
         Index of its run constants in ``ctx.consts`` (compiled runs).
+    derivative : Slot or None
+        A block with continuous states: where the ``derivative`` section writes d(state)/dt.
     """
 
     def __init__(
@@ -411,6 +438,7 @@ class CBlock:
         source: bool,
         runtime: bool = False,
         const_index: int = -1,
+        derivative: Slot | None = None,
     ) -> None:
         self._builder = builder
         self.path = path
@@ -419,6 +447,9 @@ class CBlock:
         self.u = inputs
         self.y = outputs
         self.x = state
+        #: continuous states: the slot of their derivatives (``dx``) and whether ``x`` is in ``m->XC``
+        self.dx = derivative
+        self.continuous = derivative is not None
         #: True for a compiled run: run constants and parameters are runtime data filled per
         #: batch member (:meth:`run_const`, :meth:`param`); False for an FMU (embedded literals)
         self.runtime = runtime
@@ -445,6 +476,7 @@ class CBlock:
         self.init: list[str] = []
         self.output: list[str] = []
         self.update: list[str] = []
+        self.derivative: list[str] = []
 
     # -- resources -------------------------------------------------------------------
     def param(

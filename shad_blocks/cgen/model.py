@@ -16,6 +16,15 @@ follow the Python run loop of ``shad_blocks.core.codegen``:
 * ``sb_advance`` -- ``n`` ticks with the inputs held: update every state from
   the old state, advance the tick, compute the outputs at the new tick.
 
+A diagram with continuous states also gets ``m->XC`` (continuous states
+beside ``X``), ``m->solver`` (stages of the fixed-step solver: 1, 2 or 4 for
+ode1, ode2, ode4; ``SB_SOLVER`` at initialisation), ``sb_minor_outputs``
+(the outputs of ``Plan.minor_entries`` only), ``sb_derivatives`` (the
+emitters' ``derivative`` sections) and ``sb_integrate``, which the update
+runs after the discrete updates: the Runge-Kutta stages of
+``shad_blocks.core.continuous.integrate_step`` with the same arithmetic in
+the same order (:func:`.source.integrator_c`).
+
 A snapshot of the run is the struct itself: a wrapper (an FMU, the compiled
 mode) copies it for snapshots and may serialise it as a flat byte blob.
 
@@ -35,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from ..core.block import ALL_INPUTS, Batch, Block
+from ..core.continuous import SOLVERS
 from ..core.diagram import Diagram
 from ..core.plan import Plan, plan_of
 from .emitter import (
@@ -197,6 +207,11 @@ class GeneratedModel:
     signal_offsets: list[int] = field(default_factory=list)
     #: state offsets into ``m->X``, by schedule index (-1: no state)
     state_offsets: list[int] = field(default_factory=list)
+    #: size of ``m->XC`` (continuous states) and offsets into it, by schedule index (-1: none)
+    n_cstates: int = 0
+    cstate_offsets: list[int] = field(default_factory=list)
+    #: the fixed-step solver ``sb_init`` sets (``SB_SOLVER``; a compiled run sets ``m->solver`` per run)
+    solver: str = "ode4"
 
     def by_name(self, name: str) -> Variable:
         """The variable called ``name`` (KeyError if there is none)."""
@@ -349,6 +364,7 @@ def generate_model(
     model_identifier: str | None = None,
     purpose: str = "generate C for",
     unsupported_hint: str = "",
+    solver: str = "ode4",
 ) -> GeneratedModel:
     """Generate the C model of ``diagram`` with parameter overrides ``params``.
 
@@ -371,6 +387,8 @@ def generate_model(
         What the caller does, for the error message ("export ... as a C FMU").
     unsupported_hint : str
         What to do instead, appended to the error message.
+    solver : {"ode4", "ode2", "ode1"}
+        Fixed-step solver of the continuous states (``SB_SOLVER``; ignored without continuous states).
     """
     cd = diagram.compile().plan
     check_supported(cd, purpose, unsupported_hint)
@@ -380,7 +398,7 @@ def generate_model(
     ctx = cd.create_context(params)
     if ctx.batched or ctx.n_batch != 1:
         raise CodegenError("generated C runs one unbatched member: remove Batch(...) parameters")
-    return build_model(cd, ctx, expose_signals=expose_signals, model_identifier=model_identifier)
+    return build_model(cd, ctx, expose_signals=expose_signals, model_identifier=model_identifier, solver=solver)
 
 
 def member_params(resolved: Mapping[str, Any]) -> dict[str, Any]:
@@ -419,6 +437,7 @@ def build_model(
     expose_signals: bool = False,
     model_identifier: str | None = None,
     runtime: bool = False,
+    solver: str = "ode4",
 ) -> GeneratedModel:
     """The C model of compiled diagram ``cd`` for the context ``ctx`` (made by ``cd.create_context``).
 
@@ -443,8 +462,15 @@ def build_model(
         C identifier of the model (default: from the diagram's name).
     runtime : bool
         Build for a compiled run (values filled at run time) instead of an FMU.
+    solver : {"ode4", "ode2", "ode1"}
+        Fixed-step solver ``sb_init`` sets for the continuous states (``SB_SOLVER``).
     """
     cd = plan_of(cd)
+    if solver not in SOLVERS:
+        raise CodegenError(
+            f"solver={solver!r}: generated C integrates continuous states with a fixed-step solver, "
+            f"one of {sorted(SOLVERS)}"
+        )
     nsched = len(cd.entries)
 
     # signals: every leaf output, then every exported input
@@ -458,11 +484,28 @@ def build_model(
         return Slot("m->S", sig_off[j], cd.signals[j].shape)
 
     builder = ModelBuilder()
-    nx = 0
+    nx = nxc = 0
     x_off: list[int] = []
-    sections: dict[str, list[str]] = {"setup": [], "init": [], "output": [], "update": []}
+    xc_off: list[int] = []
+    minor = {e.index for e in cd.minor_entries}
+    sections: dict[str, list[str]] = {
+        "setup": [],
+        "init": [],
+        "output": [],
+        "update": [],
+        "minor": [],
+        "derivative": [],
+    }
 
-    def emit(path: str, block: Block, b: CBlock, header: str, guard: str | None, src_period: int | None) -> None:
+    def emit(
+        path: str,
+        block: Block,
+        b: CBlock,
+        header: str,
+        guard: str | None,
+        src_period: int | None,
+        in_minor: bool = False,
+    ) -> None:
         fn = emitter_for(block)
         assert fn is not None
         fn(b)
@@ -482,6 +525,12 @@ def build_model(
                 sections["output"].append(f"    if ({guard}) {{ {title}\n{_lines(pre + b.output, '        ')}    }}\n")
             else:
                 sections["output"].append(f"    {{ {title}\n{_lines(pre + b.output, '        ')}    }}\n")
+        if in_minor and b.output:  # the solver's minor steps re-run it (period 1: no guard)
+            sections["minor"].append(f"    {{ {title}\n{_lines(b.output, '        ')}    }}\n")
+        if b.continuous:
+            if not b.derivative:
+                raise b.error("its C emitter wrote no derivative section for its continuous states")
+            sections["derivative"].append(f"    {{ {title}\n{_lines(b.derivative, '        ')}    }}\n")
         if b.update:
             if guard:
                 sections["update"].append(f"    if ({guard}) {{ {title}\n{_lines(b.update, '        ')}    }}\n")
@@ -513,7 +562,14 @@ def build_model(
         emit(path, block, b, f"{path} ({type(block).__name__}, source, every {per} tick(s))", None, per)
 
     for e in cd.entries:
-        state = None
+        state = dstate = None
+        if e.continuous:
+            state = Slot("m->XC", nxc, (e.block.num_cstates,))
+            dstate = Slot("dx", nxc, (e.block.num_cstates,))
+            xc_off.append(nxc)
+            nxc += e.block.num_cstates
+        else:
+            xc_off.append(-1)
         if e.stateful:
             state = Slot("m->X", nx, (e.block.num_states,))
             x_off.append(nx)
@@ -534,6 +590,7 @@ def build_model(
             source=False,
             runtime=runtime,
             const_index=e.index,
+            derivative=dstate,
         )
         guard = f"k % {e.period} == 0" if e.period > 1 else None
         emit(
@@ -545,6 +602,7 @@ def build_model(
             + ")",
             guard,
             None,
+            e.index in minor,
         )
 
     # -- interface ----------------------------------------------------------------------
@@ -607,14 +665,14 @@ def build_model(
         raise CodegenError(f"model_identifier {ident!r} is not a C identifier")
 
     np_ = len(builder.p0)
-    body = model_c(cd, ns, nx, np_, builder, sections, embed_p0=not runtime)
+    body = model_c(cd, ns, nx, np_, builder, sections, embed_p0=not runtime, nxc=nxc)
     digest = hashlib.sha256()
     digest.update(body.encode())
     for v in variables:
         digest.update(repr((v.name, v.causality, v.variability, v.kind, v.offset, v.shape, v.unit)).encode())
     h = digest.hexdigest()
     guid = "{" + f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}" + "}"
-    header = model_h(cd, ns, nx, np_, builder, guid)
+    header = model_h(cd, ns, nx, np_, builder, guid, nxc=nxc, solver=solver)
     return GeneratedModel(
         diagram.name,
         ident,
@@ -630,6 +688,9 @@ def build_model(
         list(builder.run_consts),
         sig_off,
         x_off,
+        nxc,
+        xc_off,
+        solver,
     )
 
 

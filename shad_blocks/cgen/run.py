@@ -71,6 +71,7 @@ from .build import clear_cache as clear_cache
 from .build import host_cflags as host_cflags
 from .emitter import CodegenError, UnsupportedBlockError, emitter_for
 from .model import K_FIXED, K_TUNABLE, GeneratedModel, build_model, unsupported_message
+from .source import SOLVER_STAGES
 
 if TYPE_CHECKING:
     from ..core.context import Context
@@ -103,6 +104,29 @@ def check_compilable(cd: Any) -> None:
         cd.executor_cache["c-compilable"] = True
     else:
         raise UnsupportedBlockError(unsupported_message(cd, bad, 'run compiled (mode="compiled") the', FALLBACK_HINT))
+
+
+def check_compiled_solver(solver: str, cd: Plan | None = None) -> str:
+    """``solver`` if the generated C has it (a fixed-step one), else :class:`CodegenError` saying why.
+
+    A variable-step solver (``"dopri5"``) runs interpreted: ``mode="auto"`` and ``fallback=True``
+    fall back to the interpreter with this reason.
+
+    Parameters
+    ----------
+    solver : str
+        The run's solver.
+    cd : Plan, optional
+        The plan (its first continuous block is named in the message).
+    """
+    if solver in SOLVER_STAGES:
+        return solver
+    cont = [e for e in cd.entries if e.continuous] if cd is not None else []
+    who = f" (block {cont[0].path!r} ({type(cont[0].block).__name__}) has continuous states)" if cont else ""
+    raise CodegenError(
+        f"solver={solver!r} is variable-step; the generated C integrates continuous states with a fixed-step "
+        f'solver only, one of {sorted(SOLVER_STAGES)}{who}: run it interpreted (mode="interpreted" or "auto")'
+    )
 
 
 def unsupported_blocks(cd: Any) -> list[tuple[str, str]]:
@@ -236,9 +260,11 @@ def prepared(cd: Any, params: Mapping[str, Any] | None, n_batch: int | None) -> 
 
 
 # -- running --------------------------------------------------------------------------
-def _view(buf: np.ndarray, lay: dict[str, int], n: int, field_name: str, count: int, dtype: Any) -> np.ndarray:
+def _view(
+    buf: np.ndarray, lay: dict[str, int], n: int, field_name: str, count: int, dtype: Any, item: int = 8
+) -> np.ndarray:
     """The ``field_name`` array of every member's struct, as an (n, count) strided view."""
-    return np.ndarray((n, count), dtype=dtype, buffer=buf, offset=lay[field_name], strides=(lay["size"], 8))
+    return np.ndarray((n, count), dtype=dtype, buffer=buf, offset=lay[field_name], strides=(lay["size"], item))
 
 
 def _fill_params(gm: GeneratedModel, ctx: Context, P: np.ndarray) -> None:
@@ -293,7 +319,7 @@ class CompiledRun:
     @classmethod
     def create(cls, lib: Library, gm: GeneratedModel, ctx: Context) -> CompiledRun:
         lay, n = lib.layout, ctx.n_batch
-        if (lay["ns"], lay["nx"]) != (gm.n_signals, gm.n_states):
+        if (lay["ns"], lay["nx"], lay["nxc"]) != (gm.n_signals, gm.n_states, gm.n_cstates):
             raise CodegenError("compiled mode: the library does not fit the generated model (stale cache?)")
         buf = np.zeros(n * lay["size"], dtype=np.uint8)
         run = cls(lib, gm, n, buf)
@@ -321,12 +347,16 @@ class CompiledRun:
         K, U = self.view("K", max(lay["nk"], 1)), self.view("U", max(lay["nu"], 1), np.uint64)
         _fill_run_consts(self.gm, ctx, K, U)
 
+    def set_solver(self, solver: str) -> None:
+        """Every member integrates its continuous states with fixed-step ``solver`` (``m->solver``)."""
+        self.view("solver", 1, np.int32)[:, 0] = SOLVER_STAGES[check_compiled_solver(solver)]
+
     def message(self, member: int) -> str:
         """The error message a member's struct holds."""
         return _message(self.buf, self.lib.layout, member)
 
     def view(self, field_name: str, count: int, dtype: Any = np.float64) -> np.ndarray:
-        return _view(self.buf, self.lib.layout, self.n_batch, field_name, count, dtype)
+        return _view(self.buf, self.lib.layout, self.n_batch, field_name, count, dtype, np.dtype(dtype).itemsize)
 
     def states(self) -> np.ndarray:
         """Every member's state vector, shape (N, n_states) (a copy)."""
@@ -420,6 +450,8 @@ def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Resul
     """
     t_all = time.perf_counter()
     check_compilable(cd)
+    if cd.has_continuous:
+        check_compiled_solver(run.solver, cd)
     n, decimation, log_to = run.n, run.decimation, run.log_to
     prep, memo_hit = prepared(cd, run.params, run.n_batch)
     ctx, gm = prep.ctx, prep.gm
@@ -441,6 +473,7 @@ def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Resul
     else:
         crun = CompiledRun.create(lib, gm, ctx)
         prep.template = crun.buf.copy()
+    crun.set_solver(run.solver if cd.has_continuous else "ode4")
     ext = list(cd.ext_sig.items())
     in_elems = sum(_size(cd.signals[j].shape) for _, j in ext)
     k_stop = n + 1  # the outputs at the final tick too, without an update
@@ -491,6 +524,8 @@ def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Resul
             "run_time_s": run_time,
             "library": str(info.path),
         }
+        if cd.has_continuous:
+            meta["solver"] = run.solver
         if writer is not None:
             meta["total_time_s"] = time.perf_counter() - t_all
             return writer.commit(ctx.batched, cd.aliases, cd.single_output, meta)
@@ -536,9 +571,6 @@ class CExecutor:
 
     def unsupported(self, plan: Plan) -> str | None:
         """Why the plan cannot run compiled: blocks without a C emitter, or no C compiler (None: it can)."""
-        cont = [f"block {e.path!r} ({type(e.block).__name__})" for e in plan.entries if e.continuous]
-        if cont:
-            return "continuous states in " + ", ".join(cont) + " (the generated C runs discrete diagrams)"
         bad = unsupported_blocks(plan)
         if bad:
             return "no C emitter for " + ", ".join(f"block {p!r} ({t})" for p, t in bad)

@@ -4,6 +4,7 @@
 void sb_init(sb_model *m) {
     memset(m, 0, sizeof *m);
     memcpy(m->P, SB_P0, sizeof m->P);
+    m->solver = SB_SOLVER;
     m->kdirty = m->xdirty = m->dirty = 1;
 }
 

@@ -22,6 +22,9 @@ SB_API void sb_run_layout(int64_t *out) {
     out[11] = SB_NK;
     out[12] = SB_NU;
     out[13] = (int64_t)sizeof(((sb_model *)0)->msg);
+    out[14] = (int64_t)offsetof(sb_model, XC);
+    out[15] = (int64_t)offsetof(sb_model, solver);
+    out[16] = SB_NXC;
 }
 
 SB_API void sb_run_init(sb_model *ms, int64_t n) {
