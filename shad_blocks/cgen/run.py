@@ -475,6 +475,19 @@ def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Resul
         prep.template = crun.buf.copy()
     crun.set_solver(run.solver if cd.has_continuous else "ode4")
     ext = list(cd.ext_sig.items())
+    if cd.has_continuous:  # the interpreter's first-tick warnings, from the outputs of tick 0 in C
+        from .checks import first_tick_warnings
+
+        crun.ticks(
+            0,
+            1,
+            0,
+            1,
+            0,
+            [(gm.signal_offsets[j], *_input_table(cd, nm, j, providers[nm], 0, 1, N)) for nm, j in ext],
+            [],
+        )
+        first_tick_warnings(cd, crun, ctx, run.solver)
     in_elems = sum(_size(cd.signals[j].shape) for _, j in ext)
     k_stop = n + 1  # the outputs at the final tick too, without an update
     chunk = k_stop
@@ -584,11 +597,13 @@ class CExecutor:
         """Run ``run`` as one C loop (:func:`simulate_compiled`)."""
         return simulate_compiled(plan, run)
 
-    def stepper(self, plan: Plan, params: Mapping[str, Any] | None, *, chunk: int, watch: Sequence[str]) -> Any:
+    def stepper(
+        self, plan: Plan, params: Mapping[str, Any] | None, *, chunk: int, watch: Sequence[str], solver: str = "ode4"
+    ) -> Any:
         """A :class:`~shad_blocks.cgen.stepper.CStepper`: the generated C one tick per call."""
         from .stepper import CStepper
 
-        return CStepper(plan, params, watch=watch)
+        return CStepper(plan, params, watch=watch, solver=solver)
 
 
 register_executor(CExecutor())

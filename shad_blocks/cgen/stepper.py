@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..core.context import Context
+from ..core.continuous import check_fixed_step
 from ..core.errors import SimulationError
 from ..core.plan import plan_of
 from .build import library, run_source
@@ -47,6 +48,8 @@ class CStepper:
         the struct is current after a step.
     cc : str, optional
         C compiler (default ``$CC`` or gcc).
+    solver : {"ode4", "ode2", "ode1"}
+        Fixed-step solver of the continuous states (``m->solver``); a variable-step one is refused.
 
     Attributes
     ----------
@@ -63,17 +66,25 @@ class CStepper:
     executor = "c"
 
     def __init__(
-        self, diagram: Any, params: Mapping[str, Any] | None = None, watch: Sequence[str] = (), cc: str | None = None
+        self,
+        diagram: Any,
+        params: Mapping[str, Any] | None = None,
+        watch: Sequence[str] = (),
+        cc: str | None = None,
+        solver: str = "ode4",
     ) -> None:
         plan = plan_of(diagram)
+        check_fixed_step(solver, plan)
         check_compilable(plan)
         self.plan = self.cd = plan
         self.ctx: Context = plan.create_context(params)
+        self.ctx.solver = solver
         if self.ctx.batched:
             raise ValueError("live runs take one member: the diagram has batched parameters")
         self.gm = build_model(plan, self.ctx, runtime=True, model_identifier="sb_run")
         self.lib, self.build = library(run_source(self.gm), cc)
         self._run = CompiledRun.create(self.lib, self.gm, self.ctx)
+        self._run.set_solver(solver)
         self._buf = self._run.buf
         self._ptr = int(self._buf.ctypes.data)
         self._step = self.lib.fn["sb_run_step"]

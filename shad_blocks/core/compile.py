@@ -276,7 +276,7 @@ class CompiledDiagram:
             ``"python"`` (default: a :class:`~shad_blocks.core.stepper.TickStepper`), ``"c"`` (the
             generated C, one call per tick that releases the GIL) or ``"auto"`` (C where it can run).
         solver : {"ode4", "ode2", "ode1"}
-            Fixed-step solver of the continuous states (Python stepper); a variable-step solver is
+            Fixed-step solver of the continuous states (either executor); a variable-step solver is
             refused: steppers are fixed-step only.
 
         Returns
@@ -288,7 +288,7 @@ class CompiledDiagram:
         if executor == "python":
             return TickStepper(self.plan, params, chunk=chunk, watch=watch, solver=solver)
         ex, _ = choose(self.plan, executor)
-        return ex.stepper(self.plan, params, chunk=chunk, watch=watch)
+        return ex.stepper(self.plan, params, chunk=chunk, watch=watch, solver=solver)
 
     def advance(
         self,

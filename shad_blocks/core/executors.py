@@ -87,8 +87,13 @@ class Executor(Protocol):
     def simulate(self, plan: Plan, run: RunRequest) -> Results:
         """Run ``run`` on ``plan`` and return the logged results."""
 
-    def stepper(self, plan: Plan, params: Mapping[str, Any] | None, *, chunk: int, watch: Sequence[str]) -> Any:
-        """A per-tick stepper of ``plan`` (the interface of :class:`~shad_blocks.core.stepper.TickStepper`)."""
+    def stepper(
+        self, plan: Plan, params: Mapping[str, Any] | None, *, chunk: int, watch: Sequence[str], solver: str = "ode4"
+    ) -> Any:
+        """A per-tick stepper of ``plan`` (the interface of :class:`~shad_blocks.core.stepper.TickStepper`).
+
+        ``solver`` is the fixed-step solver of its continuous states.
+        """
 
 
 _EXECUTORS: dict[str, Executor] = {}

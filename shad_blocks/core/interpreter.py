@@ -74,11 +74,13 @@ class PythonExecutor:
         data = {plan.signals[j].name: buf for j, buf in zip(log_sig, buffers)}
         return Results(t, data, ctx.batched, plan.aliases, plan.single_output, meta)
 
-    def stepper(self, plan: Plan, params: Mapping[str, Any] | None, *, chunk: int, watch: Sequence[str]) -> Any:
+    def stepper(
+        self, plan: Plan, params: Mapping[str, Any] | None, *, chunk: int, watch: Sequence[str], solver: str = "ode4"
+    ) -> Any:
         """A :class:`~shad_blocks.core.stepper.TickStepper` of ``plan``."""
         from .stepper import TickStepper  # stepper.py builds on this module
 
-        return TickStepper(plan, params, chunk=chunk, watch=watch)
+        return TickStepper(plan, params, chunk=chunk, watch=watch, solver=solver)
 
 
 def start_solver(plan: Plan, ctx: Context, run: RunRequest) -> None:

@@ -36,7 +36,7 @@ def test_order_of_accuracy_on_a_linear_system(solver: str, order: int) -> None:
     dts = [0.02, 0.01, 0.005]
     errs = []
     for dt in dts:
-        res = _oscillator(dt).simulate(t_end, solver=solver)
+        res = _oscillator(dt).simulate(t_end, solver=solver, mode="interpreted")
         assert res.meta["mode"] == "interpreted" and res.meta["solver"] == solver
         errs.append(float(np.max(np.abs(res["osc"][-1] - exact))))
     assert abs(_slope(dts, errs) - order) < 0.15, (solver, errs)
@@ -131,12 +131,13 @@ def test_the_stepper_and_snapshots_carry_the_continuous_state() -> None:
     np.testing.assert_array_equal(st.signal(j), ref[50])
 
 
-def test_auto_runs_continuous_diagrams_interpreted_and_compiled_refuses_them() -> None:
-    res = _oscillator(0.01).simulate(0.1)
+def test_auto_runs_a_continuous_diagram_without_c_emitters_interpreted_and_compiled_refuses_it() -> None:
+    # the continuous Integrator and StateSpace compile (tests/core/test_continuous_compiled.py); ODE does not
+    res = _van_der_pol(0.01).simulate(0.1)
     assert res.meta["mode"] == "interpreted"
-    assert "continuous states in block 'osc' (StateSpace)" in res.meta["mode_reason"]
-    with pytest.raises(sb.DiagramError, match="block 'osc' \\(StateSpace\\)"):
-        _oscillator(0.01).simulate(0.1, mode="compiled")
+    assert "no C emitter for block 'vdp' (ODE)" in res.meta["mode_reason"]
+    with pytest.raises(sb.DiagramError, match="block 'vdp' \\(ODE\\)"):
+        _van_der_pol(0.01).simulate(0.1, mode="compiled")
 
 
 def test_errors_name_the_block_and_the_time() -> None:
