@@ -186,6 +186,18 @@ class GeneratedModel:
         Sizes of the state and signal arrays.
     description : str
         One-line description of the model.
+    runtime : bool
+        A compiled run's model (values filled per member at run time).
+    run_consts : list of RunConst
+        Run constants filled from ``ctx.consts`` (compiled runs).
+    signal_offsets, state_offsets : list of int
+        Offsets into ``m->S`` by signal index and into ``m->X`` by schedule index (-1: none).
+    n_cstates : int
+        Size of ``m->XC`` (continuous states).
+    cstate_offsets : list of int
+        Offsets into ``m->XC`` by schedule index (-1: none).
+    solver : str
+        The fixed-step solver ``sb_init`` sets (``SB_SOLVER``).
     """
 
     diagram_name: str
