@@ -1,22 +1,31 @@
-"""Execute every notebook in notebooks/ (nbclient), failing on any cell error.
+"""Execute every notebook in notebooks/ (nbclient) and check what it prints and draws.
 
-Notebooks are found by globbing, so new ones are picked up automatically.
-The kernel is named explicitly ("python3") and its spec is written here,
-into a private JUPYTER_PATH folder, with ``argv[0] = sys.executable``: the
-kernel runs the Python that runs the tests (the venv's), whatever
-``python`` on PATH or other installed kernelspecs say. Each notebook runs in
-its own temporary working directory.
+Notebooks are found by globbing, so new ones are picked up (and must pass the
+figure rules of :func:`test_every_figure_is_labelled`). The kernel is named
+explicitly ("python3") and its spec is written here, into a private
+JUPYTER_PATH folder, with ``argv[0] = sys.executable``: the kernel runs the
+Python that runs the tests (the venv's), whatever ``python`` on PATH or other
+installed kernelspecs say. Each notebook runs once per session in its own
+temporary working directory, with the Agg backend so that its figures stay
+open; a probe cell appended after the notebook's own cells writes every
+figure's labels, legends and plotted data to ``figures.json`` there.
 """
 
 from __future__ import annotations
 
+import ast
+import io
 import json
+import re
 import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import nbformat
+import numpy as np
+import pandas as pd
 import pytest
 from nbclient import NotebookClient
 
@@ -25,9 +34,51 @@ NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 KERNEL = "python3"
 #: per-cell timeout (s); the notebooks are meant to run in well under a minute each
 CELL_TIMEOUT = 300
+#: a unit in square brackets, e.g. "t [s]", "MSE [cm^2]"
+UNIT = re.compile(r"\[[^\]]+\]")
+
+# Runs in the notebook's kernel after its last cell: every open figure (by its
+# label, the notebooks' ``num=``), each axes' labels, legend and data.
+PROBE = r"""
+import json as _json
+import matplotlib.pyplot as _plt
+import numpy as _np
+from matplotlib.patches import Rectangle as _Rect
+
+def _probe_axes(ax):
+    leg = ax.get_legend()
+    return {
+        "xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(), "title": ax.get_title(),
+        "shared_xlabels": [a.get_xlabel() for a in ax.get_shared_x_axes().get_siblings(ax)],
+        "shared_ylabels": [a.get_ylabel() for a in ax.get_shared_y_axes().get_siblings(ax)],
+        "legend": [t.get_text() for t in leg.get_texts()] if leg else [],
+        "lines": [
+            {"label": l.get_label(), "x": _np.asarray(l.get_xdata(), float).tolist(),
+             "y": _np.asarray(l.get_ydata(), float).tolist()}
+            for l in ax.get_lines()
+        ],
+        "bars": [p.get_height() for p in ax.patches if isinstance(p, _Rect)],
+        "images": [
+            {"data": _np.asarray(im.get_array(), float).tolist(), "extent": list(im.get_extent()),
+             "colorbar": im.colorbar.ax.get_ylabel() if im.colorbar else ""}
+            for im in ax.get_images()
+        ],
+    }
+
+with open("figures.json", "w") as _f:
+    _json.dump(
+        {
+            (_plt.figure(n).get_label() or str(n)): [
+                _probe_axes(a) for a in _plt.figure(n).axes if getattr(a, "_colorbar", None) is None
+            ]
+            for n in _plt.get_fignums()
+        },
+        _f,
+    )
+"""
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def kernel(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     """A kernelspec named python3 that starts this interpreter, found first on JUPYTER_PATH."""
     root = tmp_path_factory.mktemp("jupyter")
@@ -44,7 +95,7 @@ def kernel(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     )
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("JUPYTER_PATH", str(root))
-        mp.setenv("MPLBACKEND", "Agg")
+        mp.setenv("MPLBACKEND", "Agg")  # ipykernel keeps it: figures stay open for the probe
         yield KERNEL
 
 
@@ -55,6 +106,51 @@ def _run(nb: nbformat.NotebookNode, cwd: Path, kernel: str) -> nbformat.Notebook
     return client.execute()
 
 
+class Executed:
+    """One executed notebook: its cells' printed text and the probe's figures."""
+
+    def __init__(self, nb: nbformat.NotebookNode, figures: dict[str, list[dict[str, Any]]]) -> None:
+        self.nb = nb
+        self.figures = figures
+
+    def stdout(self, cell: int) -> str:
+        """Everything cell ``cell`` printed."""
+        return "".join(o.get("text", "") for o in self.nb.cells[cell].outputs if o.get("name") == "stdout")
+
+    def result(self, cell: int) -> str:
+        """The text/plain of cell ``cell``'s value."""
+        return "".join(
+            o["data"]["text/plain"] for o in self.nb.cells[cell].outputs if o["output_type"] == "execute_result"
+        )
+
+    def table(self, cell: int) -> pd.DataFrame:
+        """The table a cell printed with ``DataFrame.to_string(index=False)``."""
+        return pd.read_csv(io.StringIO(self.stdout(cell)), sep=r"\s+")
+
+
+_EXECUTED: dict[str, Executed] = {}
+
+
+def executed(name: str, kernel: str, tmp_path_factory: pytest.TempPathFactory) -> Executed:
+    """Run ``notebooks/<name>.ipynb`` once per session (with the probe) and keep the result."""
+    if name not in _EXECUTED:
+        path = ROOT / "notebooks" / f"{name}.ipynb"
+        nb = nbformat.read(path, as_version=4)
+        nbformat.validate(nb)
+        nb.cells.append(nbformat.v4.new_code_cell(PROBE))
+        cwd = tmp_path_factory.mktemp(name)
+        t0 = time.perf_counter()
+        out = _run(nb, cwd, kernel)  # raises CellExecutionError naming the cell on any error
+        print(f"\n{path.name}: {time.perf_counter() - t0:.1f} s")
+        _EXECUTED[name] = Executed(out, json.loads((cwd / "figures.json").read_text()))
+    return _EXECUTED[name]
+
+
+def _line(ax: dict[str, Any], label: str) -> tuple[np.ndarray, np.ndarray]:
+    (line,) = [ln for ln in ax["lines"] if ln["label"] == label]
+    return np.asarray(line["x"]), np.asarray(line["y"])
+
+
 def test_kernel_is_this_interpreter(kernel: str, tmp_path: Path) -> None:
     nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("import sys; print(sys.executable)")])
     out = _run(nb, tmp_path, kernel)
@@ -62,14 +158,140 @@ def test_kernel_is_this_interpreter(kernel: str, tmp_path: Path) -> None:
 
 
 def test_notebooks_found() -> None:
-    assert any(p.name == "fmu_cosimulation.ipynb" for p in NOTEBOOKS)
+    assert {p.stem for p in NOTEBOOKS} >= {"admittance_study", "fmu_cosimulation", "obstacle_avoidance"}
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_executes(path: Path, kernel: str, tmp_path: Path) -> None:
-    nb = nbformat.read(path, as_version=4)
-    nbformat.validate(nb)
-    t0 = time.perf_counter()
-    _run(nb, tmp_path, kernel)  # raises CellExecutionError naming the cell on any error
-    print(f"\n{path.name}: {time.perf_counter() - t0:.1f} s")
+def test_every_figure_is_labelled(path: Path, kernel: str, tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Every axes: a title or a shared label, x and y labels with units, a legend or a labelled colour bar."""
+    figures = executed(path.stem, kernel, tmp_path_factory).figures
+    assert figures, f"{path.name} draws no figure"
+    for label, axes in figures.items():
+        for i, ax in enumerate(axes):
+            where = f"{path.name}: figure {label!r}, axes {i}"
+            # an axis shared with its neighbours may leave the label to one of them
+            xlabel = ax["xlabel"] or next((x for x in ax["shared_xlabels"] if x), "")
+            ylabel = ax["ylabel"] or next((y for y in ax["shared_ylabels"] if y), "")
+            assert UNIT.search(ylabel), f"{where}: y label without a unit: {ylabel!r}"
+            assert xlabel, f"{where}: no x label"
+            if not ax["bars"]:  # a categorical bar axis has no unit on x
+                assert UNIT.search(xlabel), f"{where}: x label without a unit: {xlabel!r}"
+            if ax["images"]:
+                assert all(UNIT.search(im["colorbar"]) for im in ax["images"]), f"{where}: colour bar without unit"
+            else:
+                assert ax["legend"], f"{where}: no legend"
+
+
+@pytest.mark.slow
+def test_admittance_notebook(kernel: str, tmp_path_factory: pytest.TempPathFactory) -> None:
+    from shad_diagrams.admittance import AdmittanceStudy
+    from shad_diagrams.frequency import FrequencyStudy, velocity_model
+
+    ex = executed("admittance_study", kernel, tmp_path_factory)
+    study = AdmittanceStudy()
+    M, B = np.array(study.table).T
+
+    # Table III as printed: the study's terms, corner B/M, MSE in cm^2
+    table = ex.table(1)
+    assert list(table.experiment) == list(range(1, len(M) + 1))
+    np.testing.assert_allclose(table.M_kg, M)
+    np.testing.assert_allclose(table.B_Ns_per_m, B)
+    np.testing.assert_allclose(table.corner_frequency_rad_s, B / M, rtol=1e-5)
+    assert ((table.mse_mean_cm2 > 10) & (table.mse_mean_cm2 < 1000)).all()  # cm^2, not m^2 (0.01)
+    assert (table.mse_std_cm2 < table.mse_mean_cm2).all()
+    # the paper's four findings, as the notebook displays them
+    holds = ast.literal_eval(ex.result(2))  # a dict literal of bools
+    assert len(holds) == 4 and all(holds.values()), holds
+
+    # Fig. 10: the bars are the printed table
+    bars = ex.figures["fig10"]
+    np.testing.assert_allclose(bars[0]["bars"], table.mse_mean_cm2, rtol=1e-5)
+    np.testing.assert_allclose(bars[1]["bars"], table.effort_mean_Ns, rtol=1e-5)
+
+    # the bandwidth table: no NaN; -3 dB points checked against the model evaluated at them
+    bw = ex.table(6)
+    assert not bw.isna().any().any(), bw
+    np.testing.assert_allclose(bw.corner_measured, B / M, rtol=2e-3)  # README: 0.1 % on a finer grid
+    np.testing.assert_allclose(bw.dc_gain_m_per_Ns, 1 / B, rtol=1e-3)
+    np.testing.assert_allclose(bw.closed_loop_bandwidth, 212, rtol=0.01)  # README: up to 212 rad/s
+    fs = FrequencyStudy()
+    for m, b, wb in zip(M, B, bw.closed_loop_bandwidth):
+        hv = velocity_model(float(m), float(b), fs)
+        realised = [abs(complex(hv(np.exp(1j * w * hv.dt)))) * abs(m * 1j * w + b) for w in (1e-2, wb)]
+        assert realised[1] / realised[0] == pytest.approx(1 / np.sqrt(2), rel=2e-3)
+
+    # the Bode plot: A(s) = 1/(Ms+B) exactly, corners at (B/M, 1/(B sqrt 2)), grid past the bandwidth
+    (bode,) = ex.figures["bode"]
+    for m, b in zip(M, B):
+        w, mag = _line(bode, f"A(s), M={m:g}, B={b:g}")
+        assert w[-1] > 2 * bw.closed_loop_bandwidth.max()
+        np.testing.assert_allclose(mag, 1 / np.abs(m * 1j * w + b), rtol=1e-9)
+    dots = [
+        (ln["x"][0], ln["y"][0]) for ln in bode["lines"] if len(ln["x"]) == 1 and not ln["label"].startswith("corner")
+    ]
+    np.testing.assert_allclose(dots, np.c_[B / M, 1 / (B * np.sqrt(2))], rtol=1e-12)
+
+    # the grid: each image is the printed grid table's column, pivoted M (rows) by B (columns)
+    grid = ex.table(8)
+    for ax, col in zip(ex.figures["grid"], ("mse_mean_cm2", "effort_mean_Ns")):
+        (im,) = ax["images"]
+        expect = grid.pivot(index="M_kg", columns="B_Ns_per_m", values=col).to_numpy()
+        np.testing.assert_allclose(im["data"], expect, rtol=1e-5)
+        assert im["extent"] == [75.0, 225.0, 25.0, 475.0]  # pixels centred on B = 100..200, M = 100..400
+
+
+@pytest.mark.slow
+def test_obstacle_notebook(kernel: str, tmp_path_factory: pytest.TempPathFactory) -> None:
+    from shad_diagrams.obstacle import ObstacleStudy
+
+    from shad_blocks.shad import kinematics as K
+
+    ex = executed("obstacle_avoidance", kernel, tmp_path_factory)
+    study = ObstacleStudy()
+    ee = K.forward_kinematics(study.th_i)
+    assert f"EE: {ee.round(4)}" in ex.stdout(1)
+
+    printed = {}  # run -> its printed minimum clearance of each link, mm
+    for line in ex.stdout(3).splitlines():
+        found = re.search(r"D_i \[mm\]: \[([^\]]*)\]", line)
+        assert found, line
+        printed[line.split()[0]] = [float(x) for x in found.group(1).split()]
+    # Fig. 7: the printed minimum clearances are the minima of the plotted curves
+    for ax, name in zip(ex.figures["fig7"], ("without", "with")):
+        curves = [np.asarray(ln["y"]) for ln in ax["lines"] if ln["label"].startswith("D_")]
+        mins = [c.min() for c in curves]
+        np.testing.assert_allclose(printed[name][: len(mins)], mins, atol=0.006)
+    assert min(printed["with"]) > 0 > min(printed["without"])  # avoidance keeps every link clear
+    # the null-space term moves no end effector: J f = 0 to rounding
+    assert float(ex.stdout(5).split("=")[1]) < 1e-9
+
+    # Fig. 6: every snapshot is the arm, links of the robot's lengths; both runs start at th_i
+    for ax in ex.figures["fig6"]:
+        snaps = [ln for ln in ax["lines"] if ln["label"].startswith("t = ")]
+        assert len(snaps) == int(study.duration // 2) + 1
+        for ln in snaps:
+            pts = np.c_[ln["x"], ln["y"]]
+            np.testing.assert_allclose(np.linalg.norm(np.diff(pts, axis=0), axis=1), K.LINKS, rtol=1e-9)
+        np.testing.assert_allclose([snaps[0]["x"][-1], snaps[0]["y"][-1]], ee[:2], atol=1e-12)
+
+
+@pytest.mark.slow
+def test_fmu_notebook(kernel: str, tmp_path_factory: pytest.TempPathFactory) -> None:
+    ex = executed("fmu_cosimulation", kernel, tmp_path_factory)
+    assert ex.stdout(3).count("validation problems: none") == 2
+    diffs = {}
+    for line in ex.stdout(7).splitlines():
+        name = line.split()[0]
+        diffs[name] = [float(x) for x in re.findall(r"= (\S+)", line)]
+    # co-simulation vs monolithic: O(dt) apart; with the UnitDelay on the feedthrough link: equal
+    for name, (plain, delayed, _) in diffs.items():
+        assert 0 < plain < 1e-2 and delayed < 1e-9 * max(plain, 1e-300) + 1e-12, (name, diffs[name])
+    # the figure's difference curves are its plotted curves subtracted, and their maxima are the printed ones
+    pos, _, diff = ex.figures["cosim"]
+    t, mono = _line(pos, "monolithic")
+    _, co = _line(pos, "co-simulation (2 FMUs)")
+    _, d = _line(diff, "co - monolithic")
+    np.testing.assert_allclose(d, co - mono, atol=1e-15)
+    assert np.abs(d).max() == pytest.approx(diffs["plant.x"][0], rel=0.01)
+    assert t[-1] == pytest.approx(3.0)
