@@ -497,7 +497,7 @@ def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Resul
     t = np.arange(n_log) * decimation * cd.dt
     data = {cd.signals[j].name: buf for j, buf in zip(log_sig, buffers)}
     meta["total_time_s"] = time.perf_counter() - t_all
-    return Results(t, data, ctx.batched, cd.aliases, cd.single_output, meta)
+    return Results(t, data, ctx.batched, cd.aliases, cd.single_output, meta, {s.name: s.unit for s in cd.signals})
 
 
 def _size(shape: tuple[int, ...]) -> int:

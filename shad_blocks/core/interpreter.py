@@ -72,7 +72,8 @@ class PythonExecutor:
             }
         t = np.arange(n_log) * dec * plan.dt
         data = {plan.signals[j].name: buf for j, buf in zip(log_sig, buffers)}
-        return Results(t, data, ctx.batched, plan.aliases, plan.single_output, meta)
+        units = {s.name: s.unit for s in plan.signals}
+        return Results(t, data, ctx.batched, plan.aliases, plan.single_output, meta, units)
 
     def stepper(self, plan: Plan, params: Mapping[str, Any] | None, *, chunk: int, watch: Sequence[str]) -> Any:
         """A :class:`~shad_blocks.core.stepper.TickStepper` of ``plan``."""

@@ -39,6 +39,8 @@ class Results:
         ``{block path: "path.port"}`` for blocks with one output, so ``res["block"]`` works.
     meta : dict, optional
         Facts about the run (mode, compile cache, timings).
+    units : dict of str to str, optional
+        ``{"path.port": unit}`` of the signals whose ports declare a unit (axis labels of :meth:`plot`).
     """
 
     def __init__(
@@ -49,6 +51,7 @@ class Results:
         aliases: dict[str, str] | None = None,
         single_output: dict[str, str] | None = None,
         meta: dict[str, Any] | None = None,
+        units: dict[str, str] | None = None,
     ) -> None:
         self.t = t
         self._data = data  # name -> (T, N, *shape)
@@ -56,6 +59,7 @@ class Results:
         self._aliases = dict(aliases or {})
         self._single = dict(single_output or {})
         self.meta = dict(meta or {})
+        self._units = {k: u for k, u in (units or {}).items() if u}
 
     @property
     def names(self) -> list[str]:
@@ -136,23 +140,90 @@ class Results:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         return atomic_write(path, lambda f: np.savez(f, **arrays), binary=True)
 
-    def plot(self, *names: str, ax: Any = None, members: Sequence[int] | None = None) -> Any:
-        """Plot signals against time with matplotlib; returns the Axes."""
+    def unit(self, name: str) -> str:
+        """The declared unit of a logged signal (``""`` when its port declares none).
+
+        Parameters
+        ----------
+        name : str
+            A signal name as accepted by ``res[name]``.
+        """
+        return self._units.get(self.resolve(name), "")
+
+    def plot(
+        self,
+        *names: str,
+        layout: Sequence[str | Sequence[str]] | None = None,
+        ax: Any = None,
+        members: Sequence[int] | None = None,
+    ) -> Any:
+        """Plot signals against time with matplotlib, one axes per signal (or per group of ``layout``).
+
+        The axes are stacked in one column and share the time axis. Each y
+        label names the signal and its declared unit (``"pos [m]"``); a legend
+        names the lines when an axes has more than one (the elements of a
+        vector signal ``name[i]``, batch members ``name (member m)``, the
+        signals of a ``layout`` group).
+
+        Parameters
+        ----------
+        *names : str
+            Signals to plot, one axes each; none: every logged signal.
+        layout : sequence of str or sequence of str, optional
+            Instead of ``names``: one axes per entry, an entry being a signal
+            or a list of signals drawn together, e.g. ``[["x_d", "x"], "e"]``.
+        ax : matplotlib Axes, optional
+            Draw every signal on this one axes instead of new ones.
+        members : sequence of int, optional
+            Batch members to draw (batched results only); default all.
+
+        Returns
+        -------
+        matplotlib Axes or ndarray of Axes
+            The one axes (``ax`` given or a single group), else one per group.
+
+        Raises
+        ------
+        KeyError
+            A name that is not a logged signal.
+        ValueError
+            ``names`` and ``layout`` both given, or ``members`` out of range or on unbatched results.
+        """
         import matplotlib.pyplot as plt
 
-        if ax is None:
-            _, ax = plt.subplots(figsize=(8, 4))
-        for name in names or self.names:
-            y = self[name]
-            if self.batched:
-                for m in members if members is not None else range(y.shape[0]):
-                    ax.plot(self.t, y[m].reshape(len(self.t), -1), label=f"{name} [{m}]")
-            else:
-                ax.plot(self.t, y.reshape(len(self.t), -1), label=name)
-        ax.set_xlabel("t [s]")
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize="small")
-        return ax
+        if layout is not None and names:
+            raise ValueError("res.plot: give signal names or layout=, not both")
+        groups = [[g] if isinstance(g, str) else list(g) for g in layout] if layout is not None else None
+        if groups is None:
+            groups = [[n] for n in (names or self.names)]
+        if not groups or not all(groups):
+            raise ValueError("res.plot: nothing to plot (an empty layout group or no logged signal)")
+        for group in groups:
+            for name in group:
+                self.resolve(name)  # KeyError naming an unknown signal before any figure is made
+        picked = self._plot_members(members)
+        if ax is not None:
+            _draw(ax, self, [n for g in groups for n in g], picked)
+            return ax
+        fig, axes = plt.subplots(len(groups), 1, sharex=True, squeeze=False, figsize=(8, 1.0 + 2.2 * len(groups)))
+        for a, group in zip(axes[:, 0], groups):
+            _draw(a, self, group, picked)
+        for a in axes[:-1, 0]:
+            a.set_xlabel("")  # the time axis is shared: labelled once, at the bottom
+        fig.tight_layout()
+        return axes[0, 0] if len(groups) == 1 else axes[:, 0]
+
+    def _plot_members(self, members: Sequence[int] | None) -> list[int] | None:
+        if members is None:
+            return list(range(self.n_batch)) if self.batched else None
+        if not self.batched:
+            raise ValueError("res.plot: members= applies to batched results only")
+        bad = [m for m in members if not 0 <= m < self.n_batch]
+        if bad:
+            raise ValueError(
+                f"res.plot: members {bad} out of range: the run has {self.n_batch} members (0..{self.n_batch - 1})"
+            )
+        return list(members)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> Results:
@@ -161,6 +232,34 @@ class Results:
 
     def __repr__(self) -> str:
         return f"Results(T={len(self.t)}, N={self.n_batch}, signals={self.names})"
+
+
+def _element_labels(name: str, shape: tuple[int, ...]) -> list[str]:
+    if not shape:
+        return [name]
+    return [f"{name}[{','.join(map(str, ix))}]" for ix in np.ndindex(*shape)]
+
+
+def _draw(ax: Any, res: Results, names: list[str], members: list[int] | None) -> None:
+    """Draw ``names`` on ``ax``: lines labelled by signal, element and member; y label with the units."""
+    units = [res.unit(n) for n in names]
+    for name, unit in zip(names, units):
+        y = res[name]
+        shape = y.shape[2:] if res.batched else y.shape[1:]
+        labels = _element_labels(name, tuple(shape))
+        if len(set(units)) > 1 and unit:  # mixed units on one axes: each line says its own
+            labels = [f"{label} [{unit}]" for label in labels]
+        for m in members if members is not None else [None]:
+            ym = (y if m is None else y[m]).reshape(len(res.t), -1)
+            for j, label in enumerate(labels):
+                ax.plot(res.t, ym[:, j], label=label if m is None else f"{label} (member {m})")
+    common = units[0] if len(set(units)) == 1 else ""
+    what = names[0] if len(names) == 1 else ", ".join(names) if len(names) <= 3 else ""
+    ax.set_ylabel(f"{what} [{common}]".strip() if common else what)
+    ax.set_xlabel("t [s]")
+    ax.grid(True, alpha=0.3)
+    if len(ax.get_lines()) > 1:
+        ax.legend(loc="best", fontsize="small")
 
 
 def iter_names(names: Iterable[str]) -> list[str]:

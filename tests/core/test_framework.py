@@ -388,8 +388,8 @@ def test_plot_returns_axes() -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    ax = admittance_1d().simulate(1.0).plot("pos", "adm")
-    assert [line.get_label() for line in ax.get_lines()] == ["pos", "adm"]
+    axes = admittance_1d().simulate(1.0).plot("pos", "adm")  # one axes per signal
+    assert [[line.get_label() for line in ax.get_lines()] for ax in axes] == [["pos"], ["adm"]]
 
 
 def test_structure_change_recompiles_but_parameter_change_does_not() -> None:
