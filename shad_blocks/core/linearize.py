@@ -161,9 +161,9 @@ def linearize(
     Returns
     -------
     control.StateSpace
-        Continuous (``dt = 0``) or discrete (``dt`` = the diagram step), inputs and outputs named after
-        the elements (``"robot.x_handle[0]"`` becomes ``"robot_x_handle[0]"``:
-        python-control allows neither ``.`` nor ``/`` in names).
+        Continuous (``dt = 0``) or discrete (``dt`` = the diagram step), named after the diagram, its
+        inputs and outputs after the ports' elements (``"robot.x_handle[0]"`` becomes
+        ``"robot_x_handle[0]"``: python-control allows neither ``.`` nor ``/`` in names).
     """
     import control  # slow to import: only when linearising
 
@@ -268,4 +268,5 @@ def linearize(
         0 if kind == "continuous" else cd.dt,
         inputs=[clean(s) for s in in_names],
         outputs=[clean(lbl) for *_, lbl in out_elems],
+        name=clean(diagram.name),  # else python-control numbers it: "sys[16]"
     )

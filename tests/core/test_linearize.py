@@ -34,6 +34,24 @@ def test_linear_diagram_matches_the_discretised_product() -> None:
     assert lin.input_labels == ["f"] and lin.output_labels == ["lag"]
 
 
+def test_the_model_is_named_after_the_diagram_and_its_ports() -> None:
+    d = sb.Diagram("shad.loop/1d", dt=1e-3)
+    d.add("sub", chain())  # a subsystem: signals "sub/adm.y"
+    d.add("vec", sb.Integrator(shape=2))
+    d.export_input("force", "sub.f")
+    d.export_input("v", "vec")
+    lin = sb.linearize(d, ["force", "v[1]"], ["sub/lag", "vec"])
+    assert lin.name == "shad_loop__1d"
+    assert lin.input_labels == ["force", "v[1]"]
+    assert lin.output_labels == ["sub__lag", "vec[0]", "vec[1]"]
+    assert lin.nstates == 4  # two first-order lags and two integrators
+    # the names address the model: the force-to-lag channel alone is 3 A(s) lag(s), DC gain 3/100
+    sub = lin[["sub__lag"], ["force"]]
+    dc = abs(np.asarray(control.frequency_response(sub, [1e-4]).complex).reshape(-1)[0])
+    assert dc == pytest.approx(0.03, rel=1e-5)
+    assert sb.linearize(chain(), ["f"], ["lag"]).name == "chain"
+
+
 def test_corner_frequency_of_the_admittance_is_minus_3db() -> None:
     lin = sb.linearize(chain(), ["f"], ["adm"])
     mag = abs(np.asarray(control.frequency_response(lin, [1.0]).complex).reshape(-1)[0])
