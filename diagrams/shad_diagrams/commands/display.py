@@ -12,6 +12,7 @@ import argparse
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from shad_station.display import DisplayServer
 from shad_station.feed import FrameHub, ReplayFeed, SimulatedTrialFeed
@@ -77,6 +78,22 @@ def build_display_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _replay_source(arg: str) -> str:
+    """``--replay``'s folder, refused in one line when it holds no run log (not an errno traceback)."""
+    path = Path(arg)
+    if not path.is_dir() or (path / "telemetry.shlog").is_file():
+        return arg  # a file, a run folder, or nothing there (ReplayFeed names a missing source)
+    if (path / "session.json").is_file():
+        segments = sorted(p.name for p in path.glob("segment_*") if p.is_dir())
+        example = f"--replay {path / segments[0]}" if segments else "--replay SESSION/segment_NN"
+        raise UsageError(
+            f"--replay {arg}: a study session folder (session.json), not a run folder; replay one of its "
+            f"segments ({', '.join(segments) or 'none yet'}), e.g. {example}, or summarise the session "
+            f"with `shad-blocks study report {arg} --out DIR`"
+        )
+    raise UsageError(f"--replay {arg}: no telemetry.shlog in this folder; give a live run folder or a .shlog file")
+
+
 def main_display(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``shad-blocks display`` (``argv``: the arguments after ``display``).
 
@@ -119,7 +136,7 @@ def main_display(argv: Sequence[str] | None = None) -> int:
                 loop=registry.lookup("admittance", "station"),
             )
         else:
-            feed = ReplayFeed(hub, args.replay, speed=args.speed)
+            feed = ReplayFeed(hub, _replay_source(args.replay), speed=args.speed)
         server = DisplayServer(hub, host=args.host, port=args.port).start()
     except (UsageError, ValueError, OSError, RuntimeError) as exc:
         text = (str(exc).strip() or type(exc).__name__).splitlines()[0]
