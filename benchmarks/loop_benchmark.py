@@ -5,7 +5,9 @@ v = v_adm + Kp (0.1 - x); x[k+1] = x[k] + dt v[k]; dt = 1 ms, 20 s.
 Prints x[20000] against the reference 0.11971201612110112 and steps/s for a
 single run (logging x) and per member for a batch of 1,000 Kp values, both
 interpreted and compiled (``simulate(mode="compiled")``: one generated C loop),
-and the compile time on a cache miss (a fresh cache folder) and a hit.
+and the compile time on a cache miss (a fresh cache folder) and a hit. Every
+steps/s figure says what its time covers: a whole ``simulate()`` call, or the
+C loop inside that same call (always the faster of the two).
 
 Run: python benchmarks/loop_benchmark.py
 """
@@ -81,7 +83,10 @@ def main() -> None:
     x_end = float(res["x"][-1])
     print(f"x[20000] = {x_end!r} (reference {REFERENCE!r}, |diff| = {abs(x_end - REFERENCE):.2e})")
     print(f"plain Python loop: x[20000] = {plain_python()!r}")
-    print(f"single run, interpreted:  {steps / wall:12,.0f} steps/s  ({wall * 1e3:.1f} ms, logging x)")
+    print(
+        f"single run, interpreted:  {steps / wall:12,.0f} steps/s  "
+        f"(whole simulate() call, best of 3: {wall * 1e3:.1f} ms, logging x)"
+    )
     n = 1000
     kps = np.linspace(1.0, 10.0, n)
     db = build(sb.Batch(kps))
@@ -89,7 +94,7 @@ def main() -> None:
     wall_b, res_b = best_of(lambda: db.simulate(T_END, log=["x"], mode="interpreted"), repeats=2)
     per_member = steps * n / wall_b
     print(
-        f"batch of {n}, interpreted: {per_member:12,.0f} steps/s per member  ({wall_b:.2f} s; "
+        f"batch of {n}, interpreted: {per_member:12,.0f} steps/s per member  (whole call, best of 2: {wall_b:.2f} s; "
         f"{per_member / (steps / wall):.0f}x the single-run throughput)"
     )
     i5 = int(np.argmin(abs(kps - 5.0)))
@@ -117,20 +122,30 @@ def compiled(steps: int, d: sb.Diagram, db: sb.Diagram, kps: np.ndarray, res: sb
             f"code generation {first.meta['codegen_time_s'] * 1e3:.1f} ms); same structure again: "
             f"{second.meta['compile_time_s']:.3f} s (cache {second.meta['compile_cache']})"
         )
-        wall, rc = best_of(lambda: d.simulate(T_END, log=["x"], mode="compiled"), repeats=20)
+        # both figures from the same (fastest) call: the C loop's time is part of that call's wall time
+        calls = []
+        for _ in range(20):
+            t0 = time.perf_counter()
+            rc = d.simulate(T_END, log=["x"], mode="compiled")
+            calls.append((time.perf_counter() - t0, rc.meta["run_time_s"]))
+        wall, loop = min(calls)
         print(
             f"x[20000] compiled = {float(rc['x'][-1])!r}, equal to interpreted: "
             f"{bool(np.array_equal(rc['x'], res['x']))}"
         )
-        loop = rc.meta["run_time_s"]
         print(
-            f"single run, compiled:     {steps / wall:12,.0f} steps/s  ({wall * 1e3:.2f} ms per simulate() call, "
-            f"logging x; the C loop alone {steps / loop:,.0f} steps/s)"
+            f"single run, compiled:     {steps / wall:12,.0f} steps/s  (whole simulate() call, fastest of 20: "
+            f"{wall * 1e3:.2f} ms, logging x)"
+        )
+        print(
+            f"  of which the C loop:    {steps / loop:12,.0f} steps/s  ({loop * 1e3:.2f} ms of that call; the other "
+            f"{(wall - loop) * 1e3:.2f} ms are Python: inputs, context, results)"
         )
         n = len(kps)
         wall_b, rb = best_of(lambda: db.simulate(T_END, log=["x"], mode="compiled"), repeats=3)
         print(
-            f"batch of {n}, compiled:    {steps * n / wall_b:12,.0f} steps/s per member  ({wall_b:.3f} s; "
+            f"batch of {n}, compiled:    {steps * n / wall_b:12,.0f} steps/s per member  "
+            f"(whole call, best of 3: {wall_b:.3f} s; "
             f"cache {rb.meta['compile_cache']}; equal to interpreted: "
             f"{bool(np.array_equal(rb['x'], res_b['x']))})"
         )
