@@ -155,7 +155,7 @@ def admittance_drive(**opts) -> sb.Diagram:
 def short_study():
     from shad_diagrams.obstacle import ObstacleStudy
 
-    return ObstacleStudy(moves=[(0.06, 210.0, 0.8), (0.05, 230.0, 0.6)], hold=0.2)
+    return ObstacleStudy(moves=[(0.06, 210.0, 0.8), (0.05, 230.0, 0.6)], hold=0.2, end_hold=0.2)
 
 
 # -- equality on every example diagram ---------------------------------------------------------
