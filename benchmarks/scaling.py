@@ -71,6 +71,12 @@ def timed(fn) -> float:
     return time.perf_counter() - t0
 
 
+def warm_best(fn, repeats: int = 3) -> float:
+    """The best of ``repeats`` timed calls after one untimed warm-up call (caches, compilation, memo)."""
+    fn()
+    return min(timed(fn) for _ in range(repeats))
+
+
 def _loop_benchmark():
     import importlib.util
 
@@ -178,9 +184,9 @@ def main() -> None:
         )
         for n in (1, 10, 100, 1000, 10000):
             d = lb.build(sb.Batch(np.linspace(1.0, 10.0, n)) if n > 1 else 5.0)
-            ti = timed(lambda d=d: d.simulate(t_end, log=["x"], mode="interpreted"))
-            d.simulate(t_end, log=["x"], mode="compiled")
-            tc = timed(lambda d=d: d.simulate(t_end, log=["x"], mode="compiled"))
+            # both modes measured the same way: one warm-up call, then the best of three
+            ti = warm_best(lambda d=d: d.simulate(t_end, log=["x"], mode="interpreted"))
+            tc = warm_best(lambda d=d: d.simulate(t_end, log=["x"], mode="compiled"))
             brows.append((n, steps * n / ti, steps * n / tc))
             print(f"{n:>8} {steps * n / ti:>22,.0f} {steps * n / tc:>24,.0f} {8 * n:>22}")
     if args.only is None:

@@ -65,6 +65,8 @@ _LAYOUT_FIELDS = (
     "XC",
     "solver",
     "nxc",
+    "sh",
+    "nsh",
 )
 
 #: the run wrapper around the generated model (package data: C kept as C)
@@ -210,7 +212,11 @@ def _load(key: str, so: Path) -> Library:
         ("sb_run_layout", None, [vp]),
         ("sb_run_init", None, [vp, i64]),
         ("sb_run_configure", i64, [vp, i64]),
-        ("sb_run_ticks", i64, [vp, i64, i64, i64, i64, i64, i64, i64, i64, i64, vp, vp, i64, vp, vp, i64, vp]),
+        (
+            "sb_run_ticks",
+            i64,
+            [vp, i64, i64, i64, i64, i64, i64, i64, i64, i64, vp, vp, i64, vp, vp, i64, i64, vp, vp],
+        ),
         ("sb_run_step", i64, [vp]),
         ("sb_run_retune", i64, [vp, i64]),
     ):

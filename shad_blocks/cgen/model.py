@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import hashlib
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -162,6 +162,28 @@ def scalarize(variables: list[Variable]) -> list[ScalarVariable]:
     return out
 
 
+@dataclass(frozen=True)
+class SharedCandidate:
+    """A block whose outputs a batched compiled run may compute once per tick for every member.
+
+    Attributes
+    ----------
+    path : str
+        The block's path.
+    run_consts : tuple of int
+        Its entries in :attr:`GeneratedModel.run_consts`.
+    feeds : tuple of int
+        The candidates whose outputs it reads.
+    outputs : tuple of (int, int)
+        The (offset, size) slots of ``m->S`` it writes.
+    """
+
+    path: str
+    run_consts: tuple[int, ...]
+    feeds: tuple[int, ...]
+    outputs: tuple[tuple[int, int], ...]
+
+
 @dataclass
 class GeneratedModel:
     """The C model of a diagram and the interface a wrapper exposes.
@@ -224,6 +246,24 @@ class GeneratedModel:
     cstate_offsets: list[int] = field(default_factory=list)
     #: the fixed-step solver ``sb_init`` sets (``SB_SOLVER``; a compiled run sets ``m->solver`` per run)
     solver: str = "ode4"
+    #: blocks a batched compiled run may compute once per tick for all members (``m->sh``)
+    shared_candidates: list[SharedCandidate] = field(default_factory=list)
+
+    def shared_flags(self, ctx: Any) -> tuple[np.ndarray, list[tuple[int, int]]]:
+        """The ``m->sh`` flags of a run with context ``ctx`` and the (offset, size) ranges of ``m->S`` they share.
+
+        A candidate is shared when no parameter of its block is batched, its
+        run constants are the same for every member and every candidate that
+        feeds it is shared; nothing is shared in an unbatched run.
+        """
+        flags = np.zeros(max(len(self.shared_candidates), 1), dtype=np.uint8)
+        if ctx.n_batch > 1:
+            for c, cand in enumerate(self.shared_candidates):
+                flags[c] = all(flags[f] for f in cand.feeds) and _member_free(
+                    ctx, cand.path, [self.run_consts[r] for r in cand.run_consts]
+                )
+        slots = sorted(s for c, cand in enumerate(self.shared_candidates) if flags[c] for s in cand.outputs)
+        return flags, _ranges(slots)
 
     def by_name(self, name: str) -> Variable:
         """The variable called ``name`` (KeyError if there is none)."""
@@ -495,6 +535,9 @@ def build_model(
     def sig(j: int) -> Slot:
         return Slot("m->S", sig_off[j], cd.signals[j].shape)
 
+    def _slots(idx: list[int]) -> tuple[tuple[int, int], ...]:
+        return tuple((sig_off[j], _numel(cd.signals[j].shape)) for j in idx)
+
     builder = ModelBuilder()
     nx = nxc = 0
     x_off: list[int] = []
@@ -504,10 +547,16 @@ def build_model(
         "setup": [],
         "init": [],
         "output": [],
+        "shared": [],
         "update": [],
         "minor": [],
         "derivative": [],
     }
+    # a batched run may compute once per tick what every member computes alike (run.c): the candidates are
+    # sources and memoryless blocks fed only by candidates; which of them are shared is decided per run
+    # (no batched parameter, no per-member run constant: SharedCandidate), so the source stays the same
+    cands: list[SharedCandidate] = []
+    cand_of_sig: dict[int, int] = {}
 
     def emit(
         path: str,
@@ -517,12 +566,17 @@ def build_model(
         guard: str | None,
         src_period: int | None,
         in_minor: bool = False,
-    ) -> None:
+        cand: bool = False,
+    ) -> int | None:
         fn = emitter_for(block)
         assert fn is not None
+        n_rc = len(builder.run_consts)
         fn(b)
         if runtime and ctx.n_batch > 1:
             _check_uniform(b, ctx.params[path], ctx.n_batch)
+        c = len(cands) if cand and runtime else None
+        if c is not None:
+            cands.append(SharedCandidate(path, tuple(range(n_rc, len(builder.run_consts))), (), ()))
         title = f"/* {header} */"
         for sec in ("setup", "init"):
             body = getattr(b, sec)
@@ -533,10 +587,15 @@ def build_model(
             if src_period is not None:
                 held = "k" if src_period == 1 else f"(k / {src_period}) * {src_period}"
                 pre = [f"const int64_t kh = {held};", "const double th = (double)kh * SB_DT;", "(void)kh; (void)th;"]
-            if guard:
-                sections["output"].append(f"    if ({guard}) {{ {title}\n{_lines(pre + b.output, '        ')}    }}\n")
-            else:
-                sections["output"].append(f"    {{ {title}\n{_lines(pre + b.output, '        ')}    }}\n")
+            code = _lines(pre + b.output, "        ")
+            if c is None:
+                sections["output"].append(
+                    f"    if ({guard}) {{ {title}\n{code}    }}\n" if guard else f"    {{ {title}\n{code}    }}\n"
+                )
+            else:  # computed by the member unless this run shares it (m->sh[c] = 1)
+                g = f" && {guard}" if guard else ""
+                sections["output"].append(f"    if (!m->sh[{c}]{g}) {{ {title}\n{code}    }}\n")
+                sections["shared"].append(f"    if (m->sh[{c}]{g}) {{ {title}\n{code}    }}\n")
         if in_minor and b.output:  # the solver's minor steps re-run it (period 1: no guard)
             sections["minor"].append(f"    {{ {title}\n{_lines(b.output, '        ')}    }}\n")
         if b.continuous:
@@ -548,6 +607,7 @@ def build_model(
                 sections["update"].append(f"    if ({guard}) {{ {title}\n{_lines(b.update, '        ')}    }}\n")
             else:
                 sections["update"].append(f"    {{ {title}\n{_lines(b.update, '        ')}    }}\n")
+        return c
 
     def leaf_params(path: str) -> dict[str, Any]:
         return member_params(ctx.params[path]) if runtime else ctx.params[path]
@@ -571,7 +631,11 @@ def build_model(
             runtime=runtime,
             const_index=nsched + si,
         )
-        emit(path, block, b, f"{path} ({type(block).__name__}, source, every {per} tick(s))", None, per)
+        c = emit(path, block, b, f"{path} ({type(block).__name__}, source, every {per} tick(s))", None, per, cand=True)
+        if c is not None:
+            outs_idx = [cd.sig_index[(path, p)] for p in block.outputs]
+            cands[c] = SharedCandidate(path, cands[c].run_consts, (), _slots(outs_idx))
+            cand_of_sig.update((j, c) for j in outs_idx)
 
     for e in cd.entries:
         state = dstate = None
@@ -605,17 +669,31 @@ def build_model(
             derivative=dstate,
         )
         guard = f"k % {e.period} == 0" if e.period > 1 else None
-        emit(
+        # memoryless and fed only by candidates (it reads no state: a shared one may run before the others)
+        candidate = (
+            not e.stateful
+            and not e.continuous
+            and e.index not in minor
+            and bool(e.in_idx)
+            and all(j in cand_of_sig for j in e.in_idx)
+        )
+        c = emit(
             e.path,
             e.block,
             b,
             f"[{e.index}] {e.path} ({type(e.block).__name__}"
             + (f", every {e.period} ticks" if e.period > 1 else "")
+            + (", shared by the batch when no member parameter touches it" if candidate else "")
             + ")",
             guard,
             None,
             e.index in minor,
+            candidate,
         )
+        if c is not None:
+            feeds = tuple(sorted({cand_of_sig[j] for j in e.in_idx}))
+            cands[c] = SharedCandidate(e.path, cands[c].run_consts, feeds, _slots(list(e.out_idx)))
+            cand_of_sig.update((j, c) for j in e.out_idx)
 
     # -- interface ----------------------------------------------------------------------
     diagram = cd.diagram
@@ -684,7 +762,7 @@ def build_model(
         digest.update(repr((v.name, v.causality, v.variability, v.kind, v.offset, v.shape, v.unit)).encode())
     h = digest.hexdigest()
     guid = "{" + f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}" + "}"
-    header = model_h(cd, ns, nx, np_, builder, guid, nxc=nxc, solver=solver)
+    header = model_h(cd, ns, nx, np_, builder, guid, nxc=nxc, solver=solver, nsh=len(cands))
     return GeneratedModel(
         diagram.name,
         ident,
@@ -703,7 +781,31 @@ def build_model(
         nxc,
         xc_off,
         solver,
+        cands,
     )
+
+
+def _numel(shape: tuple[int, ...]) -> int:
+    return int(np.prod(shape)) if shape else 1
+
+
+def _ranges(slots: list[tuple[int, int]]) -> list[tuple[int, int]]:
+    """(offset, size) slots of ``m->S``, sorted, merged where they touch."""
+    out: list[tuple[int, int]] = []
+    for off, size in slots:
+        if out and out[-1][0] + out[-1][1] == off:
+            out[-1] = (out[-1][0], out[-1][1] + size)
+        else:
+            out.append((off, size))
+    return out
+
+
+def _member_free(ctx: Any, path: str, run_consts: Sequence[RunConst]) -> bool:
+    """Whether block ``path`` computes the same for every batch member: no batched parameter, no run
+    constant that differs between members (setup is a pure function of the parameters)."""
+    if any(isinstance(v, Batch) for v in ctx.params[path].values()):
+        return False
+    return all(_uniform(np.asarray(rc.get(ctx.consts[rc.index])), ctx.n_batch) for rc in run_consts)
 
 
 def _check_uniform(b: CBlock, resolved: Mapping[str, Any], n: int) -> None:

@@ -26,7 +26,11 @@ Layout
   member writes one sequential stream. Members are independent, so each
   member runs a whole chunk of ticks at once and its struct stays in the
   cache (logging with the tick-major layout and short blocks of ticks cost
-  0.9 of 2.4 CPU-seconds of the Table III study). With exported inputs the
+  0.9 of 2.4 CPU-seconds of the Table III study); 16 members go side by
+  side, tick by tick (``SB_LANES``: their dependency chains overlap in the
+  CPU), and the blocks no batched parameter touches (sources, memoryless
+  blocks fed only by them) are computed once per tick into a table the
+  members copy (``m->sh``, :meth:`.GeneratedModel.shared_flags`). With exported inputs the
   chunk goes in blocks of ticks whose input rows of all members stay in
   the cache. A batch is split between threads (ctypes
   releases the GIL; :data:`THREADS`); a single run is one call, one loop.
@@ -215,6 +219,7 @@ class _Prepared:
     # constants, C's constants and initial states), which a repeated run copies instead of refilling
     libs: dict[tuple[str | None, str | None], tuple[Library, BuildInfo]] = field(default_factory=dict)
     template: np.ndarray | None = None
+    shared: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
 
 
 def prepared(cd: Any, params: Mapping[str, Any] | None, n_batch: int | None) -> tuple[_Prepared, bool]:
@@ -315,6 +320,8 @@ class CompiledRun:
     gm: GeneratedModel
     n_batch: int
     buf: np.ndarray
+    #: (offset, size) ranges of ``m->S`` computed once per tick for all members (:meth:`share`)
+    shared: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
 
     @classmethod
     def create(cls, lib: Library, gm: GeneratedModel, ctx: Context) -> CompiledRun:
@@ -331,14 +338,29 @@ class CompiledRun:
         return run
 
     @classmethod
-    def from_template(cls, lib: Library, gm: GeneratedModel, template: np.ndarray, n_batch: int) -> CompiledRun:
+    def from_template(
+        cls, lib: Library, gm: GeneratedModel, template: np.ndarray, n_batch: int, shared: np.ndarray
+    ) -> CompiledRun:
         """A run whose structs are a copy of ``template``, the ``buf`` of a run just created (set up, not run).
 
         Setup is a pure function of the parameters and run constants, so the
-        copy equals a new :meth:`create`; its cost does not grow with the
-        number of parameters and constants to fill.
+        copy equals a new :meth:`create` (with :meth:`share`: ``shared`` its
+        ranges); its cost does not grow with the number of parameters and
+        constants to fill.
         """
-        return cls(lib, gm, n_batch, template.copy())
+        return cls(lib, gm, n_batch, template.copy(), shared)
+
+    def share(self, ctx: Context) -> None:
+        """Flag in every member's ``m->sh`` the blocks that compute the same for all members (a batched run).
+
+        ``sb_run_ticks`` then computes them once per tick; a per-tick stepper must not be flagged (its
+        ``sb_outputs`` would skip them).
+        """
+        flags, ranges = self.gm.shared_flags(ctx)
+        lay = self.lib.layout
+        if ranges and lay["nsh"] == len(self.gm.shared_candidates):
+            self.view("sh", len(flags), np.uint8)[:] = flags
+            self.shared = np.array(ranges, dtype=np.int64).reshape(-1, 2)
 
     def fill(self, ctx: Context) -> None:
         """Write the context's parameters and the run constants Python derives into every member's struct."""
@@ -399,6 +421,8 @@ class CompiledRun:
             log_desc.ctypes.data,
             log_ptr.ctypes.data,
             blk,
+            len(self.shared),
+            self.shared.ctypes.data,
         )
         n_threads = _threads(n, k1 - k0)
         # more parts than threads: a thread on a busier core takes fewer of them
@@ -469,10 +493,11 @@ def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Resul
         lib, info = library(prep.source, cc)
         prep.libs[which] = (lib, BuildInfo("hit", "memory", 0.0, info.key, info.path))
     if prep.template is not None and prep.template.size == N * lib.layout["size"]:
-        crun = CompiledRun.from_template(lib, gm, prep.template, N)
+        crun = CompiledRun.from_template(lib, gm, prep.template, N, prep.shared)
     else:
         crun = CompiledRun.create(lib, gm, ctx)
-        prep.template = crun.buf.copy()
+        crun.share(ctx)
+        prep.template, prep.shared = crun.buf.copy(), crun.shared
     crun.set_solver(run.solver if cd.has_continuous else "ode4")
     ext = list(cd.ext_sig.items())
     if cd.has_continuous:  # the interpreter's first-tick warnings, from the outputs of tick 0 in C

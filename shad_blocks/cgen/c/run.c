@@ -4,6 +4,7 @@
  * model provides sb_model, sb_init, sb_configure, sb_outputs and sb_updates. Kept as a C file
  * (package data of shad_blocks.cgen) so that a compiler and a reader can open it. */
 #include <stddef.h>
+#include <stdlib.h>
 
 #define SB_API __attribute__((visibility("default")))
 
@@ -25,6 +26,8 @@ SB_API void sb_run_layout(int64_t *out) {
     out[14] = (int64_t)offsetof(sb_model, XC);
     out[15] = (int64_t)offsetof(sb_model, solver);
     out[16] = SB_NXC;
+    out[17] = (int64_t)offsetof(sb_model, sh);
+    out[18] = SB_NSH;
 }
 
 SB_API void sb_run_init(sb_model *ms, int64_t n) {
@@ -39,9 +42,46 @@ SB_API int64_t sb_run_configure(sb_model *ms, int64_t n) {
     return -1;
 }
 
+/* Members run side by side in the loop of sb_run_ticks (lanes). */
+#ifndef SB_LANES
+#define SB_LANES 16
+#endif
+
+/* One tick k of member i (struct m): inputs (and the shared outputs of the tick, `row`, when not NULL),
+ * outputs, log row, updates. Returns 1 when a block failed (message in m->msg). */
+static inline int sb_member_tick(sb_model *m, int64_t i, int64_t k, int64_t k0, int64_t kup, int64_t dec,
+                                 int64_t row0, int64_t n_in, const int64_t *in_desc, const double *const *in_ptr,
+                                 int64_t n_log, const int64_t *log_desc, double *const *log_ptr, int64_t n_sh,
+                                 const int64_t *sh_desc, const double *row) {
+    m->tick = k;
+    for (int64_t a = 0; a < n_in; a++) {
+        const int64_t off = in_desc[3 * a], size = in_desc[3 * a + 1], rows = in_desc[3 * a + 2];
+        const double *src = in_ptr[a] + ((k - k0) * rows + (rows == 1 ? 0 : i)) * size;
+        for (int64_t e = 0; e < size; e++) m->S[off + e] = src[e];
+    }
+    for (int64_t r = 0; r < n_sh; r++) { /* the shared outputs of the tick (sb_outputs skips them) */
+        const int64_t off = sh_desc[2 * r], size = sh_desc[2 * r + 1];
+        for (int64_t e = 0; e < size; e++) m->S[off + e] = *row++;
+    }
+    if (sb_outputs(m)) return 1;
+    if (n_log && k % dec == 0) {
+        const int64_t li = row0 + k / dec;
+        for (int64_t l = 0; l < n_log; l++) {
+            const int64_t off = log_desc[3 * l], size = log_desc[3 * l + 1];
+            double *dst = log_ptr[l] + (i * log_desc[3 * l + 2] + li) * size;
+            for (int64_t e = 0; e < size; e++) dst[e] = m->S[off + e];
+        }
+    }
+    if (k < kup) {
+        sb_updates(m);
+        m->started = 1;
+    }
+    return 0;
+}
+
 /* Ticks k0..k1-1 of members i0..i1-1 of n: inputs, outputs, log row (k % dec == 0), updates (k < kup).
- * Blocks of `blk` ticks, member by member within a block (members are independent; a block's input
- * rows stay in the cache while every member reads them).
+ * Blocks of `blk` ticks, SB_LANES members at a time within a block (members are independent; a block's
+ * input rows stay in the cache while every member reads them).
  * in_desc: (offset in S, size, rows B) per input, table (k1-k0, B, size) at in_ptr;
  * log_desc: (offset in S, size, rows) per logged signal, buffer (n, rows, size) at log_ptr, member-major
  * so that each member writes one sequential stream; the row of tick k is li0 + k / dec - ceil(k0 / dec).
@@ -49,44 +89,71 @@ SB_API int64_t sb_run_configure(sb_model *ms, int64_t n) {
 SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, int64_t i1, int64_t n, int64_t k0, int64_t k1, int64_t kup,
                             int64_t dec, int64_t li0, int64_t n_in, const int64_t *in_desc,
                             const double *const *in_ptr, int64_t n_log, const int64_t *log_desc,
-                            double *const *log_ptr, int64_t blk, int64_t *fail) {
+                            double *const *log_ptr, int64_t blk, int64_t n_sh, const int64_t *sh_desc,
+                            int64_t *fail) {
     int64_t kstop = k1;
     const int64_t row0 = li0 - (k0 + dec - 1) / dec;
     fail[0] = -1;
     fail[1] = -1;
     if (blk < 1) blk = 1;
+    /* A batch: the outputs no member parameter touches (n_sh ranges of S, flagged in every member's m->sh)
+     * are computed once per tick, on the first member's struct, into a table of the block of ticks that
+     * every member copies from. */
+    int64_t nshared = 0;
+    for (int64_t r = 0; r < n_sh; r++) nshared += sh_desc[2 * r + 1];
+    double *shared = NULL;
+    if (nshared > 0) {
+        const int64_t span = (blk < k1 - k0) ? blk : k1 - k0;
+        shared = malloc((size_t)(span > 0 ? span : 1) * (size_t)nshared * sizeof(double));
+        if (!shared) {
+            fail[0] = i0;
+            fail[1] = k0;
+            snprintf(ms[i0].msg, sizeof ms[i0].msg, "compiled run: out of memory for the shared outputs");
+            return -1;
+        }
+    }
     for (int64_t kb = k0; kb < kstop; kb += blk) {
-        for (int64_t i = i0; i < i1; i++) {
-            sb_model *m = ms + i;
-            const int64_t ke = (kb + blk < kstop) ? kb + blk : kstop;
-            for (int64_t k = kb; k < ke; k++) {
+        int64_t kblk = (kb + blk < kstop) ? kb + blk : kstop;
+        if (shared) {
+            sb_model *m = ms + i0;
+            for (int64_t k = kb; k < kblk; k++) {
                 m->tick = k;
-                for (int64_t a = 0; a < n_in; a++) {
-                    const int64_t off = in_desc[3 * a], size = in_desc[3 * a + 1], rows = in_desc[3 * a + 2];
-                    const double *src = in_ptr[a] + ((k - k0) * rows + (rows == 1 ? 0 : i)) * size;
-                    for (int64_t e = 0; e < size; e++) m->S[off + e] = src[e];
+                if (sb_outputs_shared(m)) {
+                    fail[0] = i0;
+                    fail[1] = k;
+                    kstop = kblk = k; /* the members run the ticks before the failure */
+                    break;
                 }
-                if (sb_outputs(m)) {
+                double *row = shared + (k - kb) * nshared;
+                for (int64_t r = 0; r < n_sh; r++) {
+                    const int64_t off = sh_desc[2 * r], size = sh_desc[2 * r + 1];
+                    for (int64_t e = 0; e < size; e++) *row++ = m->S[off + e];
+                }
+            }
+        }
+        /* SB_LANES members side by side, tick by tick: their dependency chains are independent, so the
+         * CPU overlaps them (one member alone waits on the latency of its own chain every tick) */
+        for (int64_t ib = i0; ib < i1; ib += SB_LANES) {
+            const int64_t ie = (ib + SB_LANES < i1) ? ib + SB_LANES : i1;
+            const int64_t ke = (kblk < kstop) ? kblk : kstop;
+            for (int64_t k = kb; k < ke; k++) {
+                const double *row = shared ? shared + (k - kb) * nshared : NULL;
+                int64_t i = ib;
+                for (; i < ie; i++) {
+                    if (sb_member_tick(ms + i, i, k, k0, kup, dec, row0, n_in, in_desc, in_ptr, n_log, log_desc,
+                                       log_ptr, shared ? n_sh : 0, sh_desc, row))
+                        break;
+                }
+                if (i < ie) {
                     fail[0] = i;
                     fail[1] = k;
                     kstop = k; /* the other members need not run past the earliest failure */
                     break;
                 }
-                if (n_log && k % dec == 0) {
-                    const int64_t li = row0 + k / dec;
-                    for (int64_t l = 0; l < n_log; l++) {
-                        const int64_t off = log_desc[3 * l], size = log_desc[3 * l + 1];
-                        double *dst = log_ptr[l] + (i * log_desc[3 * l + 2] + li) * size;
-                        for (int64_t e = 0; e < size; e++) dst[e] = m->S[off + e];
-                    }
-                }
-                if (k < kup) {
-                    sb_updates(m);
-                    m->started = 1;
-                }
             }
         }
     }
+    free(shared);
     if (fail[0] >= 0) return -1;
     return k1 > k0 ? row0 + (k1 - 1) / dec + 1 : li0;
 }
