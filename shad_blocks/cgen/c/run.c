@@ -42,34 +42,45 @@ SB_API int64_t sb_run_configure(sb_model *ms, int64_t n) {
     return -1;
 }
 
+/* Copy n doubles: the usual few inline (gcc makes a loop of unknown length a memcpy call, which costs
+ * more than the copy for the one to four values of a signal, once per member and tick). */
+static inline void sb_copy(double *restrict dst, const double *restrict src, int64_t n) {
+    switch (n) {
+    case 4: dst[3] = src[3]; /* fall through */
+    case 3: dst[2] = src[2]; /* fall through */
+    case 2: dst[1] = src[1]; /* fall through */
+    case 1: dst[0] = src[0]; /* fall through */
+    case 0: return;
+    default: memcpy(dst, src, (size_t)n * sizeof(double));
+    }
+}
+
 /* Members run side by side in the loop of sb_run_ticks (lanes). */
 #ifndef SB_LANES
 #define SB_LANES 16
 #endif
 
 /* One tick k of member i (struct m): inputs (and the shared outputs of the tick, `row`, when not NULL),
- * outputs, log row, updates. Returns 1 when a block failed (message in m->msg). */
-static inline int sb_member_tick(sb_model *m, int64_t i, int64_t k, int64_t k0, int64_t kup, int64_t dec,
-                                 int64_t row0, int64_t n_in, const int64_t *in_desc, const double *const *in_ptr,
+ * outputs, log row li (none when li < 0), updates. Returns 1 when a block failed (message in m->msg). */
+static inline int sb_member_tick(sb_model *m, int64_t i, int64_t k, int64_t k0, int64_t kup, int64_t li,
+                                 int64_t n_in, const int64_t *in_desc, const double *const *in_ptr,
                                  int64_t n_log, const int64_t *log_desc, double *const *log_ptr, int64_t n_sh,
                                  const int64_t *sh_desc, const double *row) {
     m->tick = k;
     for (int64_t a = 0; a < n_in; a++) {
         const int64_t off = in_desc[3 * a], size = in_desc[3 * a + 1], rows = in_desc[3 * a + 2];
-        const double *src = in_ptr[a] + ((k - k0) * rows + (rows == 1 ? 0 : i)) * size;
-        for (int64_t e = 0; e < size; e++) m->S[off + e] = src[e];
+        sb_copy(m->S + off, in_ptr[a] + ((k - k0) * rows + (rows == 1 ? 0 : i)) * size, size);
     }
     for (int64_t r = 0; r < n_sh; r++) { /* the shared outputs of the tick (sb_outputs skips them) */
         const int64_t off = sh_desc[2 * r], size = sh_desc[2 * r + 1];
-        for (int64_t e = 0; e < size; e++) m->S[off + e] = *row++;
+        sb_copy(m->S + off, row, size);
+        row += size;
     }
     if (sb_outputs(m)) return 1;
-    if (n_log && k % dec == 0) {
-        const int64_t li = row0 + k / dec;
+    if (li >= 0) {
         for (int64_t l = 0; l < n_log; l++) {
             const int64_t off = log_desc[3 * l], size = log_desc[3 * l + 1];
-            double *dst = log_ptr[l] + (i * log_desc[3 * l + 2] + li) * size;
-            for (int64_t e = 0; e < size; e++) dst[e] = m->S[off + e];
+            sb_copy(log_ptr[l] + (i * log_desc[3 * l + 2] + li) * size, m->S + off, size);
         }
     }
     if (k < kup) {
@@ -86,7 +97,9 @@ static inline int sb_member_tick(sb_model *m, int64_t i, int64_t k, int64_t k0, 
  * log_desc: (offset in S, size, rows) per logged signal, buffer (n, rows, size) at log_ptr, member-major
  * so that each member writes one sequential stream; the row of tick k is li0 + k / dec - ceil(k0 / dec).
  * Returns the next log row, or -1 with fail = {member, tick} of the earliest failure. */
-SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, int64_t i1, int64_t n, int64_t k0, int64_t k1, int64_t kup,
+/* flatten: the model's sb_outputs and sb_updates inlined into the loop (gcc keeps a model function called
+ * from four places out of line; the call per member and tick costs as much as a small diagram's blocks) */
+__attribute__((flatten)) SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, int64_t i1, int64_t n, int64_t k0, int64_t k1, int64_t kup,
                             int64_t dec, int64_t li0, int64_t n_in, const int64_t *in_desc,
                             const double *const *in_ptr, int64_t n_log, const int64_t *log_desc,
                             double *const *log_ptr, int64_t blk, int64_t n_sh, const int64_t *sh_desc,
@@ -127,7 +140,8 @@ SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, int64_t i1, int64_t n, int
                 double *row = shared + (k - kb) * nshared;
                 for (int64_t r = 0; r < n_sh; r++) {
                     const int64_t off = sh_desc[2 * r], size = sh_desc[2 * r + 1];
-                    for (int64_t e = 0; e < size; e++) *row++ = m->S[off + e];
+                    sb_copy(row, m->S + off, size);
+                    row += size;
                 }
             }
         }
@@ -138,9 +152,10 @@ SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, int64_t i1, int64_t n, int
             const int64_t ke = (kblk < kstop) ? kblk : kstop;
             for (int64_t k = kb; k < ke; k++) {
                 const double *row = shared ? shared + (k - kb) * nshared : NULL;
+                const int64_t li = (n_log && k % dec == 0) ? row0 + k / dec : -1; /* once per tick, not member */
                 int64_t i = ib;
                 for (; i < ie; i++) {
-                    if (sb_member_tick(ms + i, i, k, k0, kup, dec, row0, n_in, in_desc, in_ptr, n_log, log_desc,
+                    if (sb_member_tick(ms + i, i, k, k0, kup, li, n_in, in_desc, in_ptr, n_log, log_desc,
                                        log_ptr, shared ? n_sh : 0, sh_desc, row))
                         break;
                 }
