@@ -118,7 +118,7 @@ def main() -> None:
             if not runs or t2 - t0 < min(runs)[0]:
                 best_run = (t1 - t0, t3 - t2, time.process_time() - c0, res_c, recs_c)
             runs.append((t2 - t0,))
-            del res_c, recs_c  # one study's log (215 MB) at a time
+            del res_c, recs_c  # one study's log (154 MB) at a time
         wall = min(runs)[0]
         t_build, t_metrics, cpu, res_c, recs_c = best_run
         meta = res_c.meta

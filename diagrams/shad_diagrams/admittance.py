@@ -105,12 +105,19 @@ class AdmittanceStudy:
             command_noise={"seed": sb.Batch(m["subject"])},
             sensor={"seed": sb.Batch(m["subject"] + 100)},
         )
-        return admittance_loop(
+        d = admittance_loop(
             robot, M=sb.Batch(m["M"]), B=sb.Batch(m["B"]), th_i=self.th_i, operator=operator, dt=self.dt
         )
+        # the x components the metrics read, as signals of their own: the study logs 10 values per member
+        # and tick instead of 14 (the y and z of the handle and of the force are never read)
+        for name, signal in (("x_handle_x", "robot.x_handle"), ("f_human_x", "operator.f_human")):
+            d.add(name, sb.Demux([1, 2]))
+            d.connect(signal, f"{name}.u")
+        return d
 
 
-LOGGED = ["robot.x_handle", "operator.x_target", "operator.f_human", "vc.D", "robot.limit"]
+#: what the study's metrics (:func:`records`) read, and nothing else
+LOGGED = ["x_handle_x.y1", "operator.x_target", "f_human_x.y1", "vc.D", "robot.limit"]
 
 
 def simulate_study(study: AdmittanceStudy, progress: bool | None = None, mode: str = "interpreted") -> sb.Results:
@@ -145,9 +152,8 @@ def records(study: AdmittanceStudy, res: sb.Results) -> list[dict[str, Any]]:
         Its batched results (:func:`simulate_study`).
     """
     m = study.members()
-    x = res["robot.x_handle"][..., 0]
-    mse = trial_mse(x, res["operator.x_target"])
-    effort, effort_sum = trial_effort(res["operator.f_human"][..., 0], study.dt * study.decimation)
+    mse = trial_mse(res["x_handle_x.y1"], res["operator.x_target"])
+    effort, effort_sum = trial_effort(res["f_human_x.y1"], study.dt * study.decimation)
     out = term_records(study.table, m["experiment"], m["subject"], mse, effort, effort_sum)
     for e, rec in enumerate(out, start=1):
         sel = m["experiment"] == e

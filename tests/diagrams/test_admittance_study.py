@@ -17,7 +17,7 @@ from shad_blocks.shad.human import SimulatedOperator, TrialProcedure, operator_p
 def study_records() -> list[dict]:
     study = AdmittanceStudy()
     res = simulate_study(study, progress=False)
-    assert res["robot.x_handle"].shape[0] == 80  # one batched run, not 80 separate ones
+    assert res["x_handle_x.y1"].shape[0] == 80  # one batched run, not 80 separate ones
     return records(study, res)
 
 
