@@ -209,7 +209,10 @@ def _clearances(
     """
     d = pts - start
     to_c = center - start
-    length = np.hypot(d[..., 0, :], d[..., 1, :])  # > 0: link lengths are validated positive
+    # > 0: link lengths are validated positive; sqrt, not hypot (3x cheaper): a link vector is a link's
+    # length, so its square overflows only beyond 1e154 m (the C emitter computes it the same way)
+    dd = d * d
+    length = np.sqrt(dd[..., 0, :] + dd[..., 1, :])
     tcd = to_c * d
     t = (tcd[..., 0, :] + tcd[..., 1, :]) / (length * length)
     if not paper:  # np.clip(t, 0, 1) without its wrapper
