@@ -195,7 +195,7 @@ static int sb_shad_vc(const sb_shad_vc_par *p, const double *xd, const double *v
         const double sx = pts[i][0], sy = pts[i][1];
         const double dx = pts[i + 1][0] - sx, dy = pts[i + 1][1] - sy;
         const double tcx = cx - sx, tcy = cy - sy;
-        const double len = hypot(dx, dy);
+        const double len = sqrt(dx * dx + dy * dy); /* a link's length: no overflow, as in avoidance._closest */
         double t = (tcx * dx + tcy * dy) / (len * len);
         if (!p->paper) t = sb_npmin(sb_npmax(t, 0.0), 1.0);
         foot[i][0] = sx + t * dx;
