@@ -168,17 +168,17 @@ def _slow_key(v: Any) -> Any:
     return _object_key(v)
 
 
-def _scalar_key(v: Any) -> Any:
+def _plain_key(v: Any) -> Any:
     return (type(v), v)
 
 
 #: the key of a value by its exact type (what a repeated run pays per parameter: one look-up, one call)
 _KEY_OF: dict[type, Callable[[Any], Any]] = {
     float: _float_key,
-    int: _scalar_key,
-    bool: _scalar_key,
-    str: _scalar_key,
-    type(None): _scalar_key,
+    int: _plain_key,
+    bool: _plain_key,
+    str: _plain_key,
+    type(None): _plain_key,
     np.ndarray: _array_key,
 }
 

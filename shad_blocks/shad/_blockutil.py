@@ -47,7 +47,7 @@ def member_vector(p: ParamView, name: str, n: int) -> np.ndarray:
     return flat
 
 
-def member_scalar(p: ParamView, name: str) -> np.ndarray:
+def member_number(p: ParamView, name: str) -> np.ndarray:
     """Scalar parameter ``name`` as a ``(B,)`` array (error for any other shape)."""
     arr = getattr(p, name)
     if arr.ndim != 1:

@@ -28,7 +28,7 @@ from ..core.errors import ParameterError
 from . import avoidance as av
 from . import kinematics as kin
 from . import params as P
-from ._blockutil import JOINT_POS, JOINT_VEL, check_choice, check_vector, is_flag, member_scalar, member_vector
+from ._blockutil import JOINT_POS, JOINT_VEL, check_choice, check_vector, is_flag, member_number, member_vector
 
 __all__ = ["ForwardKinematics", "Admittance", "VelocityCommand", "PCompensation"]
 
@@ -376,7 +376,7 @@ class VelocityCommand(Block):
         center = p.center.reshape(p.center.shape[0], -1)
         if center.shape[1] != 2 or p.center.ndim != 2:
             raise ParameterError(f"parameter 'center' must have shape (2,) per member, got shape {p.center.shape[1:]}")
-        v = {name: member_scalar(p, name) for name in _SCALARS}
+        v = {name: member_number(p, name) for name in _SCALARS}
         # Obstacle checks what the parameter checks leave (a finite centre), once per distinct obstacle.
         obstacles = np.column_stack(np.broadcast_arrays(center[:, 0], center[:, 1], v["radius"], v["link_width"]))
         for cx, cy, r, lw in np.unique(obstacles, axis=0).tolist():

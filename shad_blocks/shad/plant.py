@@ -219,8 +219,9 @@ class ContinuousDrivePlant(DrivePlant):
 
     Parameters
     ----------
-    q0, tau, transmission, rated_speed, volts_at_rated, v_limit, q_min, q_max, noise_input
-        As :class:`DrivePlant`.
+    **options
+        The keyword arguments of :class:`DrivePlant` (``q0``, ``tau``, ``transmission``,
+        ``rated_speed``, ``volts_at_rated``, ``v_limit``, ``q_min``, ``q_max``, ``noise_input``).
 
     Ports
     -----
@@ -237,19 +238,8 @@ class ContinuousDrivePlant(DrivePlant):
     =======  =======  =========  =====================================================
     """
 
-    def __init__(
-        self,
-        q0: Any = P.TH_I,
-        tau: Any = P.SPEED_LOOP_TAU,
-        transmission: Any = P.TRANSMISSION,
-        rated_speed: Any = P.RATED_SPEED,
-        volts_at_rated: Any = P.VOLTS_AT_RATED,
-        v_limit: Any = P.V_LIMIT,
-        q_min: Any = P.JOINT_MIN,
-        q_max: Any = P.JOINT_MAX,
-        noise_input: bool = True,
-    ) -> None:
-        super().__init__(q0, tau, transmission, rated_speed, volts_at_rated, v_limit, q_min, q_max, noise_input)
+    def __init__(self, **options: Any) -> None:
+        super().__init__(**options)
         # discrete: the saturation flags of the last step (4); continuous: w (4), q (4)
         self.declare_state(4)
         self.declare_continuous_state(8)

@@ -20,7 +20,7 @@ from ..blocks.noise import WhiteNoise, _seed_check
 from ..core.block import Block, ParamView, non_negative, positive
 from ..core.rng import standard_normal, stream_key
 from . import params as P
-from ._blockutil import JOINT_POS, check_vector, is_sign, member_scalar, member_vector, tick_of
+from ._blockutil import JOINT_POS, check_vector, is_sign, member_number, member_vector, tick_of
 
 __all__ = ["Encoder", "EncoderToAbsolute", "FTSensor", "SpeedCommandNoise"]
 
@@ -191,7 +191,7 @@ class FTSensor(Block):
         self.declare_state(3)  # low-pass output of the previous step
 
     def setup(self, p: ParamView, n_batch: int, dt: float) -> Any:
-        cutoff = member_scalar(p, "cutoff")[:, None]
+        cutoff = member_number(p, "cutoff")[:, None]
         ranges = member_vector(p, "ranges", 3)
         bias = member_vector(p, "bias", 3)
         alpha = np.where(cutoff > 0, -np.expm1(-2.0 * math.pi * cutoff * dt), 1.0)
@@ -200,7 +200,7 @@ class FTSensor(Block):
             bias=bias,
             std=member_vector(p, "noise_std", 3),
             # per axis, like the signals: numpy combines equal shapes fastest
-            sign=np.repeat(member_scalar(p, "sign")[:, None], 3, axis=1),
+            sign=np.repeat(member_number(p, "sign")[:, None], 3, axis=1),
             neg_ranges=-ranges,
             alpha=alpha,
             filtered=bool(np.any(alpha != 1.0)),
@@ -315,7 +315,7 @@ class SpeedCommandNoise(WhiteNoise):
         c.std = member_vector(p, "std", 4)
         c.mean = member_vector(p, "mean", 4)
         c.hum_amplitude = member_vector(p, "hum_amplitude", 4)
-        c.hum_omega = 2.0 * math.pi * member_scalar(p, "hum_frequency")[:, None]
+        c.hum_omega = 2.0 * math.pi * member_number(p, "hum_frequency")[:, None]
         c.hum_phase = member_vector(p, "hum_phase", 4)
         return c
 

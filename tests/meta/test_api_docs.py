@@ -331,6 +331,9 @@ def _station_feed() -> Any:
 
 
 KWARGS_CALLS: dict[str, Callable[[], Any]] = {
+    "shad_blocks.shad.plant.ContinuousDrivePlant": lambda: importlib.import_module(
+        "shad_blocks.shad"
+    ).ContinuousDrivePlant(bogus_option=1.0),
     "shad_blocks.core.diagram.Diagram.simulate": lambda: _diagram().simulate(1.0, tend=2.0),
     "shad_diagrams.controllers.admittance_controller": lambda: importlib.import_module(
         "shad_diagrams.controllers"
