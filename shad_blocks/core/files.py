@@ -137,6 +137,24 @@ def _umask() -> int:
     return mask
 
 
+def temp_dir(prefix: str, suffix: str, parent: str | os.PathLike[str]) -> Path:
+    """A new folder in ``parent`` (``tempfile.mkdtemp``) with the mode an ordinary ``mkdir`` would give.
+
+    ``mkdtemp`` makes 0700 whatever the umask; a folder built under a hidden name and renamed into place
+    (a streamed log, a study session) must be readable by whoever the umask lets read a plain folder.
+
+    Parameters
+    ----------
+    prefix, suffix : str
+        Of the folder's name.
+    parent : path-like
+        Where to make it.
+    """
+    path = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=parent))
+    os.chmod(path, 0o777 & ~_umask())
+    return path
+
+
 def atomic_write(
     path: str | os.PathLike[str], write: Callable[[IO[Any]], object], *, binary: bool = False, fsync: bool = False
 ) -> Path:

@@ -6,7 +6,6 @@ import json
 import os
 import re
 import shutil
-import tempfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -14,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from .errors import suggest
-from .files import atomic_write, partial_prefix, remove_stale_partials
+from .files import atomic_write, partial_prefix, remove_stale_partials, temp_dir
 
 
 class Results:
@@ -314,7 +313,7 @@ class LogWriter:
         self._check_path(sum(8 * n_rows * n_batch * _prod(shape) for _, shape in signals) + 8 * n_rows)
         try:
             remove_stale_partials(self.path, ".partial")  # what a killed run of this target left (files.py's rule)
-            self.tmp = Path(tempfile.mkdtemp(prefix=partial_prefix(self.path), suffix=".partial", dir=self.path.parent))
+            self.tmp = temp_dir(partial_prefix(self.path), ".partial", self.path.parent)
         except OSError as exc:
             why = f"cannot create a folder in {str(self.path.parent)!r}: {exc.strerror}"
             raise _path_error(self.path, why) from exc

@@ -49,7 +49,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
 import threading
 import time
 from collections import deque
@@ -62,7 +61,7 @@ import numpy as np
 from shad_hw.device import Backend, Sample
 from shad_hw.safety import SafetyConfig, State, Trigger, ee_position
 
-from shad_blocks.core.files import atomic_write
+from shad_blocks.core.files import atomic_write, temp_dir
 from shad_blocks.shad import params as P
 from shad_blocks.shad.human import TrialProcedure, operator_population
 from shad_blocks.shad.kinematics import forward_kinematics
@@ -784,6 +783,7 @@ def simulate_subject(
     config: StudyConfig | None = None,
     *,
     loop: Callable[..., Any],
+    progress: bool | None = False,
 ) -> Path:
     """A simulated subject in the session layout: the 8 terms, offline, one batched simulation.
 
@@ -811,6 +811,8 @@ def simulate_subject(
         ``loop(robot, M=..., B=..., th_i=..., operator=...) -> Diagram``: the
         closed admittance loop (:func:`shad_diagrams.factories.admittance_loop`,
         the ``admittance`` entry of the registry for the station).
+    progress : bool, optional
+        A bar over the simulated ticks (``Diagram.simulate``'s ``progress``; default off).
 
     Returns
     -------
@@ -846,7 +848,9 @@ def simulate_subject(
         th_i=c.th_i, plant="drive", command_noise={"seed": member + 1}, sensor={"seed": member + 101}
     )
     d = loop(robot, M=sb.Batch(Ms), B=sb.Batch(Bs), th_i=c.th_i, operator=operator)
-    res = d.simulate(proc.duration, log=["robot.q_enc", "robot.f_meas", "robot.x_handle"], progress=False, mode="auto")
+    res = d.simulate(
+        proc.duration, log=["robot.q_enc", "robot.f_meas", "robot.x_handle"], progress=progress, mode="auto"
+    )
     n = round(proc.duration / 1e-3)
     n_terms = len(order)
     cols = [
@@ -859,7 +863,7 @@ def simulate_subject(
     trials = []
     parent = out.parent
     parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=parent))
+    tmp = temp_dir(f".{out.name}.", "", parent)
     try:
         seg = tmp / "segment_01"
         meta = {

@@ -325,3 +325,17 @@ def test_atomic_write_removes_the_temporary_files_killed_writers_left(tmp_path: 
     assert not dead.exists() and not legacy.exists()
     assert fresh.exists() and other.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([target.name, fresh.name, other.name])
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_a_streamed_log_folder_respects_the_umask(umask: int, tmp_path: Path) -> None:
+    import stat
+
+    old = os.umask(umask)
+    try:
+        mixed().simulate(0.05, inputs={"u": u_of_t}, log=LOG, log_to=tmp_path / "log")
+        (tmp_path / "plain").mkdir()
+    finally:
+        os.umask(old)
+    got = stat.S_IMODE((tmp_path / "log").stat().st_mode)
+    assert got == 0o777 & ~umask == stat.S_IMODE((tmp_path / "plain").stat().st_mode)

@@ -110,3 +110,15 @@ def test_an_unwritable_output_names_the_users_path(argv, capsys):
     assert f"cannot create {argv[-1]}: " in err
     assert "choose a place you can write to" in err
     assert ".tmp" not in err and "Errno" not in err
+
+
+def test_study_simulate_shows_the_simulated_ticks_on_a_terminal_only(tmp_path, monkeypatch):
+    term = _Terminal()
+    monkeypatch.setattr("sys.stderr", term)
+    args = ["study", "simulate", "--subject", "S01", "--trial-scale", "0.05"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert re.search(r"\d+/\d+ \[.*tick", term.getvalue()), term.getvalue()[-300:]
+    pipe = io.StringIO()
+    monkeypatch.setattr("sys.stderr", pipe)
+    assert main([*args, "--out", str(tmp_path / "b")]) == 0
+    assert "tick" not in pipe.getvalue()

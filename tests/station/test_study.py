@@ -184,9 +184,17 @@ def independent_metrics(folder: Path) -> dict[int, tuple[float, float]]:
 
 
 def test_simulated_subject_storage_metrics_and_report(tmp_path: Path) -> None:
-    folder = simulate_subject(
-        "S02", tmp_path / "S02", seed=3, config=StudyConfig(trial_scale=0.05), loop=admittance_loop
-    )
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        folder = simulate_subject(
+            "S02", tmp_path / "S02", seed=3, config=StudyConfig(trial_scale=0.05), loop=admittance_loop
+        )
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o755  # the session folder a lab group can read (umask 022)
     info = json.loads((folder / "session.json").read_text())
     assert info["kind"] == "simulated" and info["subject"] == "S02" and info["order"] == term_order("S02")[1]
     assert [t["experiment"] for t in info["trials"]] == info["order"]

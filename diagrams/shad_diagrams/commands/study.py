@@ -32,7 +32,7 @@ from shad_hw.safety import SafetyConfig
 from shad_station.report import report
 from shad_station.study import Session, StudyConfig, simulate_subject, simulated_operator_spec
 
-from .. import registry
+from .. import progress, registry
 from .params import OneLineParser, UsageError, integer, number
 
 __all__ = ["build_study_parser", "main_study"]
@@ -216,6 +216,7 @@ def _simulate(args: argparse.Namespace) -> int:
         seed=args.seed,
         config=StudyConfig(trial_scale=args.trial_scale),
         loop=registry.lookup("admittance", "station"),
+        progress=progress.simulation(),
     )
     print(f"simulated subject {args.subject} -> {out}")
     return 0
