@@ -12,6 +12,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -177,7 +178,7 @@ def test_bad_paths_name_the_path(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
     def refuse(*a, **k):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(sb_results.tempfile, "mkdtemp", refuse)
+    monkeypatch.setattr(tempfile, "mkdtemp", refuse)  # what files.temp_dir calls
     with pytest.raises(
         sb.ParameterError,
         match=r"log_to: cannot use '.*locked/run': cannot create a folder in "
