@@ -46,9 +46,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .block import shape_str
 from .context import Context
 from .errors import DiagramError, ParameterError, SimulationError
+from .interpreter import store_outputs
 from .variable_step import RESOURCE, VARIABLE_SOLVERS, VariableStep, integrate_tick, report
 
 if TYPE_CHECKING:
@@ -167,20 +167,7 @@ def _outputs(plan: Plan, ctx: Context, entries: Sequence[Entry], k: int, t: floa
             outs = e.block.output(t, _x(e, X, XC), u, C[e.index])
         except Exception as exc:
             raise _fail(plan, e, t, "output()", exc) from exc
-        if not isinstance(outs, tuple) or len(outs) != len(e.out_idx):
-            raise DiagramError(
-                f"block {e.path!r} ({type(e.block).__name__}): output() must return a tuple of "
-                f"{len(e.out_idx)} arrays, got {type(outs).__name__}"
-            )
-        for j, v in zip(e.out_idx, outs):
-            v = np.asarray(v, dtype=float)
-            sig = plan.signals[j]
-            if v.shape[1:] != sig.shape or v.shape[:1] not in ((1,), (ctx.n_batch,)):
-                raise DiagramError(
-                    f"block {e.path!r}: output {sig.name!r} returned shape {v.shape}; declared "
-                    f"{shape_str(sig.shape)}, so expected {(ctx.n_batch, *sig.shape)} or {(1, *sig.shape)}"
-                )
-            S[j] = v
+        store_outputs(plan, ctx, e, outs)  # the checks of the interpreter's first tick
 
 
 def _derivatives(plan: Plan, ctx: Context, t: float, XC: Sequence[np.ndarray]) -> list[np.ndarray]:

@@ -300,20 +300,7 @@ def checked_tick(
             raise
         except Exception as exc:
             raise block_failure(plan, e, k, exc) from exc
-        if not isinstance(outs, tuple) or len(outs) != len(e.out_idx):
-            raise DiagramError(
-                f"block {e.path!r} ({type(e.block).__name__}): output() must return a tuple of "
-                f"{len(e.out_idx)} arrays, got {type(outs).__name__}"
-            )
-        for j, v in zip(e.out_idx, outs):
-            v = np.asarray(v, dtype=float)
-            sig = plan.signals[j]
-            if v.shape[1:] != sig.shape or v.shape[:1] not in ((1,), (ctx.n_batch,)):
-                raise DiagramError(
-                    f"block {e.path!r}: output {sig.name!r} returned shape {v.shape}; declared "
-                    f"{shape_str(sig.shape)}, so expected {(ctx.n_batch, *sig.shape)} or {(1, *sig.shape)}"
-                )
-            S[j] = v
+        store_outputs(plan, ctx, e, outs)
     if log_sig and k % dec == 0:
         for j, buf in zip(log_sig, buffers):
             buf[li] = S[j]
@@ -337,6 +324,24 @@ def checked_tick(
                     )
                 X[e.index] = xn
     return li
+
+
+def store_outputs(plan: Plan, ctx: Context, e: Entry, outs: Any) -> None:
+    """Check what block ``e``'s ``output()`` returned (a tuple of arrays of the declared shapes) and store it."""
+    if not isinstance(outs, tuple) or len(outs) != len(e.out_idx):
+        raise DiagramError(
+            f"block {e.path!r} ({type(e.block).__name__}): output() must return a tuple of "
+            f"{len(e.out_idx)} arrays, got {type(outs).__name__}"
+        )
+    for j, v in zip(e.out_idx, outs):
+        v = np.asarray(v, dtype=float)
+        sig = plan.signals[j]
+        if v.shape[1:] != sig.shape or v.shape[:1] not in ((1,), (ctx.n_batch,)):
+            raise DiagramError(
+                f"block {e.path!r}: output {sig.name!r} returned shape {v.shape}; declared "
+                f"{shape_str(sig.shape)}, so expected {(ctx.n_batch, *sig.shape)} or {(1, *sig.shape)}"
+            )
+        ctx.signals[j] = v
 
 
 def loop_plan(plan: Plan, hoisted: tuple[int, ...], log_sig: tuple[int, ...]) -> tuple[list[Entry], list[int]]:
