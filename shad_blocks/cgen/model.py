@@ -58,6 +58,7 @@ from .emitter import (
     no_emitter_reason,
     supported_types,
 )
+from .lanes import LaneSections
 from .source import model_c, model_h
 
 # kinds of model variables (shared with the C wrappers)
@@ -226,6 +227,11 @@ class GeneratedModel:
         Offsets into ``m->XC`` by schedule index (-1: none).
     solver : str
         The fixed-step solver ``sb_init`` sets (``SB_SOLVER``).
+    shared_candidates : list of SharedCandidate
+        Blocks a batched compiled run may compute once per tick for all members.
+    lane_blocker : str or None
+        A compiled run: '' when a batch's members run in lanes (:mod:`.lanes`), else why not;
+        None for an FMU.
     """
 
     diagram_name: str
@@ -254,6 +260,9 @@ class GeneratedModel:
     solver: str = "ode4"
     #: blocks a batched compiled run may compute once per tick for all members (``m->sh``)
     shared_candidates: list[SharedCandidate] = field(default_factory=list)
+    #: a compiled run's lanes (:mod:`.lanes`): '' when a batch's members run as the inner loop of
+    #: the blocks, else why they run one by one; None for an FMU
+    lane_blocker: str | None = None
 
     def shared_flags(self, ctx: Any) -> tuple[np.ndarray, list[tuple[int, int]]]:
         """The ``m->sh`` flags of a run with context ``ctx`` and the (offset, size) ranges of ``m->S`` they share.
@@ -583,6 +592,9 @@ def build_model(
     # (no batched parameter, no per-member run constant: SharedCandidate), so the source stays the same
     cands: list[SharedCandidate] = []
     cand_of_sig: dict[int, int] = {}
+    # a batched compiled run may run the members as the inner loop of each block (lanes.py); generated for
+    # every compiled run, so that batching a parameter does not change the source (no recompile)
+    lanes = LaneSections() if runtime else None
 
     def emit(
         path: str,
@@ -604,6 +616,8 @@ def build_model(
         if c is not None:
             cands.append(SharedCandidate(path, tuple(range(n_rc, len(builder.run_consts))), (), ()))
         title = f"/* {header} */"
+        who = f"{path!r} ({type(block).__name__})"
+        lane_slots = [*b.u, *b.y, *([b.x] if b.x is not None and b.x.array == "m->X" else [])]
         for sec in ("setup", "init"):
             body = getattr(b, sec)
             if body:
@@ -614,6 +628,9 @@ def build_model(
                 held = "k" if src_period == 1 else f"(k / {src_period}) * {src_period}"
                 pre = [f"const int64_t kh = {held};", "const double th = (double)kh * SB_DT;", "(void)kh; (void)th;"]
             code = _lines(pre + b.output, "        ")
+            if lanes is not None:
+                lane_guard = " && ".join(g for g in (f"!m->sh[{c}]" if c is not None else "", guard or "") if g)
+                lanes.add("output", who, title[3:-3], lane_guard or None, pre, b.output, lane_slots)
             if c is None:
                 sections["output"].append(
                     f"    if ({guard}) {{ {title}\n{code}    }}\n" if guard else f"    {{ {title}\n{code}    }}\n"
@@ -625,11 +642,15 @@ def build_model(
         if in_minor and b.output:  # the solver's minor steps re-run it (period 1: no guard)
             sections["minor"].append(f"    {{ {title}\n{_lines(b.output, '        ')}    }}\n")
         if b.continuous:
+            if lanes is not None:
+                lanes.block_out(who, "it has continuous states (their solver steps whole arrays)")
             if not b.derivative:
                 raise b.error("its C emitter wrote no derivative section for its continuous states")
             sections["derivative"].append(
                 f"    {{ {title}\n{_lines(b.derivative + _finite_check(b), '        ')}    }}\n"
             )
+        if b.update and lanes is not None:
+            lanes.add("update", who, title[3:-3], guard, [], b.update, lane_slots)
         if b.update:
             if guard:
                 sections["update"].append(f"    if ({guard}) {{ {title}\n{_lines(b.update, '        ')}    }}\n")
@@ -783,7 +804,7 @@ def build_model(
         raise CodegenError(f"model_identifier {ident!r} is not a C identifier")
 
     np_ = len(builder.p0)
-    body = model_c(cd, ns, nx, np_, builder, sections, embed_p0=not runtime, nxc=nxc)
+    body = model_c(cd, ns, nx, np_, builder, sections, embed_p0=not runtime, nxc=nxc, lanes=lanes)
     digest = hashlib.sha256()
     digest.update(body.encode())
     for v in variables:
@@ -810,6 +831,7 @@ def build_model(
         xc_off,
         solver,
         cands,
+        None if lanes is None else lanes.blocker,
     )
 
 

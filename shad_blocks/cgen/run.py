@@ -80,6 +80,7 @@ from .build import cache_dir as cache_dir
 from .build import clear_cache as clear_cache
 from .build import host_cflags as host_cflags
 from .emitter import CodegenError, UnsupportedBlockError, emitter_for, no_emitter_reason
+from .lanes import LANES
 from .model import K_FIXED, K_TUNABLE, GeneratedModel, build_model, unsupported_message
 from .source import SOLVER_STAGES
 
@@ -452,10 +453,13 @@ class CompiledRun:
             len(self.shared),
             self.shared.ctypes.data,
         )
-        n_threads = _threads(n, k1 - k0)
+        # a model whose members run in lanes splits the batch at whole lane groups
+        unit = LANES if self.gm.lane_blocker == "" else 1
+        groups = -(-n // unit)
+        n_threads = _threads(groups, k1 - k0, n)
         # more parts than threads: a thread on a busier core takes fewer of them
-        n_parts = 1 if n_threads == 1 else min(n, 4 * n_threads)
-        bounds = [n * t // n_parts for t in range(n_parts + 1)]
+        n_parts = 1 if n_threads == 1 else min(groups, 4 * n_threads)
+        bounds = [min(n, unit * (groups * t // n_parts)) for t in range(n_parts + 1)]
         fails = np.full((n_parts, 2), -1, dtype=np.int64)
 
         def part(t: int) -> int:  # ctypes releases the GIL: the parts run in parallel
@@ -473,15 +477,15 @@ class CompiledRun:
         return outs[0]
 
 
-def _threads(n: int, ticks: int) -> int:
-    """Threads for a batch of ``n`` members over ``ticks`` ticks (members are split between them)."""
+def _threads(n: int, ticks: int, members: int | None = None) -> int:
+    """Threads for ``n`` parts of a batch of ``members`` (default ``n``) over ``ticks`` ticks."""
     want = THREADS if THREADS is not None else int(os.environ.get("SHAD_BLOCKS_THREADS", "0") or 0)
     if want <= 0:
         try:
             want = len(os.sched_getaffinity(0))
         except (AttributeError, OSError):
             want = os.cpu_count() or 1
-    if n * ticks < _MIN_THREAD_WORK:  # not worth a thread
+    if (n if members is None else members) * ticks < _MIN_THREAD_WORK:  # not worth a thread
         return 1
     return max(1, min(want, n))
 
@@ -592,6 +596,8 @@ def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Resul
         }
         if cd.has_continuous:
             meta["solver"] = run.solver
+        if N > 1 and gm.lane_blocker is not None:  # a batch: how its members ran (lanes.py)
+            meta["batch_loop"] = "lanes" if not gm.lane_blocker else f"members one by one: {gm.lane_blocker}"
         if writer is not None:
             meta["total_time_s"] = time.perf_counter() - t_all
             return writer.commit(ctx.batched, cd.aliases, cd.single_output, meta, cd.signal_units)

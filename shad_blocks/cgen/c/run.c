@@ -94,6 +94,88 @@ static inline int sb_member_tick(sb_model *m, int64_t i, int64_t k, int64_t k0, 
     return 0;
 }
 
+#ifdef SB_LANE_MODEL
+/* Lanes inner (shad_blocks.cgen.lanes): members ib..ie-1 as one sb_lanes group, each value a row of
+ * SB_LANES members, so that every block's statements run as a loop over the members that gcc vectorises.
+ * A batch of fewer members than this runs member by member (the lanes would mostly be idle). */
+#ifndef SB_LANE_MIN
+#define SB_LANE_MIN 4
+#endif
+
+/* members ib..ie-1 into group g; the lanes past ie - ib repeat member ie - 1 (finite values, never read back) */
+static void sb_lanes_gather(sb_lanes *g, sb_model *ms, int64_t ib, int64_t ie) {
+    g->tick = ms[ib].tick;
+    g->nl = ie - ib;
+    g->fail_lane = -1;
+    g->started = ms[ib].started;
+    memcpy(g->sh, ms[ib].sh, sizeof g->sh);
+    for (int64_t l = 0; l < SB_LANES; l++) {
+        sb_model *m = ms + (ib + l < ie ? ib + l : ie - 1);
+        g->mem[l] = m;
+        for (int64_t j = 0; j < SB_NS; j++) g->S[j][l] = m->S[j];
+        for (int64_t j = 0; j < SB_NX; j++) g->X[j][l] = m->X[j];
+        for (int64_t j = 0; j < SB_NP; j++) g->P[j][l] = m->P[j];
+        for (int64_t j = 0; j < SB_NK; j++) g->K[j][l] = m->K[j];
+        for (int64_t j = 0; j < SB_NU; j++) g->U[j][l] = m->U[j];
+    }
+}
+
+/* the signals, states and tick of the ticks run back into the members (the parameters and run constants
+ * are read-only in the lanes; blocks that run member by member keep theirs in the members' structs) */
+static void sb_lanes_scatter(const sb_lanes *g) {
+    for (int64_t l = 0; l < g->nl; l++) {
+        sb_model *m = g->mem[l];
+        for (int64_t j = 0; j < SB_NS; j++) m->S[j] = g->S[j][l];
+        for (int64_t j = 0; j < SB_NX; j++) m->X[j] = g->X[j][l];
+        m->tick = g->tick;
+    }
+}
+
+/* One tick k of the nl members ib.. of group g, as sb_member_tick. Returns 1 when a member's code failed:
+ * the group has not logged or updated the tick, and its signals and states are those of the tick's start. */
+static inline int sb_lanes_tick(sb_lanes *g, int64_t ib, int64_t nl, int64_t k, int64_t k0, int64_t kup,
+                                 int64_t li, int64_t n_in, const int64_t *in_desc, const double *const *in_ptr,
+                                 int64_t n_log, const int64_t *log_desc, double *const *log_ptr, int64_t n_sh,
+                                 const int64_t *sh_desc, const double *row) {
+    g->tick = k;
+    for (int64_t a = 0; a < n_in; a++) {
+        const int64_t off = in_desc[3 * a], size = in_desc[3 * a + 1], rows = in_desc[3 * a + 2];
+        const double *src = in_ptr[a] + (k - k0) * rows * size;
+        if (rows == 1) {
+            for (int64_t e = 0; e < size; e++)
+                for (int64_t l = 0; l < SB_LANES; l++) g->S[off + e][l] = src[e];
+        } else {
+            for (int64_t l = 0; l < nl; l++)
+                for (int64_t e = 0; e < size; e++) g->S[off + e][l] = src[(ib + l) * size + e];
+        }
+    }
+    for (int64_t r = 0; r < n_sh; r++) {
+        const int64_t off = sh_desc[2 * r], size = sh_desc[2 * r + 1];
+        for (int64_t e = 0; e < size; e++)
+            for (int64_t l = 0; l < SB_LANES; l++) g->S[off + e][l] = row[e];
+        row += size;
+    }
+    if (sb_outputs_lanes(g)) return 1;
+    if (li >= 0) {
+        for (int64_t q = 0; q < n_log; q++) {
+            const int64_t off = log_desc[3 * q], size = log_desc[3 * q + 1], rows = log_desc[3 * q + 2];
+            for (int64_t l = 0; l < nl; l++) {
+                double *dst = log_ptr[q] + ((ib + l) * rows + li) * size;
+                for (int64_t e = 0; e < size; e++) dst[e] = g->S[off + e][l];
+            }
+        }
+    }
+    if (k < kup) {
+        sb_updates_lanes(g);
+        if (!g->started) { /* what the members' own code reads (member by member within the lanes) */
+            for (int64_t l = 0; l < g->nl; l++) g->mem[l]->started = 1;
+            g->started = 1;
+        }
+    }
+    return 0;
+}
+#endif
+
 /* Ticks k0..k1-1 of members i0..i1-1 of n: inputs, outputs, log row (k % dec == 0), updates (k < kup).
  * Blocks of `blk` ticks, SB_LANES members at a time within a block (members are independent; a block's
  * input rows stay in the cache while every member reads them).
@@ -129,6 +211,25 @@ __attribute__((flatten)) SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, i
             return -1;
         }
     }
+#ifdef SB_LANE_MODEL
+    sb_lanes *groups = NULL;
+    const int64_t ngroups = (i1 - i0 + SB_LANES - 1) / SB_LANES;
+    if (i1 - i0 >= SB_LANE_MIN) {
+        const size_t bytes = ((size_t)ngroups * sizeof(sb_lanes) + 63) / 64 * 64;
+        groups = aligned_alloc(64, bytes);
+        if (!groups) {
+            free(shared);
+            fail[0] = i0;
+            fail[1] = k0;
+            snprintf(ms[i0].msg, sizeof ms[i0].msg, "compiled run: out of memory for the lane groups");
+            return -1;
+        }
+        for (int64_t gi = 0; gi < ngroups; gi++) {
+            const int64_t ib = i0 + gi * SB_LANES;
+            sb_lanes_gather(groups + gi, ms, ib, (ib + SB_LANES < i1) ? ib + SB_LANES : i1);
+        }
+    }
+#endif
     for (int64_t kb = k0; kb < kstop; kb += blk) {
         int64_t kblk = (kb + blk < kstop) ? kb + blk : kstop;
         if (shared) {
@@ -149,6 +250,40 @@ __attribute__((flatten)) SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, i
                 }
             }
         }
+#ifdef SB_LANE_MODEL
+        if (groups) {
+            for (int64_t ib = i0, gi = 0; ib < i1; ib += SB_LANES, gi++) {
+                const int64_t nl = (ib + SB_LANES < i1) ? SB_LANES : i1 - ib;
+                const int64_t ke = (kblk < kstop) ? kblk : kstop;
+                for (int64_t k = kb; k < ke; k++) {
+                    const double *row = shared ? shared + (k - kb) * nshared : NULL;
+                    const int64_t li = (n_log && k % dec == 0) ? row0 + k / dec : -1;
+                    if (!sb_lanes_tick(groups + gi, ib, nl, k, k0, kup, li, n_in, in_desc, in_ptr, n_log,
+                                       log_desc, log_ptr, shared ? n_sh : 0, sh_desc, row))
+                        continue;
+                    /* a member failed: the tick again member by member from its start, so that the failure
+                     * reported is the one the member-by-member loop meets first (and its message) */
+                    groups[gi].tick = k;
+                    sb_lanes_scatter(groups + gi);
+                    int64_t i = ib;
+                    for (; i < ib + nl; i++) {
+                        if (sb_member_tick(ms + i, i, k, k0, kup, li, n_in, in_desc, in_ptr, n_log, log_desc,
+                                           log_ptr, shared ? n_sh : 0, sh_desc, row))
+                            break;
+                    }
+                    if (i < ib + nl) {
+                        fail[0] = i;
+                        fail[1] = k;
+                        kstop = k;
+                        groups[gi].nl = 0; /* the members hold the state of the run from here on */
+                        break;
+                    }
+                    sb_lanes_gather(groups + gi, ms, ib, ib + nl); /* (the same code cannot pass now) */
+                }
+            }
+            continue;
+        }
+#endif
         /* SB_LANES members side by side, tick by tick: their dependency chains are independent, so the
          * CPU overlaps them (one member alone waits on the latency of its own chain every tick) */
         for (int64_t ib = i0; ib < i1; ib += SB_LANES) {
@@ -172,6 +307,12 @@ __attribute__((flatten)) SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, i
             }
         }
     }
+#ifdef SB_LANE_MODEL
+    if (groups) {
+        for (int64_t gi = 0; gi < ngroups; gi++) sb_lanes_scatter(groups + gi);
+        free(groups);
+    }
+#endif
     free(shared);
     if (fail[0] >= 0) return -1;
     return k1 > k0 ? row0 + (k1 - 1) / dec + 1 : li0;

@@ -1,0 +1,216 @@
+"""Lanes inner: a batched compiled run's members as the inner, vectorisable loop.
+
+The member code of a block (its ``output`` and ``update`` sections, written
+for one ``sb_model *m``) indexes ``m->S[j]``, ``m->X[j]``, ``m->P[j]``,
+``m->K[j]`` and ``m->U[j]``. In a batched run the members are independent and
+run the same statements, so :class:`LaneSections` rewrites each block's
+statements for a struct of arrays over :data:`LANES` members
+(``m->S[j][l_]``, one row of lanes per value) and wraps them in a loop over
+the lanes, which gcc turns into SIMD code where the arithmetic allows
+(``c/run.c`` gathers the members' structs into such lane groups, runs the
+ticks and scatters the signals and states back). The statements, their
+order and their association are the member code's own: every member gets
+the same bits as the member-by-member loop.
+
+A block whose code cannot run per lane keeps the whole model on the
+member-by-member loop; :attr:`LaneSections.blocker` says which and why:
+a run-time check that can fail (``return``), a pointer into the model
+arrays (a helper taking ``&m->X[j]``), the struct itself or another field of
+it (``m->msg``, ``m->XC``), or continuous states (their solver works on
+whole arrays).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .emitter import Slot
+
+#: members per lane group (the inner loop's trip count); a multiple of every SIMD width in use
+LANES = 16
+#: the model arrays a lane group holds one row of lanes per value of
+LANE_ARRAYS = ("S", "X", "P", "K", "U")
+#: fields of the model struct that are the same for every member of a group (read as they are)
+_SCALAR_FIELDS = ("tick", "sh", "started")
+
+_FIELD = re.compile(r"\bm\s*->\s*([A-Za-z_]\w*)|\bm\b")
+_WRITE = re.compile(r"\s*(=(?!=)|[-+*/%&|^]=|<<=|>>=|\+\+|--)")
+_FAILS = re.compile(r"\breturn\b|\bgoto\b|\bsnprintf\b")
+
+
+def _closing_bracket(text: str, start: int) -> int:
+    """Index of the ``]`` that closes the ``[`` at ``start`` (-1 when unbalanced)."""
+    depth = 0
+    for i in range(start, len(text)):
+        if text[i] == "[":
+            depth += 1
+        elif text[i] == "]":
+            depth -= 1
+            if depth == 0:
+                return i
+    return -1
+
+
+def lane_statement(line: str) -> tuple[str, str]:
+    """One line of member code rewritten for a lane group: ``(code, "")``, or ``("", why not)``.
+
+    ``m->S[expr]`` becomes ``m->S[expr][l_]`` (likewise X, P, K, U);
+    ``m->tick`` and ``m->sh[c]`` stay (one value per group).
+
+    Parameters
+    ----------
+    line : str
+        A C line of a block's output or update section.
+    """
+    if _FAILS.search(line):
+        return "", "it has a run-time check that can fail the run"
+    out: list[str] = []
+    pos = 0
+    for match in _FIELD.finditer(line):
+        name = match.group(1)
+        if name is None:
+            return "", "it passes the model struct itself"
+        if name in _SCALAR_FIELDS:
+            continue
+        if name not in LANE_ARRAYS:
+            return "", f"it uses m->{name}"
+        before = line[: match.start()].rstrip()
+        if before.endswith("&"):
+            return "", f"it passes a pointer into m->{name} (a helper working on whole vectors)"
+        rest = match.end()
+        while rest < len(line) and line[rest] == " ":
+            rest += 1
+        if rest >= len(line) or line[rest] != "[":
+            return "", f"it uses m->{name} as an array (pointer arithmetic or sizeof)"
+        close = _closing_bracket(line, rest)
+        if close < 0:
+            return "", f"an index into m->{name} spans lines"
+        if name != "S" and name != "X" and _WRITE.match(line, close + 1):
+            # the lanes hold read-only copies of the parameters and run constants
+            return "", f"it writes m->{name}"
+        out.append(line[pos : close + 1])
+        out.append("[l_]")
+        pos = close + 1
+    out.append(line[pos:])
+    return "".join(out), ""
+
+
+def _copies(slots: Sequence[Slot], into_member: bool) -> list[str]:
+    """C lines copying ``slots`` between a lane group (``m``, lane ``l_``) and its member ``mm``."""
+    lines = []
+    for slot in slots:
+        arr = slot.array.removeprefix("m->")
+        a, b = (f"mm->{arr}[j_]", f"m->{arr}[j_][l_]")
+        dst, src = (a, b) if into_member else (b, a)
+        lines.append(f"for (int j_ = {slot.offset}; j_ < {slot.offset + slot.size}; j_++) {dst} = {src};")
+    return lines
+
+
+class LaneSections:
+    """The lane-group versions of the blocks' output and update sections.
+
+    Filled block by block as the model is built (:meth:`add`). A block whose
+    statements all rewrite (:func:`lane_statement`) runs as a loop over the
+    lanes; any other block runs its member code on each member's own struct
+    (``m->mem[l_]``), with its signals and states copied in from the lanes and
+    back: the members' parameters and run constants are there already, and a
+    failing check leaves its message in that member's ``msg``. Continuous
+    states keep the whole model member by member (:attr:`blocker`).
+    """
+
+    def __init__(self) -> None:
+        self.output: list[str] = []
+        self.update: list[str] = []
+        #: the member-code functions of the blocks that run member by member within the lanes
+        self.wrappers: list[str] = []
+        #: (block, why) of each block that runs member by member within the lanes
+        self.per_member: list[tuple[str, str]] = []
+        #: characters of C in lanes and member by member (a size measure of each part)
+        self.lane_chars = 0
+        self.member_chars = 0
+        #: why the model runs member by member ('' when it runs in lanes)
+        self.blocker = ""
+
+    def block_out(self, who: str, reason: str) -> None:
+        """Keep the model on the member-by-member loop because of block ``who`` (the first reason stays)."""
+        if not self.blocker:
+            self.blocker = f"block {who}: {reason}"
+
+    def add(
+        self,
+        section: str,
+        who: str,
+        title: str,
+        guard: str | None,
+        pre: list[str],
+        lines: list[str],
+        slots: Sequence[Slot] = (),
+    ) -> None:
+        """Add one block's ``section`` ("output" or "update"): its ``lines`` under ``guard``, after ``pre``.
+
+        ``pre`` (the held tick of a source) is the same for every lane and
+        stays outside the lane loop; ``guard`` (a period, ``!m->sh[c]``) too.
+        ``slots``: every signal and state slot the block's code may read or
+        write (its inputs, outputs and state), copied to and from the member
+        when the block runs member by member.
+        """
+        if self.blocker or not lines:
+            return
+        body = []
+        why = ""
+        for line in lines:
+            code, why = lane_statement(line)
+            if why:
+                break
+            body.append(code)
+        opener = f"if ({guard}) {{" if guard else "{"
+        target = self.output if section == "output" else self.update
+        head = "".join(f"        {ln}\n" for ln in pre)
+        if not why:
+            inner = "".join(f"            {ln}\n" for ln in body)
+            text = f"{head}        for (int l_ = 0; l_ < SB_LANES; l_++) {{\n{inner}        }}\n"
+            target.append(f"    {opener} /* {title} */\n{text}    }}\n")
+            self.lane_chars += len(text)
+            return
+        # member by member: its own code on each member's struct (none of the idle lanes past m->nl)
+        fails = section == "output"
+        name = f"sb_member_{section}_{len(self.wrappers)}"
+        member_code = "".join(f"    {ln}\n" for ln in pre + lines)
+        rtype, ret = ("int", "    return 0;\n") if fails else ("void", "")
+        self.wrappers.append(
+            f"/* {title}: member by member within the lanes ({why}) */\n"
+            f"static {rtype} {name}(sb_model *m, int64_t k) {{\n    (void)k;\n    m->tick = k;\n{member_code}{ret}}}\n"
+        )
+        call = f"if ({name}(mm, k)) {{ m->fail_lane = l_; return 1; }}" if fails else f"{name}(mm, k);"
+        inner = "".join(
+            f"            {ln}\n"
+            for ln in ["sb_model *const mm = m->mem[l_];", *_copies(slots, True), call, *_copies(slots, False)]
+        )
+        text = f"        for (int l_ = 0; l_ < m->nl; l_++) {{\n{inner}        }}\n"
+        target.append(f"    {opener} /* {title} (member by member) */\n{text}    }}\n")
+        self.per_member.append((who, why))
+        self.member_chars += len(member_code)
+
+    def struct_c(self) -> str:
+        """The C of the lane group struct ``sb_lanes`` (after ``model.h``'s sizes)."""
+        return f"""
+/* -- lanes inner (shad_blocks.cgen.lanes): SB_LANES members of a batch as a struct of arrays -- */
+#define SB_LANE_MODEL 1
+#define SB_LANES {LANES}
+typedef struct {{ /* the rows first: 64-byte aligned from an aligned allocation */
+    double S[SB_NS > 0 ? SB_NS : 1][SB_LANES];
+    double X[SB_NX > 0 ? SB_NX : 1][SB_LANES];
+    double P[SB_NP > 0 ? SB_NP : 1][SB_LANES];
+    double K[SB_NK > 0 ? SB_NK : 1][SB_LANES];
+    uint64_t U[SB_NU > 0 ? SB_NU : 1][SB_LANES];
+    sb_model *mem[SB_LANES]; /* the members (the idle lanes past nl repeat the last one) */
+    int64_t tick;
+    int64_t nl;              /* members in the group */
+    int64_t fail_lane;       /* the lane whose member code failed (sb_outputs_lanes returned 1) */
+    int32_t started;
+    uint8_t sh[SB_NSH > 0 ? SB_NSH : 1];
+}} sb_lanes;
+"""
