@@ -11,7 +11,7 @@ instructions per member and tick and the top functions by inclusive cost
 (``--annotate``), and the driver's CPU time when run natively (one thread).
 
 Run: python benchmarks/loop_callgrind.py [--seconds S] [--operator adapted|learning] [--loop-benchmark N]
-     [--annotate] [--keep DIR] [--repeats R] [--native-only]
+     [--annotate] [--keep DIR] [--repeats R] [--native-only] [--batch-loop lanes|members]
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ DRIVER = r"""
 int main(int argc, char **argv) {
     (void)argc;
     const int64_t n = atoll(argv[2]), ticks = atoll(argv[3]), n_log = atoll(argv[4]), n_sh = atoll(argv[5]);
+    const int64_t lanes = atoll(argv[6]);
     FILE *f = fopen(argv[1], "rb");
     if (!f) return 2;
     sb_model *ms = malloc((size_t)n * sizeof(sb_model));
@@ -54,7 +55,7 @@ int main(int argc, char **argv) {
     int64_t fail[2], in_desc[3] = {0, 0, 1};
     const double *in_ptr[1] = {0};
     int64_t r = sb_run_ticks(ms, 0, n, n, 0, ticks, ticks, 1, 0, 0, in_desc, in_ptr, n_log, desc,
-                             (double *const *)logs, ticks, n_sh, sh, fail);
+                             (double *const *)logs, ticks, n_sh, sh, lanes, fail);
     printf("rows %lld fail %lld\n", (long long)r, (long long)fail[0]);
     return r < 0;
 }
@@ -69,6 +70,12 @@ def main() -> None:
     ap.add_argument("--loop-benchmark", type=int, metavar="N", help="the loop benchmark at batch N instead")
     ap.add_argument("--repeats", type=int, default=3, help="native runs (the best CPU time is printed; 0: none)")
     ap.add_argument("--native-only", action="store_true", help="only the native CPU time, no callgrind")
+    ap.add_argument(
+        "--batch-loop",
+        choices=("lanes", "members"),
+        default=crun.BATCH_LOOP,
+        help="the members as the inner loop of each block, or one by one (shad_blocks.cgen.run.BATCH_LOOP)",
+    )
     ap.add_argument("--keep", metavar="FOLDER", help="copy the driver, its source and callgrind.out there")
     args = ap.parse_args()
     if shutil.which("valgrind") is None and not args.native_only:
@@ -100,14 +107,15 @@ def main() -> None:
         flags = [f for f in (*build.CFLAGS, *build.host_cflags()) if f not in ("-shared", "-fPIC")]
         subprocess.run(["gcc", *flags, "-g", "-o", str(folder / "loop"), str(folder / "loop.c"), "-lm"], check=True)
         driver = [str(folder / "loop"), str(folder / "state.bin"), str(n), str(ticks), str(len(sig))]
-        driver.append(str(len(run.shared)))
+        crun.BATCH_LOOP = args.batch_loop
+        driver += [str(len(run.shared)), str(int(crun.uses_lanes(prep.gm, n)))]
         cpu = []
         for _ in range(args.repeats):  # natively, the CPU time of the child (one thread)
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
             subprocess.run(driver, capture_output=True, check=True)
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
-        print(f"{what}, {n} members x {ticks} ticks, one thread:")
+        print(f"{what}, {n} members x {ticks} ticks, one thread, batch loop {args.batch_loop!r}:")
         if cpu:
             print(f"  native: {min(cpu):.3f} s CPU (best of {len(cpu)}, with the driver's start and log allocation)")
         if args.native_only:

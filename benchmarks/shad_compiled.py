@@ -16,7 +16,7 @@ Prints
    first call), the C loop alone, and interpreted unless ``--quick``; the
    largest difference of the Table III metrics between the two.
 
-Run: python benchmarks/shad_compiled.py [--quick] [--seconds S] [--threads N]
+Run: python benchmarks/shad_compiled.py [--quick] [--seconds S] [--threads N] [--batch-loop lanes|members]
 """
 
 from __future__ import annotations
@@ -136,8 +136,15 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="skip the interpreted Table III run")
     ap.add_argument("--seconds", type=float, default=15.0, help="simulated seconds of the admittance loop")
     ap.add_argument("--threads", type=int, default=None, help="threads of the compiled batch (default: all CPUs)")
+    ap.add_argument(
+        "--batch-loop",
+        choices=("lanes", "members"),
+        default=crun.BATCH_LOOP,
+        help="how the compiled batch loops over its members (shad_blocks.cgen.run.BATCH_LOOP)",
+    )
     args = ap.parse_args()
     crun.THREADS = args.threads
+    crun.BATCH_LOOP = args.batch_loop
     steps = int(round(args.seconds * 1000))
     inputs = {"f_human": f_human}
 

@@ -215,7 +215,7 @@ def _load(key: str, so: Path) -> Library:
         (
             "sb_run_ticks",
             i64,
-            [vp, i64, i64, i64, i64, i64, i64, i64, i64, i64, vp, vp, i64, vp, vp, i64, i64, vp, vp],
+            [vp, i64, i64, i64, i64, i64, i64, i64, i64, i64, vp, vp, i64, vp, vp, i64, i64, vp, i64, vp],
         ),
         ("sb_run_step", i64, [vp]),
         ("sb_run_retune", i64, [vp, i64]),

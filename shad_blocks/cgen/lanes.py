@@ -54,11 +54,50 @@ def _closing_bracket(text: str, start: int) -> int:
     return -1
 
 
+class _NotInLanes(Exception):
+    """Why a line of member code cannot run in lanes."""
+
+
+def _rewrite(text: str) -> str:
+    """``text`` with every ``m->A[expr]`` of a lane array as ``m->A[expr'][l_]`` (``expr`` rewritten too)."""
+    out: list[str] = []
+    pos = 0
+    while True:
+        match = _FIELD.search(text, pos)
+        if match is None:
+            out.append(text[pos:])
+            return "".join(out)
+        name = match.group(1)
+        if name is None:
+            raise _NotInLanes("it passes the model struct itself")
+        if name in _SCALAR_FIELDS:
+            out.append(text[pos : match.end()])
+            pos = match.end()
+            continue
+        if name not in LANE_ARRAYS:
+            raise _NotInLanes(f"it uses m->{name}")
+        if text[: match.start()].rstrip().endswith("&"):
+            raise _NotInLanes(f"it passes a pointer into m->{name} (a helper working on whole vectors)")
+        rest = match.end()
+        while rest < len(text) and text[rest] == " ":
+            rest += 1
+        if rest >= len(text) or text[rest] != "[":
+            raise _NotInLanes(f"it uses m->{name} as an array (pointer arithmetic or sizeof)")
+        close = _closing_bracket(text, rest)
+        if close < 0:
+            raise _NotInLanes(f"an index into m->{name} spans lines")
+        if name != "S" and name != "X" and _WRITE.match(text, close + 1):
+            # the lanes hold read-only copies of the parameters and run constants
+            raise _NotInLanes(f"it writes m->{name}")
+        out.append(f"{text[pos : match.start()]}m->{name}[{_rewrite(text[rest + 1 : close])}][l_]")
+        pos = close + 1
+
+
 def lane_statement(line: str) -> tuple[str, str]:
     """One line of member code rewritten for a lane group: ``(code, "")``, or ``("", why not)``.
 
-    ``m->S[expr]`` becomes ``m->S[expr][l_]`` (likewise X, P, K, U);
-    ``m->tick`` and ``m->sh[c]`` stay (one value per group).
+    ``m->S[expr]`` becomes ``m->S[expr][l_]`` (likewise X, P, K, U, and within
+    ``expr``); ``m->tick``, ``m->started`` and ``m->sh[c]`` stay (one value per group).
 
     Parameters
     ----------
@@ -67,35 +106,10 @@ def lane_statement(line: str) -> tuple[str, str]:
     """
     if _FAILS.search(line):
         return "", "it has a run-time check that can fail the run"
-    out: list[str] = []
-    pos = 0
-    for match in _FIELD.finditer(line):
-        name = match.group(1)
-        if name is None:
-            return "", "it passes the model struct itself"
-        if name in _SCALAR_FIELDS:
-            continue
-        if name not in LANE_ARRAYS:
-            return "", f"it uses m->{name}"
-        before = line[: match.start()].rstrip()
-        if before.endswith("&"):
-            return "", f"it passes a pointer into m->{name} (a helper working on whole vectors)"
-        rest = match.end()
-        while rest < len(line) and line[rest] == " ":
-            rest += 1
-        if rest >= len(line) or line[rest] != "[":
-            return "", f"it uses m->{name} as an array (pointer arithmetic or sizeof)"
-        close = _closing_bracket(line, rest)
-        if close < 0:
-            return "", f"an index into m->{name} spans lines"
-        if name != "S" and name != "X" and _WRITE.match(line, close + 1):
-            # the lanes hold read-only copies of the parameters and run constants
-            return "", f"it writes m->{name}"
-        out.append(line[pos : close + 1])
-        out.append("[l_]")
-        pos = close + 1
-    out.append(line[pos:])
-    return "".join(out), ""
+    try:
+        return _rewrite(line), ""
+    except _NotInLanes as why:
+        return "", str(why)
 
 
 def _copies(slots: Sequence[Slot], into_member: bool) -> list[str]:

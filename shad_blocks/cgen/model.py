@@ -232,6 +232,8 @@ class GeneratedModel:
     lane_blocker : str or None
         A compiled run: '' when a batch's members run in lanes (:mod:`.lanes`), else why not;
         None for an FMU.
+    lanes_per_member : list of str
+        The blocks that run their own code member by member within the lanes, each with why.
     """
 
     diagram_name: str
@@ -263,6 +265,8 @@ class GeneratedModel:
     #: a compiled run's lanes (:mod:`.lanes`): '' when a batch's members run as the inner loop of
     #: the blocks, else why they run one by one; None for an FMU
     lane_blocker: str | None = None
+    #: the blocks that run their own code member by member within the lanes (each with why)
+    lanes_per_member: list[str] = field(default_factory=list)
 
     def shared_flags(self, ctx: Any) -> tuple[np.ndarray, list[tuple[int, int]]]:
         """The ``m->sh`` flags of a run with context ``ctx`` and the (offset, size) ranges of ``m->S`` they share.
@@ -832,6 +836,7 @@ def build_model(
         solver,
         cands,
         None if lanes is None else lanes.blocker,
+        [] if lanes is None else list(dict.fromkeys(f"{who} ({why})" for who, why in lanes.per_member)),
     )
 
 

@@ -97,6 +97,13 @@ _INPUT_CHUNK_DOUBLES = 1 << 22
 #: every CPU this process may use). The results do not depend on it.
 THREADS: int | None = None
 
+#: How a batched run loops over its members: "lanes" (the members as the inner loop of each block,
+#: :mod:`.lanes`, where the model allows it) or "members" (member by member, 16 interleaved). The
+#: results do not depend on it.
+BATCH_LOOP = "lanes"
+#: Members below which a batch runs member by member (most lanes of a group would idle).
+_LANE_MIN = 4
+
 #: Member-ticks below which a batched run stays on one thread.
 _MIN_THREAD_WORK = 50_000
 
@@ -453,8 +460,9 @@ class CompiledRun:
             len(self.shared),
             self.shared.ctypes.data,
         )
-        # a model whose members run in lanes splits the batch at whole lane groups
-        unit = LANES if self.gm.lane_blocker == "" else 1
+        # a batch whose members run in lanes splits at whole lane groups
+        lanes = uses_lanes(self.gm, n)
+        unit = LANES if lanes else 1
         groups = -(-n // unit)
         n_threads = _threads(groups, k1 - k0, n)
         # more parts than threads: a thread on a busier core takes fewer of them
@@ -463,7 +471,7 @@ class CompiledRun:
         fails = np.full((n_parts, 2), -1, dtype=np.int64)
 
         def part(t: int) -> int:  # ctypes releases the GIL: the parts run in parallel
-            return int(fn(self.buf.ctypes.data, bounds[t], bounds[t + 1], n, *args, fails[t].ctypes.data))
+            return int(fn(self.buf.ctypes.data, bounds[t], bounds[t + 1], n, *args, int(lanes), fails[t].ctypes.data))
 
         if n_parts == 1:
             outs = [part(0)]
@@ -477,6 +485,13 @@ class CompiledRun:
         return outs[0]
 
 
+def uses_lanes(gm: GeneratedModel, n_batch: int) -> bool:
+    """Whether a compiled batch of ``n_batch`` members of ``gm`` runs in lanes (:data:`BATCH_LOOP`)."""
+    if BATCH_LOOP not in ("lanes", "members"):
+        raise ValueError(f"shad_blocks.cgen.run.BATCH_LOOP = {BATCH_LOOP!r}: use 'lanes' or 'members'")
+    return BATCH_LOOP == "lanes" and gm.lane_blocker == "" and n_batch >= _LANE_MIN
+
+
 def _threads(n: int, ticks: int, members: int | None = None) -> int:
     """Threads for ``n`` parts of a batch of ``members`` (default ``n``) over ``ticks`` ticks."""
     want = THREADS if THREADS is not None else int(os.environ.get("SHAD_BLOCKS_THREADS", "0") or 0)
@@ -488,6 +503,19 @@ def _threads(n: int, ticks: int, members: int | None = None) -> int:
     if (n if members is None else members) * ticks < _MIN_THREAD_WORK:  # not worth a thread
         return 1
     return max(1, min(want, n))
+
+
+def _loop_note(gm: GeneratedModel, n_batch: int) -> str:
+    """Why a batch runs member by member, or which blocks run member by member within its lanes."""
+    if gm.lane_blocker:
+        return gm.lane_blocker
+    if BATCH_LOOP == "members":
+        return "shad_blocks.cgen.run.BATCH_LOOP is 'members'"
+    if n_batch < _LANE_MIN:
+        return f"fewer than {_LANE_MIN} members"
+    if gm.lanes_per_member:
+        return "member by member within the lanes: " + ", ".join(gm.lanes_per_member)
+    return ""
 
 
 def _member(msg: str, member: int, n: int) -> str:
@@ -596,8 +624,9 @@ def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Resul
         }
         if cd.has_continuous:
             meta["solver"] = run.solver
-        if N > 1 and gm.lane_blocker is not None:  # a batch: how its members ran (lanes.py)
-            meta["batch_loop"] = "lanes" if not gm.lane_blocker else f"members one by one: {gm.lane_blocker}"
+        if N > 1:  # a batch: how its members ran (lanes.py)
+            meta["batch_loop"] = "lanes" if uses_lanes(gm, N) else "members"
+            meta["batch_loop_note"] = _loop_note(gm, N)
         if writer is not None:
             meta["total_time_s"] = time.perf_counter() - t_all
             return writer.commit(ctx.batched, cd.aliases, cd.single_output, meta, cd.signal_units)

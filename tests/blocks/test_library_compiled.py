@@ -78,6 +78,25 @@ def test_batched_compiled_equals_interpreted_and_the_single_runs() -> None:
     assert not np.array_equal(got["pid"][0], got["pid"][2])
 
 
+def test_every_block_in_lanes_equals_member_by_member(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A batch of 19 (a group of 16 and one of 3 lanes): the lanes give the member loop's bits, every signal."""
+    from shad_blocks.cgen import run as crun
+
+    n = 19
+    kps = np.linspace(0.5, 8.0, n)
+    ons = np.linspace(0.1, 0.9, n)
+    tables = [[0.0, 1.0, 4.0, float(i)] for i in range(n)]
+    d = every_block_diagram(kp=sb.Batch(kps), table=sb.Batch(tables), on_point=sb.Batch(ons))
+    runs = {}
+    for loop in ("lanes", "members"):
+        monkeypatch.setattr(crun, "BATCH_LOOP", loop)
+        runs[loop] = d.simulate(0.3, mode="compiled")
+        assert runs[loop].meta["batch_loop"] == loop
+    for name in runs["members"].names:
+        np.testing.assert_array_equal(runs["lanes"][name], runs["members"][name], err_msg=name)
+    assert not np.array_equal(runs["lanes"]["pid"][0], runs["lanes"]["pid"][-1])
+
+
 def test_parameters_set_at_run_time_in_c_never_recompile() -> None:
     d = every_block_diagram()
     params = {"pid.kp": 4.0, "pid.kd": 0.0, "lut.table": [0.0, -1.0, 1.0, 3.0], "relay.on_point": 0.6}

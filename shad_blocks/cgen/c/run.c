@@ -96,11 +96,8 @@ static inline int sb_member_tick(sb_model *m, int64_t i, int64_t k, int64_t k0, 
 
 #ifdef SB_LANE_MODEL
 /* Lanes inner (shad_blocks.cgen.lanes): members ib..ie-1 as one sb_lanes group, each value a row of
- * SB_LANES members, so that every block's statements run as a loop over the members that gcc vectorises.
- * A batch of fewer members than this runs member by member (the lanes would mostly be idle). */
-#ifndef SB_LANE_MIN
-#define SB_LANE_MIN 4
-#endif
+ * SB_LANES members, so that every block's statements run as a loop over the members that gcc vectorises
+ * (sb_run_ticks with lanes = 1; the caller decides). */
 
 /* members ib..ie-1 into group g; the lanes past ie - ib repeat member ie - 1 (finite values, never read back) */
 static void sb_lanes_gather(sb_lanes *g, sb_model *ms, int64_t ib, int64_t ie) {
@@ -182,6 +179,7 @@ static inline int sb_lanes_tick(sb_lanes *g, int64_t ib, int64_t nl, int64_t k, 
  * in_desc: (offset in S, size, rows B) per input, table (k1-k0, B, size) at in_ptr;
  * log_desc: (offset in S, size, rows) per logged signal, buffer (n, rows, size) at log_ptr, member-major
  * so that each member writes one sequential stream; the row of tick k is li0 + k / dec - ceil(k0 / dec).
+ * lanes: run the members in lane groups (a model with SB_LANE_MODEL; otherwise ignored).
  * Returns the next log row, or -1 with fail = {member, tick} of the earliest failure. */
 /* flatten: the model's sb_outputs and sb_updates inlined into the loop (gcc keeps a model function called
  * from four places out of line; the call per member and tick costs as much as a small diagram's blocks) */
@@ -189,8 +187,9 @@ __attribute__((flatten)) SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, i
                             int64_t dec, int64_t li0, int64_t n_in, const int64_t *in_desc,
                             const double *const *in_ptr, int64_t n_log, const int64_t *log_desc,
                             double *const *log_ptr, int64_t blk, int64_t n_sh, const int64_t *sh_desc,
-                            int64_t *fail) {
+                            int64_t lanes, int64_t *fail) {
     int64_t kstop = k1;
+    (void)lanes;
     const int64_t row0 = li0 - (k0 + dec - 1) / dec;
     fail[0] = -1;
     fail[1] = -1;
@@ -214,7 +213,7 @@ __attribute__((flatten)) SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, i
 #ifdef SB_LANE_MODEL
     sb_lanes *groups = NULL;
     const int64_t ngroups = (i1 - i0 + SB_LANES - 1) / SB_LANES;
-    if (i1 - i0 >= SB_LANE_MIN) {
+    if (lanes) {
         const size_t bytes = ((size_t)ngroups * sizeof(sb_lanes) + 63) / 64 * 64;
         groups = aligned_alloc(64, bytes);
         if (!groups) {
