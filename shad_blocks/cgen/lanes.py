@@ -76,7 +76,8 @@ def _rewrite(text: str) -> str:
             continue
         if name not in LANE_ARRAYS:
             raise _NotInLanes(f"it uses m->{name}")
-        if text[: match.start()].rstrip().endswith("&"):
+        before = text[: match.start()].rstrip()
+        if before.endswith("&") and not before.endswith("&&"):
             raise _NotInLanes(f"it passes a pointer into m->{name} (a helper working on whole vectors)")
         rest = match.end()
         while rest < len(text) and text[rest] == " ":
@@ -91,6 +92,39 @@ def _rewrite(text: str) -> str:
             raise _NotInLanes(f"it writes m->{name}")
         out.append(f"{text[pos : match.start()]}m->{name}[{_rewrite(text[rest + 1 : close])}][l_]")
         pos = close + 1
+
+
+_FAIL_TAIL = re.compile(r"\{ snprintf\(m->msg, sizeof m->msg, .*; return 1; \}")
+_LITERAL_INDEX = re.compile(r"m->[SXPKU]\[(?!\d+\])")
+
+
+def lane_check(line: str) -> tuple[str, str] | None:
+    """A run-time check ``if (cond) <fail>`` (:meth:`.CBlock.fail`) as a lane flag, or None for other lines.
+
+    Returns ``(code, why)`` as :func:`lane_statement`: the check sets ``f_[l_]``
+    when ``cond`` holds; the message comes from re-running the tick member
+    by member (``c/run.c``).
+
+    Parameters
+    ----------
+    line : str
+        A C line of a block's output section.
+    """
+    if not line.startswith("if ("):
+        return None
+    close, depth = -1, 0
+    for i, ch in enumerate(line):
+        if ch == "(":
+            depth += 1
+        elif ch == ")":
+            depth -= 1
+            if depth == 0:
+                close = i
+                break
+    if close < 0 or not _FAIL_TAIL.fullmatch(line[close + 1 :].strip()) or line.count("return") != 1:
+        return None
+    code, why = lane_statement(line[3 : close + 1])
+    return (f"f_[l_] |= (int64_t)({code});", "") if not why else ("", why)
 
 
 def lane_statement(line: str) -> tuple[str, str]:
@@ -175,10 +209,16 @@ class LaneSections:
             return
         body = []
         why = ""
+        checks = 0
         for line in lines:
-            code, why = lane_statement(line)
+            check = lane_check(line) if section == "output" else None
+            if check is not None and any(_LITERAL_INDEX.search(ln) for ln in lines):
+                # a lane goes on past its failed check: only where no index could then leave an array
+                check = ("", "it has a run-time check and computed indices")
+            code, why = check if check is not None else lane_statement(line)
             if why:
                 break
+            checks += check is not None
             body.append(code)
         opener = f"if ({guard}) {{" if guard else "{"
         target = self.output if section == "output" else self.update
@@ -186,6 +226,11 @@ class LaneSections:
         if not why:
             inner = "".join(f"            {ln}\n" for ln in body)
             text = f"{head}        for (int l_ = 0; l_ < SB_LANES; l_++) {{\n{inner}        }}\n"
+            if checks:  # a failed check: the tick again member by member, for the message (c/run.c)
+                text = (
+                    f"        int64_t f_[SB_LANES] = {{0}};\n{text}"
+                    "        for (int l_ = 0; l_ < m->nl; l_++) if (f_[l_]) { m->fail_lane = l_; return 1; }\n"
+                )
             target.append(f"    {opener} /* {title} */\n{text}    }}\n")
             self.lane_chars += len(text)
             return

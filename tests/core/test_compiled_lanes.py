@@ -41,6 +41,7 @@ def _cache_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
         ("const double on = (kh >= m->K[0]) ? 1.0 : 0.0;", "const double on = (kh >= m->K[0][l_]) ? 1.0 : 0.0;"),
         ("if (!m->sh[2] && m->tick > 0) m->X[0] += 1.0;", "if (!m->sh[2] && m->tick > 0) m->X[0][l_] += 1.0;"),
         ("const int b = m->P[1] == 2.0 && m->started;", "const int b = m->P[1][l_] == 2.0 && m->started;"),
+        ("const int c = m->S[0] > 0.0 &&m->S[1] < 1.0;", "const int c = m->S[0][l_] > 0.0 &&m->S[1][l_] < 1.0;"),
     ],
 )
 def test_member_code_rewrites_to_one_row_of_lanes_per_value(line: str, expected: str) -> None:
@@ -65,11 +66,23 @@ def test_member_code_that_cannot_run_in_lanes_says_why(line: str, why: str) -> N
     assert why in reason
 
 
+def test_a_run_time_check_becomes_a_lane_flag() -> None:
+    check = (
+        'if (!(m->S[2] > 0.0)) { snprintf(m->msg, sizeof m->msg, "block \'log\' (MathFunction): " "log of %g is '
+        'undefined at tick %lld (t = %g s)", m->S[2], (long long)k, (double)k * SB_DT); return 1; }'
+    )
+    assert cl.lane_check(check) == ("f_[l_] |= (int64_t)((!(m->S[2][l_] > 0.0)));", "")
+    assert cl.lane_check("m->S[1] = 2.0;") is None
+    assert cl.lane_check("if (m->S[0] > 1.0) return 1;") is None  # not a CBlock.fail: stays a plain statement
+    assert "can fail the run" in cl.lane_statement("if (m->S[0] > 1.0) return 1;")[1]
+    assert "pointer into m->K" in cl.lane_check(check.replace("m->S[2] > 0.0", "f(&m->K[0])"))[1]
+
+
 # -- whole runs ------------------------------------------------------------------------
 def mixed(kp: object = 5.0, slope: object = 1.0, seed: object = 3) -> sb.Diagram:
-    """Blocks that run in lanes (sources, sums, gains, LTI, a lookup table, delays, noise, a slow block) and
-    blocks that run member by member within them (a time table: a helper on whole vectors; log: a check
-    that can fail)."""
+    """Blocks that run in lanes (sources, sums, gains, LTI, a lookup table, delays, noise, a slow block, log
+    with its check) and blocks that run member by member within them (a time table: a helper on whole
+    vectors; a lookup table that fails outside its breakpoints: a check before a computed index)."""
     d = sb.Diagram("lanes_mixed", dt=1e-3)
     d.add("sine", sb.Sine(amplitude=2.0, frequency=1.0))
     d.add("noise", sb.WhiteNoise(std=0.5, seed=seed))
@@ -80,6 +93,7 @@ def mixed(kp: object = 5.0, slope: object = 1.0, seed: object = 3) -> sb.Diagram
     d.add("lag", sb.TransferFunction(control.tf([1.0, 2.0], [0.05, 0.6, 1.0])))
     d.add("kp", sb.Gain(kp))
     d.add("lut", sb.Lookup1D(breakpoints=[-3.0, 0.0, 1.0, 3.0], table=[1.0, 0.0, 2.0, -1.0]))
+    d.add("strict", sb.Lookup1D(breakpoints=[-3.0, 3.0], table=[0.0, 1.0], extrapolation="error"))
     d.add("log", sb.MathFunction("log"))
     d.add("delay", sb.UnitDelay())
     d.add("sat", sb.Saturation(lower=-0.5, upper=0.5))
@@ -92,6 +106,7 @@ def mixed(kp: object = 5.0, slope: object = 1.0, seed: object = 3) -> sb.Diagram
     d.connect("lag", "kp")
     d.connect("kp", "lut")
     d.connect("ramp", "log")
+    d.connect("sine", "strict")
     d.connect("lut", "delay")
     d.connect("delay", "sat")
     d.export_input("f", "u.u1")
@@ -99,7 +114,7 @@ def mixed(kp: object = 5.0, slope: object = 1.0, seed: object = 3) -> sb.Diagram
     return d
 
 
-SIGNALS = ["sum", "lag", "kp", "lut", "log", "delay", "sat", "u"]
+SIGNALS = ["sum", "lag", "kp", "lut", "strict", "log", "delay", "sat", "u"]
 
 
 def _run(d: sb.Diagram, loop: str, t_end: float, monkeypatch: pytest.MonkeyPatch, **kw: object) -> sb.Results:
@@ -173,8 +188,8 @@ def test_the_results_say_how_the_members_ran(monkeypatch: pytest.MonkeyPatch) ->
     note = res.meta["batch_loop_note"]
     assert "member by member within the lanes" in note
     assert "'table' (FromArray) (it passes a pointer into m->K" in note
-    assert "'log' (MathFunction) (it has a run-time check that can fail the run)" in note
-    assert "'lag'" not in note and "'kp'" not in note and "'lut'" not in note
+    assert "'strict' (Lookup1D) (it has a run-time check and computed indices)" in note
+    assert "'lag'" not in note and "'kp'" not in note and "'lut'" not in note and "'log'" not in note
     two = _run(mixed(kp=sb.Batch([1.0, 2.0])), "lanes", 0.01, monkeypatch, inputs={"f": 0.0})
     assert two.meta["batch_loop"] == "members" and "fewer than 4 members" in two.meta["batch_loop_note"]
     # one run is not a batch: nothing to say
