@@ -12,12 +12,16 @@ ticks and scatters the signals and states back). The statements, their
 order and their association are the member code's own: every member gets
 the same bits as the member-by-member loop.
 
-A block whose code cannot run per lane keeps the whole model on the
-member-by-member loop; :attr:`LaneSections.blocker` says which and why:
-a run-time check that can fail (``return``), a pointer into the model
-arrays (a helper taking ``&m->X[j]``), the struct itself or another field of
-it (``m->msg``, ``m->XC``), or continuous states (their solver works on
-whole arrays).
+A block whose statements do not rewrite runs its own member code on each
+member's struct within the lanes (its signals and states copied in and
+back): a helper working on whole vectors (``&m->X[j]``), the struct itself
+or another field of it (``m->msg``, ``m->XC``), a write to a parameter or run
+constant, or a run-time check before a computed index (a lane goes on past
+its failed check, which must not index out of an array). Other run-time
+checks (:meth:`.CBlock.fail`) become lane flags: a raised flag re-runs the
+tick member by member, which gives the member loop's first failure and its
+message. Continuous states keep the whole model member by member
+(:attr:`LaneSections.blocker`): their solver steps whole arrays.
 """
 
 from __future__ import annotations
@@ -229,7 +233,7 @@ class LaneSections:
             if checks:  # a failed check: the tick again member by member, for the message (c/run.c)
                 text = (
                     f"        int64_t f_[SB_LANES] = {{0}};\n{text}"
-                    "        for (int l_ = 0; l_ < m->nl; l_++) if (f_[l_]) { m->fail_lane = l_; return 1; }\n"
+                    "        for (int l_ = 0; l_ < m->nl; l_++) if (f_[l_]) return 1;\n"
                 )
             target.append(f"    {opener} /* {title} */\n{text}    }}\n")
             self.lane_chars += len(text)
@@ -243,7 +247,7 @@ class LaneSections:
             f"/* {title}: member by member within the lanes ({why}) */\n"
             f"static {rtype} {name}(sb_model *m, int64_t k) {{\n    (void)k;\n    m->tick = k;\n{member_code}{ret}}}\n"
         )
-        call = f"if ({name}(mm, k)) {{ m->fail_lane = l_; return 1; }}" if fails else f"{name}(mm, k);"
+        call = f"if ({name}(mm, k)) return 1;" if fails else f"{name}(mm, k);"
         inner = "".join(
             f"            {ln}\n"
             for ln in ["sb_model *const mm = m->mem[l_];", *_copies(slots, True), call, *_copies(slots, False)]
@@ -268,7 +272,6 @@ typedef struct {{ /* the rows first: 64-byte aligned from an aligned allocation 
     sb_model *mem[SB_LANES]; /* the members (the idle lanes past nl repeat the last one) */
     int64_t tick;
     int64_t nl;              /* members in the group */
-    int64_t fail_lane;       /* the lane whose member code failed (sb_outputs_lanes returned 1) */
     int32_t started;
     uint8_t sh[SB_NSH > 0 ? SB_NSH : 1];
 }} sb_lanes;

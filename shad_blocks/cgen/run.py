@@ -26,9 +26,16 @@ Layout
   member writes one sequential stream. Members are independent, so each
   member runs a whole chunk of ticks at once and its struct stays in the
   cache (logging with the tick-major layout and short blocks of ticks cost
-  0.9 of 2.4 CPU-seconds of the Table III study); 16 members go side by
-  side, tick by tick (``SB_LANES``: their dependency chains overlap in the
-  CPU), and the blocks no batched parameter touches (sources, memoryless
+  0.9 of 2.4 CPU-seconds of the Table III study). A batch of 4 or more
+  runs in lanes (:mod:`.lanes`, :data:`BATCH_LOOP`): groups of 16 members
+  as a struct of arrays, each block's statements a loop over the members
+  that gcc vectorises; a block whose code cannot be rewritten (a helper
+  on whole vectors, a check before a computed index) runs its own code on
+  each member's struct within the lanes, and a failed check re-runs the
+  tick member by member, so the first failure and its message are the
+  member loop's. Otherwise 16 members go side by side, tick by tick
+  (``SB_LANES``: their dependency chains overlap in the CPU). The blocks
+  no batched parameter touches (sources, memoryless
   blocks fed only by them) are computed once per tick into a table the
   members copy (``m->sh``, :meth:`.GeneratedModel.shared_flags`). With exported inputs the
   chunk goes in blocks of ticks whose input rows of all members stay in

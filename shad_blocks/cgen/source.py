@@ -330,7 +330,7 @@ def model_c(
         updates += _function(
             "int sb_outputs_lanes(sb_lanes *m)",
             "/* the member outputs of sb_outputs (the shared ones only where m->sh is 0), lane by lane; 0, or 1\n"
-            " * when a member's code failed (its lane in m->fail_lane, the message in its struct) */",
+            " * when a member's code or a check failed (c/run.c re-runs the tick member by member) */",
             "",
             lanes.output,
             True,

@@ -103,7 +103,6 @@ static inline int sb_member_tick(sb_model *m, int64_t i, int64_t k, int64_t k0, 
 static void sb_lanes_gather(sb_lanes *g, sb_model *ms, int64_t ib, int64_t ie) {
     g->tick = ms[ib].tick;
     g->nl = ie - ib;
-    g->fail_lane = -1;
     g->started = ms[ib].started;
     memcpy(g->sh, ms[ib].sh, sizeof g->sh);
     for (int64_t l = 0; l < SB_LANES; l++) {
