@@ -22,7 +22,9 @@ TARGETS = {
     "nominal_speed_mm_s": (18.7, 20.4),
     "max_speed_mm_s": 46.6,
 }
+#: length of the reference trajectory (s)
 DURATION = 15.0
+#: the entries of a parameter vector, in order (the avoidance gains as log10)
 NAMES = ("th4_start", "hold", "L1", "dir1", "T1", "L2", "dir2", "T2", "log10_kg", "log10_gamma")
 
 

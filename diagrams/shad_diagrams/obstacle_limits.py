@@ -46,8 +46,9 @@ def explain(path: Path) -> int:
     return 0
 
 
-#: the grid of :func:`gain_scan` (what ``--explain`` prints): gamma 1 ... 40 1/m and kg 1e-4 ... 1e4, log-spaced
+#: log10 of the gammas of :func:`gain_scan`, the grid ``--explain`` prints: 1 ... 40 1/m
 SCAN_LOG10_GAMMA = tuple(float(v) for v in np.linspace(0.0, 1.6, 9))
+#: log10 of the kgs tried at each gamma: 1e-4 ... 1e4
 SCAN_LOG10_KG = tuple(float(v) for v in np.linspace(-4.0, 4.0, 33))
 
 
