@@ -11,7 +11,7 @@ instructions per member and tick and the top functions by inclusive cost
 (``--annotate``), and the driver's CPU time when run natively (one thread).
 
 Run: python benchmarks/loop_callgrind.py [--seconds S] [--operator adapted|learning] [--loop-benchmark N]
-     [--annotate] [--keep DIR] [--repeats R] [--native-only] [--batch-loop lanes|members]
+     [--annotate] [--keep DIR] [--repeats R] [--native-only] [--batch-loop auto|lanes|members]
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def main() -> None:
     ap.add_argument("--native-only", action="store_true", help="only the native CPU time, no callgrind")
     ap.add_argument(
         "--batch-loop",
-        choices=("lanes", "members"),
+        choices=("auto", "lanes", "members"),
         default=crun.BATCH_LOOP,
         help="the members as the inner loop of each block, or one by one (shad_blocks.cgen.run.BATCH_LOOP)",
     )

@@ -16,7 +16,7 @@ Prints
    first call), the C loop alone, and interpreted unless ``--quick``; the
    largest difference of the Table III metrics between the two.
 
-Run: python benchmarks/shad_compiled.py [--quick] [--seconds S] [--threads N] [--batch-loop lanes|members]
+Run: python benchmarks/shad_compiled.py [--quick] [--seconds S] [--threads N] [--batch-loop auto|lanes|members]
 """
 
 from __future__ import annotations
@@ -138,7 +138,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None, help="threads of the compiled batch (default: all CPUs)")
     ap.add_argument(
         "--batch-loop",
-        choices=("lanes", "members"),
+        choices=("auto", "lanes", "members"),
         default=crun.BATCH_LOOP,
         help="how the compiled batch loops over its members (shad_blocks.cgen.run.BATCH_LOOP)",
     )

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -161,6 +162,100 @@ def _copies(slots: Sequence[Slot], into_member: bool) -> list[str]:
     return lines
 
 
+@dataclass(frozen=True)
+class _LaneBlock:
+    """One block's statements rewritten for the lanes (the body of the loop over ``l_``)."""
+
+    title: str
+    guard: str | None
+    pre: list[str]
+    body: list[str]
+    checks: bool  # sets f_[l_] (a run-time check that failed)
+    vectorises: bool  # calls nothing gcc cannot vectorise
+
+
+#: functions gcc vectorises inline (with -mavx/-mfma): a call to any other (libm's sin, exp, log, a helper)
+#: leaves the whole loop it is in scalar
+_VECTOR_CALLS = frozenset(
+    {
+        "fabs",
+        "sqrt",
+        "fma",
+        "fmin",
+        "fmax",
+        "floor",
+        "ceil",
+        "trunc",
+        "copysign",
+        "isfinite",
+        "isnan",
+        "sb_npmax",
+        "sb_npmin",
+        "if",
+        "for",
+        "while",
+        "switch",
+        "sizeof",
+        "return",
+    }
+)
+_CALL = re.compile(r"\b([A-Za-z_]\w*)\s*\(")
+#: blocks fused into one loop over the lanes at most (bounded loops keep gcc's time per loop bounded)
+FUSE_MAX = 8
+
+
+def _vectorises(body: Sequence[str]) -> bool:
+    return all(name in _VECTOR_CALLS for line in body for name in _CALL.findall(line))
+
+
+def _fused(items: Sequence[_LaneBlock | str]) -> list[str]:
+    """The C of a lane section: consecutive unguarded blocks that vectorise alike in one loop over the lanes.
+
+    One loop for a run of blocks instead of one per block: a lane's values stay in registers from block
+    to block, and gcc compiles a few long loops faster than many short ones. Lanes are independent, so
+    running block after block within one lane computes what block after block over all lanes does. A
+    block with run-time checks ends its loop: the flags are read before the next block runs. Blocks that
+    call what gcc cannot vectorise are fused apart from those that vectorise (one scalar call leaves its
+    whole loop scalar).
+    """
+    out: list[str] = []
+    group: list[_LaneBlock] = []
+
+    def flush() -> None:
+        if not group:
+            return
+        checks = any(b.checks for b in group)
+        inner = "".join(
+            f"            {{ /* {b.title} */\n"
+            + "".join(f"                {ln}\n" for ln in b.pre + b.body)
+            + "            }\n"
+            for b in group
+        )
+        text = f"        for (int l_ = 0; l_ < SB_LANES; l_++) {{\n{inner}        }}\n"
+        if checks:  # a failed check: the tick again member by member, for the message (c/run.c)
+            text = (
+                f"        int64_t f_[SB_LANES] = {{0}};\n{text}"
+                "        for (int l_ = 0; l_ < m->nl; l_++) if (f_[l_]) return 1;\n"
+            )
+        title = group[0].title if len(group) == 1 else f"{len(group)} blocks: {group[0].title} .. {group[-1].title}"
+        opener = f"if ({group[0].guard}) {{" if group[0].guard else "{"
+        out.append(f"    {opener} /* {title} */\n{text}    }}\n")
+        group.clear()
+
+    for item in items:
+        if isinstance(item, str):
+            flush()
+            out.append(item)
+            continue
+        if group and (item.guard or group[0].guard or item.vectorises != group[0].vectorises or len(group) >= FUSE_MAX):
+            flush()
+        group.append(item)
+        if item.checks or item.guard:
+            flush()
+    flush()
+    return out
+
+
 class LaneSections:
     """The lane-group versions of the blocks' output and update sections.
 
@@ -174,14 +269,15 @@ class LaneSections:
     """
 
     def __init__(self) -> None:
-        self.output: list[str] = []
-        self.update: list[str] = []
+        #: per section, in schedule order: a block in lanes (:class:`_LaneBlock`) or a member-by-member text
+        self._items: dict[str, list[_LaneBlock | str]] = {"output": [], "update": []}
         #: the member-code functions of the blocks that run member by member within the lanes
         self.wrappers: list[str] = []
         #: (block, why) of each block that runs member by member within the lanes
         self.per_member: list[tuple[str, str]] = []
         #: characters of C in lanes and member by member (a size measure of each part)
         self.lane_chars = 0
+        self.vector_chars = 0
         self.member_chars = 0
         #: why the model runs member by member ('' when it runs in lanes)
         self.blocker = ""
@@ -225,18 +321,12 @@ class LaneSections:
             checks += check is not None
             body.append(code)
         opener = f"if ({guard}) {{" if guard else "{"
-        target = self.output if section == "output" else self.update
-        head = "".join(f"        {ln}\n" for ln in pre)
+        target = self._items[section]
         if not why:
-            inner = "".join(f"            {ln}\n" for ln in body)
-            text = f"{head}        for (int l_ = 0; l_ < SB_LANES; l_++) {{\n{inner}        }}\n"
-            if checks:  # a failed check: the tick again member by member, for the message (c/run.c)
-                text = (
-                    f"        int64_t f_[SB_LANES] = {{0}};\n{text}"
-                    "        for (int l_ = 0; l_ < m->nl; l_++) if (f_[l_]) return 1;\n"
-                )
-            target.append(f"    {opener} /* {title} */\n{text}    }}\n")
-            self.lane_chars += len(text)
+            item = _LaneBlock(title, guard, pre, body, checks > 0, _vectorises(body))
+            target.append(item)
+            self.lane_chars += sum(map(len, body))
+            self.vector_chars += sum(map(len, body)) if item.vectorises else 0
             return
         # member by member: its own code on each member's struct (none of the idle lanes past m->nl)
         fails = section == "output"
@@ -256,6 +346,16 @@ class LaneSections:
         target.append(f"    {opener} /* {title} (member by member) */\n{text}    }}\n")
         self.per_member.append((who, why))
         self.member_chars += len(member_code)
+
+    @property
+    def output(self) -> list[str]:
+        """The C of the lane output section, block by block or fused (:func:`_fused`)."""
+        return _fused(self._items["output"])
+
+    @property
+    def update(self) -> list[str]:
+        """The C of the lane update section."""
+        return _fused(self._items["update"])
 
     def struct_c(self) -> str:
         """The C of the lane group struct ``sb_lanes`` (after ``model.h``'s sizes)."""

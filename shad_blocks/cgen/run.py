@@ -27,7 +27,8 @@ Layout
   member runs a whole chunk of ticks at once and its struct stays in the
   cache (logging with the tick-major layout and short blocks of ticks cost
   0.9 of 2.4 CPU-seconds of the Table III study). A batch of 4 or more
-  runs in lanes (:mod:`.lanes`, :data:`BATCH_LOOP`): groups of 16 members
+  runs in lanes (:mod:`.lanes`, :data:`BATCH_LOOP`; by default only when
+  every block of the model does): groups of 16 members
   as a struct of arrays, each block's statements a loop over the members
   that gcc vectorises; a block whose code cannot be rewritten (a helper
   on whole vectors, a check before a computed index) runs its own code on
@@ -104,10 +105,11 @@ _INPUT_CHUNK_DOUBLES = 1 << 22
 #: every CPU this process may use). The results do not depend on it.
 THREADS: int | None = None
 
-#: How a batched run loops over its members: "lanes" (the members as the inner loop of each block,
-#: :mod:`.lanes`, where the model allows it) or "members" (member by member, 16 interleaved). The
-#: results do not depend on it.
-BATCH_LOOP = "lanes"
+#: How a batched run loops over its members (the results do not depend on it): "lanes" (the members
+#: as the inner loop of each block, :mod:`.lanes`, where the model allows it), "members" (member by
+#: member, 16 interleaved) or "auto": lanes when every block of the model runs in lanes, else members
+#: (blocks that run member by member within the lanes made the Table III study's loop 1.4 times slower).
+BATCH_LOOP = "auto"
 #: Members below which a batch runs member by member (most lanes of a group would idle).
 _LANE_MIN = 4
 
@@ -494,9 +496,11 @@ class CompiledRun:
 
 def uses_lanes(gm: GeneratedModel, n_batch: int) -> bool:
     """Whether a compiled batch of ``n_batch`` members of ``gm`` runs in lanes (:data:`BATCH_LOOP`)."""
-    if BATCH_LOOP not in ("lanes", "members"):
-        raise ValueError(f"shad_blocks.cgen.run.BATCH_LOOP = {BATCH_LOOP!r}: use 'lanes' or 'members'")
-    return BATCH_LOOP == "lanes" and gm.lane_blocker == "" and n_batch >= _LANE_MIN
+    if BATCH_LOOP not in ("auto", "lanes", "members"):
+        raise ValueError(f"shad_blocks.cgen.run.BATCH_LOOP = {BATCH_LOOP!r}: use 'auto', 'lanes' or 'members'")
+    if BATCH_LOOP == "auto" and gm.lanes_per_member:
+        return False
+    return BATCH_LOOP != "members" and gm.lane_blocker == "" and n_batch >= _LANE_MIN
 
 
 def _threads(n: int, ticks: int, members: int | None = None) -> int:
@@ -521,7 +525,10 @@ def _loop_note(gm: GeneratedModel, n_batch: int) -> str:
     if n_batch < _LANE_MIN:
         return f"fewer than {_LANE_MIN} members"
     if gm.lanes_per_member:
-        return "member by member within the lanes: " + ", ".join(gm.lanes_per_member)
+        within = "member by member within the lanes: " + ", ".join(gm.lanes_per_member)
+        if BATCH_LOOP == "auto":
+            return f"some blocks would run {within}; BATCH_LOOP = 'lanes' runs them so"
+        return within
     return ""
 
 

@@ -196,6 +196,25 @@ def test_the_results_say_how_the_members_ran(monkeypatch: pytest.MonkeyPatch) ->
     assert "batch_loop" not in _run(mixed(), "lanes", 0.01, monkeypatch, inputs={"f": 0.0}).meta
 
 
+def test_auto_runs_lanes_only_when_every_block_does(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(crun, "BATCH_LOOP", "auto")
+    kps = sb.Batch([1.0, 2.0, 3.0, 4.0, 5.0])
+    with_members = mixed(kp=kps).simulate(0.01, mode="compiled", inputs={"f": 0.0}, log=["u"])
+    assert with_members.meta["batch_loop"] == "members"
+    assert "BATCH_LOOP = 'lanes' runs them so" in with_members.meta["batch_loop_note"]
+    assert "'table' (FromArray)" in with_members.meta["batch_loop_note"]
+    d = sb.Diagram("all_lanes", dt=1e-3)
+    d.add("noise", sb.WhiteNoise(std=1.0, seed=sb.Batch([1, 2, 3, 4, 5])))
+    d.add("lag", sb.TransferFunction(control.tf([1.0], [0.05, 1.0])))
+    d.add("kp", sb.Gain(kps))
+    d.connect("noise", "lag")
+    d.connect("lag", "kp")
+    all_lanes = d.simulate(0.2, mode="compiled", log=["kp"])
+    assert all_lanes.meta["batch_loop"] == "lanes" and all_lanes.meta["batch_loop_note"] == ""
+    ref = d.simulate(0.2, mode="interpreted", log=["kp"])
+    np.testing.assert_array_equal(all_lanes["kp"], ref["kp"])
+
+
 def test_continuous_states_keep_the_member_loop(monkeypatch: pytest.MonkeyPatch) -> None:
     d = sb.Diagram("lanes_continuous", dt=1e-3)
     d.add("step", sb.Step(amplitude=1.0, t_step=0.0))
@@ -213,5 +232,5 @@ def test_continuous_states_keep_the_member_loop(monkeypatch: pytest.MonkeyPatch)
 
 def test_an_unknown_batch_loop_is_refused_by_name(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(crun, "BATCH_LOOP", "simd")
-    with pytest.raises(ValueError, match=r"BATCH_LOOP = 'simd': use 'lanes' or 'members'"):
+    with pytest.raises(ValueError, match=r"BATCH_LOOP = 'simd': use 'auto', 'lanes' or 'members'"):
         mixed(kp=sb.Batch([1.0, 2.0, 3.0, 4.0])).simulate(0.01, mode="compiled", inputs={"f": 0.0})

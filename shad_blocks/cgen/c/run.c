@@ -172,6 +172,62 @@ static inline int sb_lanes_tick(sb_lanes *g, int64_t ib, int64_t nl, int64_t k, 
 }
 #endif
 
+#ifdef SB_LANE_MODEL
+/* The lane path stays out of sb_run_ticks (noinline): its flatten would inline every helper the members'
+ * own code calls into it a second time, which tripled gcc's time on the Table III study's model. */
+
+/* members i0..i1-1 into their groups */
+__attribute__((noinline)) static void sb_lanes_open(sb_lanes *groups, sb_model *ms, int64_t i0, int64_t i1) {
+    for (int64_t ib = i0, gi = 0; ib < i1; ib += SB_LANES, gi++)
+        sb_lanes_gather(groups + gi, ms, ib, (ib + SB_LANES < i1) ? ib + SB_LANES : i1);
+}
+
+__attribute__((noinline)) static void sb_lanes_close(const sb_lanes *groups, int64_t ngroups) {
+    for (int64_t gi = 0; gi < ngroups; gi++) sb_lanes_scatter(groups + gi);
+}
+
+/* Ticks kb..ke-1 of every group (sb_run_ticks' arguments; shared: the table of this block of ticks).
+ * Returns kstop: unchanged, or the tick of a failure (in fail). */
+__attribute__((noinline)) static int64_t sb_lanes_block(sb_lanes *groups, sb_model *ms, int64_t i0, int64_t i1,
+                                                      int64_t kb, int64_t ke, int64_t k0, int64_t kup, int64_t dec,
+                                                      int64_t row0, int64_t n_in, const int64_t *in_desc,
+                                                      const double *const *in_ptr, int64_t n_log,
+                                                      const int64_t *log_desc, double *const *log_ptr,
+                                                      const double *shared, int64_t nshared, int64_t n_sh,
+                                                      const int64_t *sh_desc, int64_t *fail, int64_t kstop) {
+    for (int64_t ib = i0, gi = 0; ib < i1; ib += SB_LANES, gi++) {
+        const int64_t nl = (ib + SB_LANES < i1) ? SB_LANES : i1 - ib;
+        if (ke > kstop) ke = kstop; /* a failure in an earlier group: no need to run past it */
+        for (int64_t k = kb; k < ke; k++) {
+            const double *row = shared ? shared + (k - kb) * nshared : NULL;
+            const int64_t li = (n_log && k % dec == 0) ? row0 + k / dec : -1;
+            if (!sb_lanes_tick(groups + gi, ib, nl, k, k0, kup, li, n_in, in_desc, in_ptr, n_log, log_desc,
+                               log_ptr, n_sh, sh_desc, row))
+                continue;
+            /* a member failed: the tick again member by member from its start, so that the failure
+             * reported is the one the member-by-member loop meets first (and its message) */
+            groups[gi].tick = k;
+            sb_lanes_scatter(groups + gi);
+            int64_t i = ib;
+            for (; i < ib + nl; i++) {
+                if (sb_member_tick(ms + i, i, k, k0, kup, li, n_in, in_desc, in_ptr, n_log, log_desc, log_ptr,
+                                   n_sh, sh_desc, row))
+                    break;
+            }
+            if (i < ib + nl) {
+                fail[0] = i;
+                fail[1] = k;
+                kstop = k;
+                groups[gi].nl = 0; /* the members hold the state of the run from here on */
+                break;
+            }
+            sb_lanes_gather(groups + gi, ms, ib, ib + nl); /* (the same code cannot pass now) */
+        }
+    }
+    return kstop;
+}
+#endif
+
 /* Ticks k0..k1-1 of members i0..i1-1 of n: inputs, outputs, log row (k % dec == 0), updates (k < kup).
  * Blocks of `blk` ticks, SB_LANES members at a time within a block (members are independent; a block's
  * input rows stay in the cache while every member reads them).
@@ -222,10 +278,7 @@ __attribute__((flatten)) SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, i
             snprintf(ms[i0].msg, sizeof ms[i0].msg, "compiled run: out of memory for the lane groups");
             return -1;
         }
-        for (int64_t gi = 0; gi < ngroups; gi++) {
-            const int64_t ib = i0 + gi * SB_LANES;
-            sb_lanes_gather(groups + gi, ms, ib, (ib + SB_LANES < i1) ? ib + SB_LANES : i1);
-        }
+        sb_lanes_open(groups, ms, i0, i1);
     }
 #endif
     for (int64_t kb = k0; kb < kstop; kb += blk) {
@@ -250,35 +303,9 @@ __attribute__((flatten)) SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, i
         }
 #ifdef SB_LANE_MODEL
         if (groups) {
-            for (int64_t ib = i0, gi = 0; ib < i1; ib += SB_LANES, gi++) {
-                const int64_t nl = (ib + SB_LANES < i1) ? SB_LANES : i1 - ib;
-                const int64_t ke = (kblk < kstop) ? kblk : kstop;
-                for (int64_t k = kb; k < ke; k++) {
-                    const double *row = shared ? shared + (k - kb) * nshared : NULL;
-                    const int64_t li = (n_log && k % dec == 0) ? row0 + k / dec : -1;
-                    if (!sb_lanes_tick(groups + gi, ib, nl, k, k0, kup, li, n_in, in_desc, in_ptr, n_log,
-                                       log_desc, log_ptr, shared ? n_sh : 0, sh_desc, row))
-                        continue;
-                    /* a member failed: the tick again member by member from its start, so that the failure
-                     * reported is the one the member-by-member loop meets first (and its message) */
-                    groups[gi].tick = k;
-                    sb_lanes_scatter(groups + gi);
-                    int64_t i = ib;
-                    for (; i < ib + nl; i++) {
-                        if (sb_member_tick(ms + i, i, k, k0, kup, li, n_in, in_desc, in_ptr, n_log, log_desc,
-                                           log_ptr, shared ? n_sh : 0, sh_desc, row))
-                            break;
-                    }
-                    if (i < ib + nl) {
-                        fail[0] = i;
-                        fail[1] = k;
-                        kstop = k;
-                        groups[gi].nl = 0; /* the members hold the state of the run from here on */
-                        break;
-                    }
-                    sb_lanes_gather(groups + gi, ms, ib, ib + nl); /* (the same code cannot pass now) */
-                }
-            }
+            kstop = sb_lanes_block(groups, ms, i0, i1, kb, (kblk < kstop) ? kblk : kstop, k0, kup, dec, row0,
+                                   n_in, in_desc, in_ptr, n_log, log_desc, log_ptr, shared, nshared,
+                                   shared ? n_sh : 0, sh_desc, fail, kstop);
             continue;
         }
 #endif
@@ -307,7 +334,7 @@ __attribute__((flatten)) SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, i
     }
 #ifdef SB_LANE_MODEL
     if (groups) {
-        for (int64_t gi = 0; gi < ngroups; gi++) sb_lanes_scatter(groups + gi);
+        sb_lanes_close(groups, ngroups);
         free(groups);
     }
 #endif
