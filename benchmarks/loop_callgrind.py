@@ -92,7 +92,8 @@ def main() -> None:
         cd = plan_of(study.diagram().compile())
         log = LOGGED + (LOGGED_LEARNING if args.operator == "learning" else [])
         what = f"Table III study ({args.operator} operator)"
-    prep, _ = crun.prepared(cd, None, None)
+    crun.BATCH_LOOP = args.batch_loop
+    prep = crun.for_batch_loop(cd, crun.prepared(cd, None, None)[0])
     lib, _ = crun.library(prep.source)
     run = crun.CompiledRun.create(lib, prep.gm, prep.ctx)
     run.share(prep.ctx)
@@ -107,7 +108,6 @@ def main() -> None:
         flags = [f for f in (*build.CFLAGS, *build.host_cflags()) if f not in ("-shared", "-fPIC")]
         subprocess.run(["gcc", *flags, "-g", "-o", str(folder / "loop"), str(folder / "loop.c"), "-lm"], check=True)
         driver = [str(folder / "loop"), str(folder / "state.bin"), str(n), str(ticks), str(len(sig))]
-        crun.BATCH_LOOP = args.batch_loop
         driver += [str(len(run.shared)), str(int(crun.uses_lanes(prep.gm, n)))]
         cpu = []
         for _ in range(args.repeats):  # natively, the CPU time of the child (one thread)

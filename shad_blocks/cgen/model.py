@@ -234,6 +234,8 @@ class GeneratedModel:
         None for an FMU.
     lanes_per_member : list of str
         The blocks that run their own code member by member within the lanes, each with why.
+    has_lanes : bool
+        The source holds the lane code.
     """
 
     diagram_name: str
@@ -267,6 +269,8 @@ class GeneratedModel:
     lane_blocker: str | None = None
     #: the blocks that run their own code member by member within the lanes (each with why)
     lanes_per_member: list[str] = field(default_factory=list)
+    #: the source holds the lane code (``sb_outputs_lanes``; see ``force_lanes`` of :func:`build_model`)
+    has_lanes: bool = False
 
     def shared_flags(self, ctx: Any) -> tuple[np.ndarray, list[tuple[int, int]]]:
         """The ``m->sh`` flags of a run with context ``ctx`` and the (offset, size) ranges of ``m->S`` they share.
@@ -529,6 +533,7 @@ def build_model(
     model_identifier: str | None = None,
     runtime: bool = False,
     solver: str = "ode4",
+    force_lanes: bool = False,
 ) -> GeneratedModel:
     """The C model of compiled diagram ``cd`` for the context ``ctx`` (made by ``cd.create_context``).
 
@@ -555,6 +560,9 @@ def build_model(
         Build for a compiled run (values filled at run time) instead of an FMU.
     solver : {"ode4", "ode2", "ode1"}
         Fixed-step solver ``sb_init`` sets for the continuous states (``SB_SOLVER``).
+    force_lanes : bool
+        A compiled run: the lane code (:mod:`.lanes`) also when some blocks would run member by member
+        within the lanes (left out otherwise: such a batch runs member by member by default).
     """
     cd = plan_of(cd)
     if solver not in SOLVERS:
@@ -808,7 +816,11 @@ def build_model(
         raise CodegenError(f"model_identifier {ident!r} is not a C identifier")
 
     np_ = len(builder.p0)
-    body = model_c(cd, ns, nx, np_, builder, sections, embed_p0=not runtime, nxc=nxc, lanes=lanes)
+    # the lanes' C only where a batch runs in lanes by default (every block in lanes) or when asked for:
+    # gcc's time on the rest is spent for nothing (0.5 s on the Table III study's model)
+    with_lanes = lanes is not None and not lanes.blocker and (force_lanes or not lanes.per_member)
+    lane_c = lanes if with_lanes else None
+    body = model_c(cd, ns, nx, np_, builder, sections, embed_p0=not runtime, nxc=nxc, lanes=lane_c)
     digest = hashlib.sha256()
     digest.update(body.encode())
     for v in variables:
@@ -837,6 +849,7 @@ def build_model(
         cands,
         None if lanes is None else lanes.blocker,
         [] if lanes is None else list(dict.fromkeys(f"{who} ({why})" for who, why in lanes.per_member)),
+        with_lanes,
     )
 
 

@@ -254,6 +254,21 @@ class _Prepared:
     libs: dict[tuple[str | None, str | None], tuple[Library, BuildInfo]] = field(default_factory=dict)
     template: np.ndarray | None = None
     shared: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+    #: the same run with the lane code forced (BATCH_LOOP = "lanes" on a model that leaves it out)
+    forced_lanes: _Prepared | None = None
+
+
+def for_batch_loop(cd: Plan, prep: _Prepared) -> _Prepared:
+    """``prep`` (of :func:`prepared`), or its variant with the lane code when :data:`BATCH_LOOP` asks for lanes
+    the model left out (some blocks would run member by member within them)."""
+    gm = prep.gm
+    if BATCH_LOOP != "lanes" or gm.has_lanes or gm.lane_blocker != "" or prep.ctx.n_batch < _LANE_MIN:
+        return prep
+    if prep.forced_lanes is None:
+        t0 = time.perf_counter()
+        forced = build_model(cd, prep.ctx, runtime=True, model_identifier="sb_run", force_lanes=True)
+        prep.forced_lanes = _Prepared(prep.ctx, forced, run_source(forced), time.perf_counter() - t0)
+    return prep.forced_lanes
 
 
 def prepared(cd: Any, params: Mapping[str, Any] | None, n_batch: int | None) -> tuple[_Prepared, bool]:
@@ -500,7 +515,7 @@ def uses_lanes(gm: GeneratedModel, n_batch: int) -> bool:
         raise ValueError(f"shad_blocks.cgen.run.BATCH_LOOP = {BATCH_LOOP!r}: use 'auto', 'lanes' or 'members'")
     if BATCH_LOOP == "auto" and gm.lanes_per_member:
         return False
-    return BATCH_LOOP != "members" and gm.lane_blocker == "" and n_batch >= _LANE_MIN
+    return BATCH_LOOP != "members" and gm.has_lanes and n_batch >= _LANE_MIN
 
 
 def _threads(n: int, ticks: int, members: int | None = None) -> int:
@@ -552,6 +567,7 @@ def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Resul
         check_compiled_solver(run.solver, cd)
     n, decimation, log_to = run.n, run.decimation, run.log_to
     prep, memo_hit = prepared(cd, run.params, run.n_batch)
+    prep = for_batch_loop(cd, prep)
     ctx, gm = prep.ctx, prep.gm
     N = ctx.n_batch
     providers = cd.input_providers(run.inputs, n)
