@@ -108,7 +108,8 @@ THREADS: int | None = None
 #: How a batched run loops over its members (the results do not depend on it): "lanes" (the members
 #: as the inner loop of each block, :mod:`.lanes`, where the model allows it), "members" (member by
 #: member, 16 interleaved) or "auto": lanes when every block of the model runs in lanes, else members
-#: (blocks that run member by member within the lanes made the Table III study's loop 1.4 times slower).
+#: (the Table III study, two of whose blocks would run member by member within the lanes, runs no faster
+#: in lanes and its lane code would take gcc 1.3 s more).
 BATCH_LOOP = "auto"
 #: Members below which a batch runs member by member (most lanes of a group would idle).
 _LANE_MIN = 4

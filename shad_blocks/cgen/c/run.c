@@ -174,7 +174,8 @@ static inline int sb_lanes_tick(sb_lanes *g, int64_t ib, int64_t nl, int64_t k, 
 
 #ifdef SB_LANE_MODEL
 /* The lane path stays out of sb_run_ticks (noinline): its flatten would inline every helper the members'
- * own code calls into it a second time, which tripled gcc's time on the Table III study's model. */
+ * own code calls into it a second time, which tripled gcc's time on the Table III study's model (with
+ * the lane code forced). */
 
 /* members i0..i1-1 into their groups */
 __attribute__((noinline)) static void sb_lanes_open(sb_lanes *groups, sb_model *ms, int64_t i0, int64_t i1) {
@@ -186,9 +187,30 @@ __attribute__((noinline)) static void sb_lanes_close(const sb_lanes *groups, int
     for (int64_t gi = 0; gi < ngroups; gi++) sb_lanes_scatter(groups + gi);
 }
 
+/* A member of group g failed at tick k: the tick again member by member from its start, so that the failure
+ * reported is the one the member-by-member loop meets first (and its message). Returns the first failing
+ * member (ib + nl: none). Out of line: the member code once more in sb_lanes_block would double gcc's time. */
+__attribute__((noinline)) static int64_t sb_lanes_fallback(sb_lanes *g, sb_model *ms, int64_t ib, int64_t nl,
+                                                         int64_t k, int64_t k0, int64_t kup, int64_t li,
+                                                         int64_t n_in, const int64_t *in_desc,
+                                                         const double *const *in_ptr, int64_t n_log,
+                                                         const int64_t *log_desc, double *const *log_ptr,
+                                                         int64_t n_sh, const int64_t *sh_desc, const double *row) {
+    g->tick = k;
+    sb_lanes_scatter(g);
+    int64_t i = ib;
+    for (; i < ib + nl; i++) {
+        if (sb_member_tick(ms + i, i, k, k0, kup, li, n_in, in_desc, in_ptr, n_log, log_desc, log_ptr, n_sh,
+                           sh_desc, row))
+            break;
+    }
+    return i;
+}
+
 /* Ticks kb..ke-1 of every group (sb_run_ticks' arguments; shared: the table of this block of ticks).
- * Returns kstop: unchanged, or the tick of a failure (in fail). */
-__attribute__((noinline)) static int64_t sb_lanes_block(sb_lanes *groups, sb_model *ms, int64_t i0, int64_t i1,
+ * Returns kstop: unchanged, or the tick of a failure (in fail). flatten: the lane code and the helpers it
+ * calls inlined (two samples of one Box-Muller pair then share its log and sincos, as in the member loop). */
+__attribute__((flatten, noinline)) static int64_t sb_lanes_block(sb_lanes *groups, sb_model *ms, int64_t i0, int64_t i1,
                                                       int64_t kb, int64_t ke, int64_t k0, int64_t kup, int64_t dec,
                                                       int64_t row0, int64_t n_in, const int64_t *in_desc,
                                                       const double *const *in_ptr, int64_t n_log,
@@ -204,16 +226,8 @@ __attribute__((noinline)) static int64_t sb_lanes_block(sb_lanes *groups, sb_mod
             if (!sb_lanes_tick(groups + gi, ib, nl, k, k0, kup, li, n_in, in_desc, in_ptr, n_log, log_desc,
                                log_ptr, n_sh, sh_desc, row))
                 continue;
-            /* a member failed: the tick again member by member from its start, so that the failure
-             * reported is the one the member-by-member loop meets first (and its message) */
-            groups[gi].tick = k;
-            sb_lanes_scatter(groups + gi);
-            int64_t i = ib;
-            for (; i < ib + nl; i++) {
-                if (sb_member_tick(ms + i, i, k, k0, kup, li, n_in, in_desc, in_ptr, n_log, log_desc, log_ptr,
-                                   n_sh, sh_desc, row))
-                    break;
-            }
+            const int64_t i = sb_lanes_fallback(groups + gi, ms, ib, nl, k, k0, kup, li, n_in, in_desc, in_ptr,
+                                                n_log, log_desc, log_ptr, n_sh, sh_desc, row);
             if (i < ib + nl) {
                 fail[0] = i;
                 fail[1] = k;
