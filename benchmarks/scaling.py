@@ -8,6 +8,7 @@ logged run, in memory against streamed to disk (``log_to``), each in a fresh
 process. Figures only: nothing is asserted.
 
 Run: python benchmarks/scaling.py [--plot scaling.png] [--quick] [--only blocks|batch|memory|overhead]
+     [--batch-loop auto|lanes|members]
 """
 
 from __future__ import annotations
@@ -163,7 +164,16 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="shorter runs")
     ap.add_argument("--only", choices=("blocks", "batch", "memory", "overhead"), help="run one of the three tables")
     ap.add_argument("--rss-child", nargs=5, help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--batch-loop",
+        choices=("auto", "lanes", "members"),
+        default="auto",
+        help="how a compiled batch loops over its members (shad_blocks.cgen.run.BATCH_LOOP)",
+    )
     args = ap.parse_args()
+    from shad_blocks.cgen import run as crun
+
+    crun.BATCH_LOOP = args.batch_loop
     if args.rss_child:
         how, mode, n_batch, t_end, folder = args.rss_child
         memory_child(how, mode, int(n_batch), float(t_end), folder)
@@ -203,15 +213,16 @@ def main() -> None:
         lb = _loop_benchmark()
         print(
             f"\n{'batch N':>8} {'interp member-steps/s':>22} {'compiled member-steps/s':>24}"
-            f" {'log bytes/signal/step':>22}"
+            f" {'log bytes/signal/step':>22}  compiled loop"
         )
         for n in (1, 10, 100, 1000, 10000):
             d = lb.build(sb.Batch(np.linspace(1.0, 10.0, n)) if n > 1 else 5.0)
             # both modes measured the same way: one warm-up call, then the best of three
             ti = warm_best(lambda d=d: d.simulate(t_end, log=["x"], mode="interpreted"))
             tc = warm_best(lambda d=d: d.simulate(t_end, log=["x"], mode="compiled"))
+            loop = d.simulate(0.01, log=["x"], mode="compiled").meta.get("batch_loop", "one member")
             brows.append((n, steps * n / ti, steps * n / tc))
-            print(f"{n:>8} {steps * n / ti:>22,.0f} {steps * n / tc:>24,.0f} {8 * n:>22}")
+            print(f"{n:>8} {steps * n / ti:>22,.0f} {steps * n / tc:>24,.0f} {8 * n:>22}  {loop}")
     if args.only is None:
         memory_table(args.quick)
     if args.plot:
