@@ -66,7 +66,7 @@ from .model_description import model_description
 #: per FMI version: the package whose binary runs the slave, and the slave's module (the one the binary imports)
 RUNTIMES = {2: ("pythonfmu", "python_slave_fmi2"), 3: ("pythonfmu3", "python_slave_fmi3")}
 #: the rest of the slave: the modules of the package ``<slave module>_core`` shipped beside it
-SLAVE_MODULES = ("python_slave", "python_slave_vars", "python_slave_exit", "python_slave_refs")
+SLAVE_MODULES = ("python_slave_calls", "python_slave", "python_slave_vars", "python_slave_exit", "python_slave_refs")
 
 _SUGGESTION = (
     "a Function's callable must be a module-level function (a def at the top level of an importable .py "

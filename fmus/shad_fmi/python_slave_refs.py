@@ -71,6 +71,10 @@ FMI3_CALLS = (
     "_get_fmu_state",
     "_set_fmu_state",
 )
+#: the calls of each FMI version's binary
+CALLS = {2: FMI2_CALLS, 3: FMI3_CALLS}
+#: the packages of the runtimes' slave classes (their methods are documented here when wrapped)
+RUNTIME_PACKAGES = ("pythonfmu", "pythonfmu3")
 
 _Cls = TypeVar("_Cls", bound=type)
 #: instance attribute: how deep in guarded calls the instance is
@@ -135,8 +139,9 @@ def state_from_bytes_or_refusal(from_bytes: Callable[[bytes], dict[str, Any]]) -
 def guard_slave(calls: tuple[str, ...]) -> Callable[[_Cls], _Cls]:
     """Class decorator: every method the binary calls takes, when it raises, the reference the binary over-releases.
 
-    Inherited methods (pythonfmu's own ``get_string``, ``set_string``, ...)
-    are wrapped too, on the decorated class. Only the outermost guarded call
+    Inherited methods (pythonfmu's own ``get_string``, ``set_string``, ...,
+    and those of :class:`shad_fmi.python_slave_calls.DiagramSlave`) are
+    wrapped too, on the decorated class. Only the outermost guarded call
     of an instance takes the reference: a method calling another of the list
     raises into the binary once.
 
@@ -156,7 +161,8 @@ def guard_slave(calls: tuple[str, ...]) -> Callable[[_Cls], _Cls]:
             method = getattr(cls, name, None)
             if method is not None and not getattr(method, "__shad_guarded__", False):
                 guarded = _guarded(method)
-                if name not in vars(cls):  # inherited from pythonfmu, which documents none of them
+                owner = next(k for k in cls.__mro__ if name in vars(k))
+                if owner.__module__.partition(".")[0] in RUNTIME_PACKAGES:  # pythonfmu documents none of them
                     guarded.__doc__ = f"The runtime's own ``{name}``; if it raises, the instance stays alive."
                 setattr(cls, name, guarded)
         return cls
