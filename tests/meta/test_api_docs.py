@@ -310,6 +310,7 @@ KWARGS_FORWARDED = {
     # pythonfmu instantiates the slave with the FMU runtime's arguments and they go on to Fmi2Slave
     "shad_fmi.python_slave_fmi2.ShadDiagramSlave": "the FMU runtime's instance arguments, for pythonfmu.Fmi2Slave",
     "shad_fmi.python_slave_fmi3.ShadDiagramSlave3": "the FMU runtime's instance arguments, for pythonfmu3.Fmi3Slave",
+    "shad_fmi.python_slave_calls.DiagramSlave": "the FMU runtime's instance arguments, for the version's runtime class",
     # fault(kind, **kw): the parameters of the fault kind, sent to the emulator process, which refuses unknown ones
     "shad_hw.emulator.EmulatorBackend.fault": "per-kind fault parameters, checked by the emulator process",
     # event(kind, **fields): the fields of a free-form event record in the run's events log
