@@ -1,11 +1,11 @@
 """The run behind a python-route FMU, the same for FMI 2.0 and 3.0: a pickled diagram stepped in Python.
 
 :func:`shad_fmi.python_route.export_python_fmu` copies this file into the
-FMU's package ``resources/<slave module>_core/`` (with :mod:`shad_fmi.python_slave_vars`
-and :mod:`shad_fmi.python_slave_exit`), beside the version's slave
+FMU's package ``resources/<slave module>_core/`` (with :mod:`shad_fmi.python_slave_calls`,
+:mod:`shad_fmi.python_slave_vars` and :mod:`shad_fmi.python_slave_exit`), beside the version's slave
 (:mod:`shad_fmi.python_slave_fmi2` for pythonfmu, :mod:`shad_fmi.python_slave_fmi3`
-for pythonfmu3), which spells the FMI calls and hands them to
-:class:`DiagramRun`. It needs only ``shad_blocks`` and numpy, never
+for pythonfmu3), whose FMI calls (:class:`~shad_fmi.python_slave_calls.DiagramSlave`)
+are handed to :class:`DiagramRun`. It needs only ``shad_blocks`` and numpy, never
 ``shad_fmi`` or pythonfmu.
 
 :func:`~shad_fmi.python_slave_vars.interface` lists the FMU variables; the export writes the

@@ -22,14 +22,7 @@ except ImportError:  # in an FMU: a top-level module, the rest of the slave in t
 
 
 class ShadDiagramSlave(_calls.DiagramSlave, Fmi2Slave, fmi_version=2, error_status=Fmi2Status.error):
-    """FMI 2.0 co-simulation of a pickled diagram (see :class:`shad_fmi.python_slave.DiagramRun`).
-
-    Parameters
-    ----------
-    **kwargs
-        The FMU runtime's instance arguments (``instance_name``,
-        ``resources``, ``logger``, ``visible``), for ``pythonfmu.Fmi2Slave``.
-    """
+    """FMI 2.0 co-simulation of a pickled diagram (:class:`~shad_fmi.python_slave_calls.DiagramSlave`, pythonfmu)."""
 
     def setup_experiment(
         self, start_time: float, stop_time: float | None = None, tolerance: float | None = None

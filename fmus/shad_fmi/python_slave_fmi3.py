@@ -27,14 +27,7 @@ except ImportError:  # in an FMU: a top-level module, the rest of the slave in t
 
 
 class ShadDiagramSlave3(_calls.DiagramSlave, Fmi3Slave, fmi_version=3, error_status=Fmi3Status.error):
-    """FMI 3.0 co-simulation of a pickled diagram (see :class:`shad_fmi.python_slave.DiagramRun`).
-
-    Parameters
-    ----------
-    **kwargs
-        The FMU runtime's instance arguments (``instance_name``,
-        ``resources``, ``logger``, ``visible``), for ``pythonfmu3.Fmi3Slave``.
-    """
+    """FMI 3.0 co-simulation of a pickled diagram (:class:`~shad_fmi.python_slave_calls.DiagramSlave`, pythonfmu3)."""
 
     def do_step(self, current_time: float, step_size: float) -> Fmi3StepResult:
         """``fmi3DoStep``: run ``step_size / dt`` ticks with the inputs held.

@@ -96,4 +96,4 @@ def test_process_pool_sweeps_then_python_route_types_in_one_process() -> None:
     proc = run_python(["-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "", *ids], timeout=600)
     tail = (proc.stdout + proc.stderr)[-3000:]
     assert proc.returncode == 0, f"exit {proc.returncode} (-11/139: segfault)\n{tail}"
-    assert "17 passed" in proc.stdout, tail
+    assert "31 passed" in proc.stdout, tail  # 3 sweep tests and the 28 of test_python_route_types.py

@@ -1,11 +1,13 @@
-"""The python route declares what the native route declares: variable types, causality, variability, units.
+"""Typed variables on both routes: the python route declares what the native route declares, and both behave alike.
 
 Seeds are FMI 2 ``Integer`` / FMI 3 ``UInt64``, on/off flags ``Boolean``,
-counts ``Integer`` / ``Int32`` on both routes (``shad_fmi.python_slave.interface``
-takes each parameter's declared ``kind`` and ``unit``), and the typed
-getters and setters of a python-route FMU behave as the native FMU's: they
-change the outputs exactly as ``simulate()`` with that parameter, and the
-Real/Float64 ones refuse a typed variable naming it.
+counts ``Integer`` / ``Int32`` on both routes (``shad_fmi.python_slave_vars.interface``
+takes each parameter's declared ``kind`` and ``unit``). The typed getters and
+setters are tested once for both routes and both FMI versions (the
+parametrisation): set through fmpy's typed setters a parameter changes the
+outputs exactly as ``simulate()`` with it, the getters read it back, and the
+setters of the other types refuse it, naming it (a python-route FMU's
+messages start with its model identifier).
 """
 
 from __future__ import annotations
@@ -26,6 +28,9 @@ import shad_blocks as sb
 
 DT = 1e-3
 EXAMPLES = ["admittance", "tracking", "controller_admittance", "plant"]
+ROUTES = ["native", "python"]
+#: how close each route comes to ``simulate()``: the python route runs the same numpy code, the native route C
+ATOL = {"native": 1e-9, "python": 1e-12}
 
 
 def declared(path: Path) -> tuple[dict[str, tuple[str | None, ...]], dict[str, dict[str, str]]]:
@@ -50,13 +55,18 @@ def declared(path: Path) -> tuple[dict[str, tuple[str | None, ...]], dict[str, d
     return out, units
 
 
+def fmi_type(path: Path, name: str) -> str:
+    """The FMI type of variable ``name`` as the modelDescription declares it."""
+    return declared(path)[0][name][0]  # type: ignore[return-value]
+
+
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int, str], Path]:
     """Every example exported by both routes in FMI 2 and 3."""
     out = {}
     for name in EXAMPLES:
         for version in (2, 3):
-            for route in ("native", "python"):
+            for route in ROUTES:
                 folder = tmp_path_factory.mktemp(f"{name}{version}{route}")
                 out[(name, version, route)] = shad_fmi.export_fmu(
                     getattr(examples, name)(), folder / f"{name}.fmu", version, route=route
@@ -108,10 +118,18 @@ def logged_fmu(path: Path, unzip: Path, messages: list[str]) -> Fmu:
     return fmu
 
 
+def refusal(route: str, identifier: str, message: str) -> str:
+    """``message`` as the route's FMU logs it (the python route's start with the model identifier)."""
+    return f"{identifier}: {message}" if route == "python" else message
+
+
 @pytest.mark.parametrize("version", [2, 3])
-def test_seed_set_through_its_integer_setter_equals_simulate(version: int, tmp_path: Path) -> None:
+@pytest.mark.parametrize("route", ROUTES)
+def test_seed_set_through_its_integer_setter_equals_simulate(route: str, version: int, tmp_path: Path) -> None:
     d = noise_diagram()
-    path = shad_fmi.export_fmu(d, tmp_path / "n.fmu", version, route="python")
+    path = shad_fmi.export_fmu(d, tmp_path / "n.fmu", version, route=route)
+    assert fmi_type(path, "wn.seed") == ("Integer" if version == 2 else "UInt64")
+    assert fmi_type(path, "wn.std[0]" if version == 2 else "wn.std") == ("Real" if version == 2 else "Float64")
     n = 200
     messages: list[str] = []
     fmu = logged_fmu(path, tmp_path / "x", messages)
@@ -131,7 +149,7 @@ def test_seed_set_through_its_integer_setter_equals_simulate(version: int, tmp_p
         if version == 2
         else "fmi3SetFloat64: wn.seed is a UInt64 variable, not Float64"
     )
-    assert any(want_msg in m for m in messages), messages
+    assert refusal(route, "noise_seed", want_msg) in messages, messages
     fmu.slave.freeInstance()
     want = d.simulate(t_end=n * DT, params={"wn.seed": 11})["y"]
     other = d.simulate(t_end=n * DT)["y"]  # seed 3: a different stream, so the test can fail
@@ -140,35 +158,60 @@ def test_seed_set_through_its_integer_setter_equals_simulate(version: int, tmp_p
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_avoidance_flag_through_set_boolean_equals_simulate(version: int, tmp_path: Path) -> None:
+@pytest.mark.parametrize("route", ROUTES)
+def test_avoidance_flag_through_set_boolean_equals_simulate(
+    exported: dict[tuple[str, int, str], Path], route: str, version: int, tmp_path: Path
+) -> None:
     d = examples.tracking()
-    path = shad_fmi.export_fmu(d, tmp_path / "tracking.fmu", version, route="python")
-    n = 300
-    messages: list[str] = []
-    fmu = logged_fmu(path, tmp_path / "x", messages)
+    path = exported[("tracking", version, route)]
+    assert fmi_type(path, "vc.avoidance") == "Boolean"
+    n = 600
+    fmu = Fmu(path, tmp_path / "x")
     flag = fmu.vars["vc.avoidance"].valueReference
     assert list(fmu.slave.getBoolean([flag])) == [True]
     fmu.init({"vc.avoidance": False})  # through setBoolean
     assert list(fmu.slave.getBoolean([flag])) == [False]
     got = run_fmu(fmu, {}, {"w_cmd": (4,)}, n, DT)["w_cmd"]
-    gain = fmu.vars["vc.Kp"].valueReference
-    with pytest.raises(FMICallException):
-        fmu.slave.setBoolean([gain], [True])
-    real = "Real" if version == 2 else "Float64"
-    assert any(f"fmi{version}SetBoolean: vc.Kp" in m and f"is a {real} variable, not Boolean" in m for m in messages)
-    fmu.slave.freeInstance()
+    fmu.close()
     want = d.simulate(t_end=n * DT, params={"vc.avoidance": False})["w_cmd"]
     with_avoidance = d.simulate(t_end=n * DT)["w_cmd"]
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got, want, rtol=0, atol=ATOL[route])
     assert np.abs(want - with_avoidance).max() > 1e-6  # the flag matters: the test can fail
 
 
 @pytest.mark.parametrize("version", [2, 3])
-def test_encoder_counts_through_the_integer_setter_equal_simulate(version: int, tmp_path: Path) -> None:
+@pytest.mark.parametrize("route", ROUTES)
+@pytest.mark.parametrize("setter", ["Boolean", "Integer"])
+def test_typed_setters_refuse_another_type_naming_the_variable(
+    exported: dict[tuple[str, int, str], Path], setter: str, route: str, version: int, tmp_path: Path
+) -> None:
+    # each on a fresh instance: a refused call is fatal to a python-route instance (pythonfmu raises)
+    real, integer = ("Real", "Integer") if version == 2 else ("Float64", "Int32")
+    messages: list[str] = []
+    fmu = logged_fmu(exported[("tracking", version, route)], tmp_path / "x", messages)
+    if setter == "Boolean":  # a flag's setter on a gain
+        vr, call, want = fmu.vars["vc.Kp"].valueReference, "setBoolean", [True]
+        message = f"fmi{version}SetBoolean: vc.Kp is a {real} variable, not Boolean"
+    else:  # a count's setter on the flag
+        vr, call, want = fmu.vars["vc.avoidance"].valueReference, f"set{integer}", [1]
+        message = f"fmi{version}Set{integer}: vc.avoidance is a Boolean variable, not {integer}"
+    with pytest.raises(FMICallException):
+        getattr(fmu.slave, call)([vr], want)
+    assert refusal(route, "tracking", message) in messages, messages
+    fmu.slave.freeInstance()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("route", ROUTES)
+def test_encoder_counts_through_the_integer_setter_equal_simulate(
+    exported: dict[tuple[str, int, str], Path], route: str, version: int, tmp_path: Path
+) -> None:
+    """``robot/encoder.counts_per_rev`` (a count) is FMI 2 Integer / FMI 3 Int32: a coarse encoder through fmpy."""
     d = examples.plant()
-    path = shad_fmi.export_fmu(d, tmp_path / "plant.fmu", version, route="python")
+    path = exported[("plant", version, route)]
     name = "robot/encoder.counts_per_rev"
-    n = 300
+    assert fmi_type(path, name) == ("Integer" if version == 2 else "Int32")
+    n = 400
     t = np.arange(n + 1) * DT
     inputs = {
         "w_cmd": np.stack([0.02 * np.sin(3 * t), 0.1 * np.sin(2 * t), -0.1 * np.sin(4 * t), 0.15 * np.cos(t)], 1),
