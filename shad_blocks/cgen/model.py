@@ -269,7 +269,7 @@ class GeneratedModel:
     lane_blocker: str | None = None
     #: the blocks that run their own code member by member within the lanes (each with why)
     lanes_per_member: list[str] = field(default_factory=list)
-    #: the source holds the lane code (``sb_outputs_lanes``; see ``force_lanes`` of :func:`build_model`)
+    #: the source holds the lane code (``sb_outputs_lanes``; see ``lane_code`` of :func:`build_model`)
     has_lanes: bool = False
 
     def shared_flags(self, ctx: Any) -> tuple[np.ndarray, list[tuple[int, int]]]:
@@ -533,7 +533,7 @@ def build_model(
     model_identifier: str | None = None,
     runtime: bool = False,
     solver: str = "ode4",
-    force_lanes: bool = False,
+    lane_code: bool = False,
 ) -> GeneratedModel:
     """The C model of compiled diagram ``cd`` for the context ``ctx`` (made by ``cd.create_context``).
 
@@ -560,9 +560,11 @@ def build_model(
         Build for a compiled run (values filled at run time) instead of an FMU.
     solver : {"ode4", "ode2", "ode1"}
         Fixed-step solver ``sb_init`` sets for the continuous states (``SB_SOLVER``).
-    force_lanes : bool
-        A compiled run: the lane code (:mod:`.lanes`) also when some blocks would run member by member
-        within the lanes (left out otherwise: such a batch runs member by member by default).
+    lane_code : bool
+        A compiled run: include the lane code (:mod:`.lanes`) where the model allows it. A batch that
+        runs in lanes asks for it (``run.for_batch_loop``); a single run and a stepper do not pay
+        gcc's time for it (about twice the model's own on a model that vectorises). Either way the
+        model says whether and how it could run in lanes (``lane_blocker``, ``lanes_per_member``).
     """
     cd = plan_of(cd)
     if solver not in SOLVERS:
@@ -604,8 +606,8 @@ def build_model(
     # (no batched parameter, no per-member run constant: SharedCandidate), so the source stays the same
     cands: list[SharedCandidate] = []
     cand_of_sig: dict[int, int] = {}
-    # a batched compiled run may run the members as the inner loop of each block (lanes.py); generated for
-    # every compiled run, so that batching a parameter does not change the source (no recompile)
+    # a batched compiled run may run the members as the inner loop of each block (lanes.py): whether and
+    # how is worked out for every compiled run, the C only emitted with lane_code
     lanes = LaneSections() if runtime else None
 
     def emit(
@@ -816,9 +818,7 @@ def build_model(
         raise CodegenError(f"model_identifier {ident!r} is not a C identifier")
 
     np_ = len(builder.p0)
-    # the lanes' C only where a batch runs in lanes by default (every block in lanes) or when asked for:
-    # gcc's time on the rest is spent for nothing (0.5 s on the Table III study's model)
-    with_lanes = lanes is not None and not lanes.blocker and (force_lanes or not lanes.per_member)
+    with_lanes = lane_code and lanes is not None and not lanes.blocker
     lane_c = lanes if with_lanes else None
     body = model_c(cd, ns, nx, np_, builder, sections, embed_p0=not runtime, nxc=nxc, lanes=lane_c)
     digest = hashlib.sha256()

@@ -255,21 +255,23 @@ class _Prepared:
     libs: dict[tuple[str | None, str | None], tuple[Library, BuildInfo]] = field(default_factory=dict)
     template: np.ndarray | None = None
     shared: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
-    #: the same run with the lane code forced (BATCH_LOOP = "lanes" on a model that leaves it out)
-    forced_lanes: _Prepared | None = None
+    #: the same run with the lane code (:func:`for_batch_loop`), built on the first batch that runs in lanes
+    with_lanes: _Prepared | None = None
 
 
 def for_batch_loop(cd: Plan, prep: _Prepared) -> _Prepared:
-    """``prep`` (of :func:`prepared`), or its variant with the lane code when :data:`BATCH_LOOP` asks for lanes
-    the model left out (some blocks would run member by member within them)."""
+    """``prep`` (of :func:`prepared`), or, for a batch that runs in lanes (:data:`BATCH_LOOP`), its variant
+    with the lane code (built once: a single run or a stepper never pays gcc's time for it)."""
     gm = prep.gm
-    if BATCH_LOOP != "lanes" or gm.has_lanes or gm.lane_blocker != "" or prep.ctx.n_batch < _LANE_MIN:
+    if _batch_loop() == "members" or gm.lane_blocker != "" or prep.ctx.n_batch < _LANE_MIN:
         return prep
-    if prep.forced_lanes is None:
+    if BATCH_LOOP == "auto" and gm.lanes_per_member:
+        return prep
+    if prep.with_lanes is None:
         t0 = time.perf_counter()
-        forced = build_model(cd, prep.ctx, runtime=True, model_identifier="sb_run", force_lanes=True)
-        prep.forced_lanes = _Prepared(prep.ctx, forced, run_source(forced), time.perf_counter() - t0)
-    return prep.forced_lanes
+        lanes = build_model(cd, prep.ctx, runtime=True, model_identifier="sb_run", lane_code=True)
+        prep.with_lanes = _Prepared(prep.ctx, lanes, run_source(lanes), time.perf_counter() - t0)
+    return prep.with_lanes
 
 
 def prepared(cd: Any, params: Mapping[str, Any] | None, n_batch: int | None) -> tuple[_Prepared, bool]:
@@ -510,11 +512,15 @@ class CompiledRun:
         return outs[0]
 
 
-def uses_lanes(gm: GeneratedModel, n_batch: int) -> bool:
-    """Whether a compiled batch of ``n_batch`` members of ``gm`` runs in lanes (:data:`BATCH_LOOP`)."""
+def _batch_loop() -> str:
     if BATCH_LOOP not in ("auto", "lanes", "members"):
         raise ValueError(f"shad_blocks.cgen.run.BATCH_LOOP = {BATCH_LOOP!r}: use 'auto', 'lanes' or 'members'")
-    if BATCH_LOOP == "auto" and gm.lanes_per_member:
+    return BATCH_LOOP
+
+
+def uses_lanes(gm: GeneratedModel, n_batch: int) -> bool:
+    """Whether a compiled batch of ``n_batch`` members of ``gm`` runs in lanes (:data:`BATCH_LOOP`)."""
+    if _batch_loop() == "auto" and gm.lanes_per_member:
         return False
     return BATCH_LOOP != "members" and gm.has_lanes and n_batch >= _LANE_MIN
 

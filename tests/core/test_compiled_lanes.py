@@ -236,26 +236,35 @@ def test_an_unknown_batch_loop_is_refused_by_name(monkeypatch: pytest.MonkeyPatc
         mixed(kp=sb.Batch([1.0, 2.0, 3.0, 4.0])).simulate(0.01, mode="compiled", inputs={"f": 0.0})
 
 
-def test_the_lane_code_is_generated_only_where_it_runs(monkeypatch: pytest.MonkeyPatch) -> None:
-    """A model with blocks that would run member by member leaves the lane code out (gcc's time) unless
-    BATCH_LOOP = 'lanes' asks for it; one whose every block runs in lanes has it, batched or not."""
+def test_the_lane_code_is_compiled_only_for_a_batch_that_runs_in_lanes(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A single run (or a stepper) and a batch share one source without the lane code; a batch that runs
+    in lanes gets the variant with it, built once; BATCH_LOOP = 'lanes' builds it for a model with blocks
+    that would run member by member within the lanes, 'auto' does not."""
     from shad_blocks.core.plan import plan_of
 
-    plan = plan_of(mixed().compile())
-    prep, _ = crun.prepared(plan, None, None)
-    assert "static int sb_outputs_lanes(" not in prep.source and not prep.gm.has_lanes
-    monkeypatch.setattr(crun, "BATCH_LOOP", "lanes")
-    assert crun.for_batch_loop(plan, prep) is prep  # one member: nothing to force
-    batch, _ = crun.prepared(plan, {"kp.k": sb.Batch([1.0, 2.0, 3.0, 4.0])}, None)
-    assert batch.source == prep.source
-    forced = crun.for_batch_loop(plan, batch)
-    assert forced is not batch and forced.gm.has_lanes and "static int sb_outputs_lanes(" in forced.source
-    assert crun.for_batch_loop(plan, batch) is forced  # built once
-    monkeypatch.setattr(crun, "BATCH_LOOP", "auto")
-    assert crun.for_batch_loop(plan, batch) is batch
     d = sb.Diagram("all_lanes_source", dt=1e-3)
     d.add("sine", sb.Sine(amplitude=1.0, frequency=1.0))
     d.add("kp", sb.Gain(2.0))
     d.connect("sine", "kp")
-    single, _ = crun.prepared(plan_of(d.compile()), None, None)
-    assert single.gm.has_lanes and "static int sb_outputs_lanes(" in single.source
+    plan = plan_of(d.compile())
+    single, _ = crun.prepared(plan, None, None)
+    batch, _ = crun.prepared(plan, {"kp.k": sb.Batch([1.0, 2.0, 3.0, 4.0])}, None)
+    lane_fn = "static int sb_outputs_lanes("
+    assert single.source == batch.source and lane_fn not in single.source and not single.gm.has_lanes
+    assert single.gm.lane_blocker == "" and not single.gm.lanes_per_member  # it could run in lanes
+    monkeypatch.setattr(crun, "BATCH_LOOP", "auto")
+    assert crun.for_batch_loop(plan, single) is single  # one member: no lanes
+    variant = crun.for_batch_loop(plan, batch)
+    assert variant is not batch and variant.gm.has_lanes and lane_fn in variant.source
+    assert crun.for_batch_loop(plan, batch) is variant  # built once
+    monkeypatch.setattr(crun, "BATCH_LOOP", "members")
+    assert crun.for_batch_loop(plan, batch) is batch
+
+    mplan = plan_of(mixed().compile())
+    mbatch, _ = crun.prepared(mplan, {"kp.k": sb.Batch([1.0, 2.0, 3.0, 4.0])}, None)
+    assert mbatch.gm.lanes_per_member
+    monkeypatch.setattr(crun, "BATCH_LOOP", "auto")
+    assert crun.for_batch_loop(mplan, mbatch) is mbatch
+    monkeypatch.setattr(crun, "BATCH_LOOP", "lanes")
+    forced = crun.for_batch_loop(mplan, mbatch)
+    assert forced.gm.has_lanes and lane_fn in forced.source and "sb_member_output_" in forced.source
