@@ -157,7 +157,8 @@ def test_state_carries_over_between_calls_of_the_loop(monkeypatch: pytest.Monkey
         np.testing.assert_array_equal(np.asarray(chunked[name]), whole[name], err_msg=name)
 
 
-def test_the_first_failure_and_its_message_are_the_member_loops(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("t_end", [0.5, 1.5])  # one block of ticks (one group's struct at a time), several
+def test_the_first_failure_and_its_message_are_the_member_loops(monkeypatch: pytest.MonkeyPatch, t_end: float) -> None:
     # log(ramp): ramp = 0.2 + slope * t crosses zero at t = -0.2 / slope for a negative slope. Members 21 and
     # 5 cross first (same tick), in different lane groups and on different threads; member 30 later.
     n = 40
@@ -170,7 +171,7 @@ def test_the_first_failure_and_its_message_are_the_member_loops(monkeypatch: pyt
     for loop in ("lanes", "members"):
         monkeypatch.setattr(crun, "BATCH_LOOP", loop)
         with pytest.raises(sb.SimulationError) as err:
-            d.simulate(0.5, mode="compiled", inputs={"f": 0.0})
+            d.simulate(t_end, mode="compiled", inputs={"f": 0.0})
         messages.append(str(err.value))
     assert messages[0] == messages[1]
     assert "block 'log' (MathFunction)" in messages[0] and "[batch member 5]" in messages[0]

@@ -208,6 +208,8 @@ __attribute__((noinline)) static int64_t sb_lanes_fallback(sb_lanes *g, sb_model
 }
 
 /* Ticks kb..ke-1 of every group (sb_run_ticks' arguments; shared: the table of this block of ticks).
+ * one: the groups' structs are not kept between blocks of ticks (there is one block): groups[0] holds each
+ * group in turn, gathered before its ticks and scattered after (the memory of one group, not of all).
  * Returns kstop: unchanged, or the tick of a failure (in fail). flatten: the lane code and the helpers it
  * calls inlined (two samples of one Box-Muller pair then share its log and sincos, as in the member loop). */
 __attribute__((flatten, noinline)) static int64_t sb_lanes_block(sb_lanes *groups, sb_model *ms, int64_t i0, int64_t i1,
@@ -216,10 +218,13 @@ __attribute__((flatten, noinline)) static int64_t sb_lanes_block(sb_lanes *group
                                                       const double *const *in_ptr, int64_t n_log,
                                                       const int64_t *log_desc, double *const *log_ptr,
                                                       const double *shared, int64_t nshared, int64_t n_sh,
-                                                      const int64_t *sh_desc, int64_t *fail, int64_t kstop) {
-    for (int64_t ib = i0, gi = 0; ib < i1; ib += SB_LANES, gi++) {
+                                                      const int64_t *sh_desc, int64_t *fail, int64_t kstop,
+                                                      int one) {
+    for (int64_t ib = i0, gj = 0; ib < i1; ib += SB_LANES, gj++) {
         const int64_t nl = (ib + SB_LANES < i1) ? SB_LANES : i1 - ib;
+        const int64_t gi = one ? 0 : gj;
         if (ke > kstop) ke = kstop; /* a failure in an earlier group: no need to run past it */
+        if (one) sb_lanes_gather(groups, ms, ib, ib + nl);
         for (int64_t k = kb; k < ke; k++) {
             const double *row = shared ? shared + (k - kb) * nshared : NULL;
             const int64_t li = (n_log && k % dec == 0) ? row0 + k / dec : -1;
@@ -237,6 +242,7 @@ __attribute__((flatten, noinline)) static int64_t sb_lanes_block(sb_lanes *group
             }
             sb_lanes_gather(groups + gi, ms, ib, ib + nl); /* (the same code cannot pass now) */
         }
+        if (one) sb_lanes_scatter(groups);
     }
     return kstop;
 }
@@ -280,19 +286,14 @@ __attribute__((flatten)) SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, i
         }
     }
 #ifdef SB_LANE_MODEL
+    /* one block of ticks (no exported inputs): one group's struct at a time; else every group's, kept from
+     * block to block. Without the memory for them, member by member (the same results). */
     sb_lanes *groups = NULL;
-    const int64_t ngroups = (i1 - i0 + SB_LANES - 1) / SB_LANES;
+    const int one = blk >= k1 - k0;
+    const int64_t ngroups = one ? 1 : (i1 - i0 + SB_LANES - 1) / SB_LANES;
     if (lanes) {
-        const size_t bytes = ((size_t)ngroups * sizeof(sb_lanes) + 63) / 64 * 64;
-        groups = aligned_alloc(64, bytes);
-        if (!groups) {
-            free(shared);
-            fail[0] = i0;
-            fail[1] = k0;
-            snprintf(ms[i0].msg, sizeof ms[i0].msg, "compiled run: out of memory for the lane groups");
-            return -1;
-        }
-        sb_lanes_open(groups, ms, i0, i1);
+        groups = aligned_alloc(64, ((size_t)ngroups * sizeof(sb_lanes) + 63) / 64 * 64);
+        if (groups && !one) sb_lanes_open(groups, ms, i0, i1);
     }
 #endif
     for (int64_t kb = k0; kb < kstop; kb += blk) {
@@ -319,7 +320,7 @@ __attribute__((flatten)) SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, i
         if (groups) {
             kstop = sb_lanes_block(groups, ms, i0, i1, kb, (kblk < kstop) ? kblk : kstop, k0, kup, dec, row0,
                                    n_in, in_desc, in_ptr, n_log, log_desc, log_ptr, shared, nshared,
-                                   shared ? n_sh : 0, sh_desc, fail, kstop);
+                                   shared ? n_sh : 0, sh_desc, fail, kstop, one);
             continue;
         }
 #endif
@@ -348,7 +349,7 @@ __attribute__((flatten)) SB_API int64_t sb_run_ticks(sb_model *ms, int64_t i0, i
     }
 #ifdef SB_LANE_MODEL
     if (groups) {
-        sb_lanes_close(groups, ngroups);
+        if (!one) sb_lanes_close(groups, ngroups);
         free(groups);
     }
 #endif
