@@ -275,10 +275,6 @@ class LaneSections:
         self.wrappers: list[str] = []
         #: (block, why) of each block that runs member by member within the lanes
         self.per_member: list[tuple[str, str]] = []
-        #: characters of C in lanes and member by member (a size measure of each part)
-        self.lane_chars = 0
-        self.vector_chars = 0
-        self.member_chars = 0
         #: why the model runs member by member ('' when it runs in lanes)
         self.blocker = ""
 
@@ -299,8 +295,9 @@ class LaneSections:
     ) -> None:
         """Add one block's ``section`` ("output" or "update"): its ``lines`` under ``guard``, after ``pre``.
 
-        ``pre`` (the held tick of a source) is the same for every lane and
-        stays outside the lane loop; ``guard`` (a period, ``!m->sh[c]``) too.
+        ``pre`` (the held tick of a source) goes first in the block's scope;
+        ``guard`` (a period, ``!m->sh[c]``) is the same for every lane and
+        stays outside the loop over them.
         ``slots``: every signal and state slot the block's code may read or
         write (its inputs, outputs and state), copied to and from the member
         when the block runs member by member.
@@ -323,10 +320,7 @@ class LaneSections:
         opener = f"if ({guard}) {{" if guard else "{"
         target = self._items[section]
         if not why:
-            item = _LaneBlock(title, guard, pre, body, checks > 0, _vectorises(body))
-            target.append(item)
-            self.lane_chars += sum(map(len, body))
-            self.vector_chars += sum(map(len, body)) if item.vectorises else 0
+            target.append(_LaneBlock(title, guard, pre, body, checks > 0, _vectorises(body)))
             return
         # member by member: its own code on each member's struct (none of the idle lanes past m->nl)
         fails = section == "output"
@@ -345,7 +339,6 @@ class LaneSections:
         text = f"        for (int l_ = 0; l_ < m->nl; l_++) {{\n{inner}        }}\n"
         target.append(f"    {opener} /* {title} (member by member) */\n{text}    }}\n")
         self.per_member.append((who, why))
-        self.member_chars += len(member_code)
 
     @property
     def output(self) -> list[str]:
