@@ -28,272 +28,44 @@ the same order (:func:`.source.integrator_c`).
 A snapshot of the run is the struct itself: a wrapper (an FMU, the compiled
 mode) copies it for snapshots and may serialise it as a flat byte blob.
 
-:class:`GeneratedModel` also lists the interface a wrapper exposes: the
-exported inputs and outputs, optionally every internal signal, and the
-parameters, each with its slot in the struct (:class:`Variable`).
+:func:`build_model` returns a :class:`~.interface.GeneratedModel`: the two
+files and the interface a wrapper exposes (the exported inputs and outputs,
+optionally every internal signal, and the parameters, each with its slot in
+the struct), defined in :mod:`.interface`; :mod:`.support` says which
+diagrams have a C model. Both modules' names are importable from here too.
 """
 
 from __future__ import annotations
 
 import hashlib
 import re
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from ..core.block import ALL_INPUTS, Batch, Block
+from ..core.block import Batch, Block
 from ..core.continuous import SOLVERS
 from ..core.diagram import Diagram
-from ..core.plan import Plan, plan_of
-from .emitter import (
-    CBlock,
-    CodegenError,
-    RunConst,
-    Slot,
-    UnsupportedBlockError,
-    cstr,
-    emitter_for,
-    no_emitter_reason,
-    supported_types,
-)
+from ..core.plan import plan_of
+from .emitter import CBlock, CodegenError, RunConst, Slot, cstr, emitter_for
+from .interface import K_FIXED as K_FIXED
+from .interface import K_INPUT as K_INPUT
+from .interface import K_OUTPUT as K_OUTPUT
+from .interface import K_TIME as K_TIME
+from .interface import K_TUNABLE as K_TUNABLE
+from .interface import GeneratedModel as GeneratedModel
+from .interface import ScalarVariable as ScalarVariable
+from .interface import SharedCandidate as SharedCandidate
+from .interface import Variable as Variable
+from .interface import _uniform, interface_variables
+from .interface import element_names as element_names
+from .interface import feedthrough_inputs as feedthrough_inputs
+from .interface import scalarize as scalarize
 from .lanes import LaneSections
 from .source import model_c, model_h
-
-# kinds of model variables (shared with the C wrappers)
-K_TIME, K_INPUT, K_OUTPUT, K_TUNABLE, K_FIXED = range(5)
-
-
-@dataclass
-class Variable:
-    """One model variable: an exported port, an internal signal or a parameter (maybe an array).
-
-    ``causality`` and ``variability`` use the FMI vocabulary, which fits any wrapper.
-
-    Attributes
-    ----------
-    name : str
-        Variable name (an exported port, ``"path.port"`` or ``"block.param"``).
-    causality : {"input", "output", "local", "parameter"}
-        Its role.
-    variability : {"discrete", "tunable", "fixed"}
-        When it may change.
-    kind : int
-        ``K_INPUT``, ``K_OUTPUT`` (outputs and locals), ``K_TUNABLE`` or ``K_FIXED``.
-    offset : int
-        Index into ``m->S`` (ports, signals) or ``m->P`` (parameters).
-    shape : tuple of int
-        Shape (``()`` for a scalar).
-    start : ndarray, optional
-        Start value.
-    unit : str
-        Unit (``""``: none).
-    description : str
-        What it is.
-    depends_on : tuple of str
-        Outputs: the inputs they depend on through direct feedthrough.
-    dtype : {"float", "int", "uint", "bool"}
-        What the values are (a parameter's declared ``kind``); the model stores
-        every value as a double either way.
-    """
-
-    name: str
-    causality: str  # "input" | "output" | "local" | "parameter"
-    variability: str  # "discrete" | "tunable" | "fixed"
-    kind: int  # K_INPUT, K_OUTPUT (outputs and locals), K_TUNABLE, K_FIXED
-    offset: int  # into m->S (ports, signals) or m->P (parameters)
-    shape: tuple[int, ...]
-    start: np.ndarray | None = None
-    unit: str = ""
-    description: str = ""
-    #: outputs: names of the inputs they depend on through direct feedthrough
-    depends_on: tuple[str, ...] = ()
-    dtype: str = "float"
-
-    @property
-    def size(self) -> int:
-        return int(np.prod(self.shape)) if self.shape else 1
-
-
-@dataclass
-class ScalarVariable:
-    """One element of a :class:`Variable` (what FMI 2 sees).
-
-    Attributes
-    ----------
-    name : str
-        Scalar name (``f[0]``, ``K[0,1]``; see :func:`element_names`).
-    var : Variable
-        The variable it belongs to.
-    element : int
-        Flat (C-order) index into the variable.
-    """
-
-    name: str
-    var: Variable
-    element: int  # flat (C-order) index into the variable
-
-    @property
-    def offset(self) -> int:
-        return self.var.offset + self.element
-
-
-def element_names(name: str, shape: tuple[int, ...]) -> list[str]:
-    """Scalar names of an array variable: ``f[0], f[1]``; ``K[0,1]`` for 2-D (C order).
-
-    Parameters
-    ----------
-    name : str
-        Variable name.
-    shape : tuple of int
-        Its shape (``()``: the name itself).
-    """
-    if shape == ():
-        return [name]
-    return [f"{name}[{','.join(str(i) for i in idx)}]" for idx in np.ndindex(*shape)]
-
-
-def scalarize(variables: list[Variable]) -> list[ScalarVariable]:
-    """Every variable split into scalars named as :func:`element_names`.
-
-    Parameters
-    ----------
-    variables : list of Variable
-        The model's variables.
-    """
-    out = []
-    for v in variables:
-        for e, n in enumerate(element_names(v.name, v.shape)):
-            out.append(ScalarVariable(n, v, e))
-    return out
-
-
-@dataclass(frozen=True)
-class SharedCandidate:
-    """A block whose outputs a batched compiled run may compute once per tick for every member.
-
-    Attributes
-    ----------
-    path : str
-        The block's path.
-    run_consts : tuple of int
-        Its entries in :attr:`GeneratedModel.run_consts`.
-    feeds : tuple of int
-        The candidates whose outputs it reads.
-    outputs : tuple of (int, int)
-        The (offset, size) slots of ``m->S`` it writes.
-    """
-
-    path: str
-    run_consts: tuple[int, ...]
-    feeds: tuple[int, ...]
-    outputs: tuple[tuple[int, int], ...]
-
-
-@dataclass
-class GeneratedModel:
-    """The C model of a diagram and the interface a wrapper exposes.
-
-    Attributes
-    ----------
-    diagram_name : str
-        Name of the diagram.
-    identifier : str
-        C identifier of the model (the FMI modelIdentifier of an FMU).
-    dt : float
-        Base step, s.
-    guid : str
-        Identity of the generated source (FMI guid / instantiation token).
-    variables : list of Variable
-        The interface: exported ports, exposed signals, parameters.
-    time_name : str
-        Name of the time variable.
-    files : dict of str to str
-        ``{file name: text}`` (``model.h``, ``model.c``).
-    n_states, n_signals : int
-        Sizes of the state and signal arrays.
-    description : str
-        One-line description of the model.
-    runtime : bool
-        A compiled run's model (values filled per member at run time).
-    run_consts : list of RunConst
-        Run constants filled from ``ctx.consts`` (compiled runs).
-    signal_offsets, state_offsets : list of int
-        Offsets into ``m->S`` by signal index and into ``m->X`` by schedule index (-1: none).
-    n_cstates : int
-        Size of ``m->XC`` (continuous states).
-    cstate_offsets : list of int
-        Offsets into ``m->XC`` by schedule index (-1: none).
-    solver : str
-        The fixed-step solver ``sb_init`` sets (``SB_SOLVER``).
-    shared_candidates : list of SharedCandidate
-        Blocks a batched compiled run may compute once per tick for all members.
-    lane_blocker : str or None
-        A compiled run: '' when a batch's members run in lanes (:mod:`.lanes`), else why not;
-        None for an FMU.
-    lanes_per_member : list of str
-        The blocks that run their own code member by member within the lanes, each with why.
-    has_lanes : bool
-        The source holds the lane code.
-    """
-
-    diagram_name: str
-    identifier: str  # C identifier (the FMI modelIdentifier of an FMU)
-    dt: float
-    guid: str
-    variables: list[Variable]
-    time_name: str
-    files: dict[str, str] = field(default_factory=dict)  # file name -> text (model.h, model.c)
-    n_states: int = 0
-    n_signals: int = 0
-    description: str = ""
-    #: a compiled run's model (``runtime=True``): the parameters and :attr:`run_consts` are
-    #: filled per batch member at run time and no value is written into the source
-    runtime: bool = False
-    #: run constants filled from ``ctx.consts`` (compiled runs; empty for an FMU)
-    run_consts: list[RunConst] = field(default_factory=list)
-    #: signal offsets into ``m->S``, by signal index of the compiled diagram
-    signal_offsets: list[int] = field(default_factory=list)
-    #: state offsets into ``m->X``, by schedule index (-1: no state)
-    state_offsets: list[int] = field(default_factory=list)
-    #: size of ``m->XC`` (continuous states) and offsets into it, by schedule index (-1: none)
-    n_cstates: int = 0
-    cstate_offsets: list[int] = field(default_factory=list)
-    #: the fixed-step solver ``sb_init`` sets (``SB_SOLVER``; a compiled run sets ``m->solver`` per run)
-    solver: str = "ode4"
-    #: blocks a batched compiled run may compute once per tick for all members (``m->sh``)
-    shared_candidates: list[SharedCandidate] = field(default_factory=list)
-    #: a compiled run's lanes (:mod:`.lanes`): '' when a batch's members run as the inner loop of
-    #: the blocks, else why they run one by one; None for an FMU
-    lane_blocker: str | None = None
-    #: the blocks that run their own code member by member within the lanes (each with why)
-    lanes_per_member: list[str] = field(default_factory=list)
-    #: the source holds the lane code (``sb_outputs_lanes``; see ``lane_code`` of :func:`build_model`)
-    has_lanes: bool = False
-
-    def shared_flags(self, ctx: Any) -> tuple[np.ndarray, list[tuple[int, int]]]:
-        """The ``m->sh`` flags of a run with context ``ctx`` and the (offset, size) ranges of ``m->S`` they share.
-
-        A candidate is shared when no parameter of its block is batched, its
-        run constants are the same for every member and every candidate that
-        feeds it is shared; nothing is shared in an unbatched run.
-        """
-        flags = np.zeros(max(len(self.shared_candidates), 1), dtype=np.uint8)
-        if ctx.n_batch > 1:
-            for c, cand in enumerate(self.shared_candidates):
-                flags[c] = all(flags[f] for f in cand.feeds) and _member_free(
-                    ctx, cand.path, [self.run_consts[r] for r in cand.run_consts]
-                )
-        slots = sorted(s for c, cand in enumerate(self.shared_candidates) if flags[c] for s in cand.outputs)
-        return flags, _ranges(slots)
-
-    def by_name(self, name: str) -> Variable:
-        """The variable called ``name`` (KeyError if there is none)."""
-        for v in self.variables:
-            if v.name == name:
-                return v
-        raise KeyError(name)
+from .support import check_supported as check_supported
+from .support import unsupported_message as unsupported_message
 
 
 class ModelBuilder:
@@ -385,68 +157,6 @@ def _finite_check(b: CBlock) -> list[str]:
     ]
 
 
-def unsupported_message(cd: Plan, bad: list[tuple[str, Block]], purpose: str = "generate C for", hint: str = "") -> str:
-    """The message naming every block without an emitter; ``hint`` names the caller's fallback."""
-    listed = "; ".join(
-        f"block {p!r} ({type(b).__name__})" + (f" ({why})" if (why := no_emitter_reason(b)) else "") for p, b in bad
-    )
-    types = sorted({type(b).__name__ for _, b in bad})
-    return (
-        f"cannot {purpose} diagram {cd.diagram.name!r}: {listed} "
-        f"{'has' if len(bad) == 1 else 'have'} no C emitter. Blocks with C emitters: "
-        f"{', '.join(supported_types())}. Replace the block"
-        + (", register" if hint else " or register")
-        + f" an emitter for {' / '.join(types)} with shad_blocks.cgen.register(...)"
-        + (f", {hint}" if hint else "")
-        + "."
-    )
-
-
-def check_supported(cd: Any, purpose: str = "generate C for", hint: str = "") -> None:
-    """Raise :class:`UnsupportedBlockError` naming every block without a C emitter."""
-    cd = plan_of(cd)
-    bad = [(p, b) for p, b in cd.leaves.items() if emitter_for(b) is None]
-    if bad:
-        raise UnsupportedBlockError(unsupported_message(cd, bad, purpose, hint))
-
-
-def feedthrough_inputs(cd: Any) -> dict[int, set[str]]:
-    """For every signal, the exported inputs it depends on through direct feedthrough.
-
-    Parameters
-    ----------
-    cd : Plan or CompiledDiagram
-        The compiled diagram (or its plan).
-    """
-    cd = plan_of(cd)
-    ext_by_sig = {j: name for name, j in cd.ext_sig.items()}
-    producer: dict[int, tuple[Any, str]] = {}
-    for e in cd.entries:
-        for pname, j in zip(e.block.outputs, e.out_idx):
-            producer[j] = (e, pname)
-    memo: dict[int, set[str]] = {}
-
-    def deps(j: int) -> set[str]:
-        if j in memo:
-            return memo[j]
-        if j in ext_by_sig:
-            out = {ext_by_sig[j]}
-        elif j not in producer:  # a source
-            out = set()
-        else:
-            e, pname = producer[j]
-            names = list(e.block.inputs)
-            ft = e.block.outputs[pname].feedthrough
-            through = names if ALL_INPUTS in ft else [n for n in ft if n in names]
-            out = set()
-            for n in through:
-                out |= deps(e.in_idx[names.index(n)])
-        memo[j] = out
-        return out
-
-    return {j: deps(j) for j in range(len(cd.signals))}
-
-
 def _lines(lines: list[str], indent: str) -> str:
     return "".join(f"{indent}{ln}\n" for ln in lines)
 
@@ -501,30 +211,6 @@ def member_params(resolved: Mapping[str, Any]) -> dict[str, Any]:
     return {n: (v.values[0] if isinstance(v, Batch) else v) for n, v in resolved.items()}
 
 
-def _uniform(value: Any, n: int) -> bool:
-    """Whether a value an emitter read is the same for every one of ``n`` batch members.
-
-    A :class:`Batch` (a parameter) or an array / list whose first axis has
-    length ``n`` (a run constant) is checked member by member; anything else
-    is one value for all members.
-    """
-    if isinstance(value, Batch):
-        value = value.values
-    elif not (isinstance(value, (np.ndarray, list)) and n > 1 and len(value) == n):
-        return True
-    if isinstance(value, np.ndarray) and value.dtype != object:
-        return bool(np.array_equal(value, np.broadcast_to(value[:1], value.shape), equal_nan=value.dtype.kind in "fc"))
-    first = value[0]
-    return all(v is first or _same(v, first) for v in value[1:])
-
-
-def _same(a: Any, b: Any) -> bool:
-    try:
-        return bool(np.all(a == b))
-    except Exception:  # noqa: BLE001 - objects without a usable ==
-        return False
-
-
 def build_model(
     cd: Any,
     ctx: Any,
@@ -541,7 +227,7 @@ def build_model(
     and the run constants Python computes are written into the C code.
     ``runtime=True`` (a compiled run, :mod:`.run`): ``ctx`` may be batched;
     the code is built from member 0 and holds no parameter value (the
-    parameters and :attr:`GeneratedModel.run_consts` are filled per member
+    parameters and :attr:`.GeneratedModel.run_consts` are filled per member
     at run time), so every parameter set of the same structure gives the
     same source. What an emitter builds into the code must then be equal for
     all members; :class:`CodegenError` names the block and the value otherwise.
@@ -760,58 +446,7 @@ def build_model(
 
     # -- interface ----------------------------------------------------------------------
     diagram = cd.diagram
-    ft = feedthrough_inputs(cd)
-    variables: list[Variable] = []
-    for name, j in cd.ext_sig.items():
-        port = cd.flat.ext_input_ports[name]
-        variables.append(
-            Variable(
-                name,
-                "input",
-                "discrete",
-                K_INPUT,
-                sig_off[j],
-                port.shape,
-                np.zeros(port.shape),
-                port.unit,
-                port.description or f"exported input {name}",
-            )
-        )
-    for name, (leaf, pname) in cd.flat.ext_outputs.items():
-        j = cd.sig_index[(leaf, pname)]
-        oport = diagram.outputs[name]
-        deps = tuple(n for n in cd.ext_sig if n in ft[j])
-        variables.append(
-            Variable(
-                name,
-                "output",
-                "discrete",
-                K_OUTPUT,
-                sig_off[j],
-                oport.shape,
-                None,
-                oport.unit,
-                oport.description or f"exported output {name} ({leaf}.{pname})",
-                deps,
-            )
-        )
-    if expose_signals:
-        ext = set(cd.ext_sig.values())
-        for j, s in enumerate(cd.signals):
-            if j not in ext:
-                variables.append(
-                    Variable(
-                        s.name, "local", "discrete", K_OUTPUT, sig_off[j], s.shape, None, s.unit, f"signal {s.name}"
-                    )
-                )
-    variables.extend(builder.params)
-    names = [v.name for v in variables]
-    dup = sorted({n for n in names if names.count(n) > 1})
-    if dup:
-        raise CodegenError(f"diagram {diagram.name!r}: variable names clash: {dup}")
-    time_name = "time"
-    while time_name in names:
-        time_name = "_" + time_name
+    variables, time_name = interface_variables(cd, sig_off, builder.params, expose_signals)
 
     ident = model_identifier or c_identifier(diagram.name)
     if not re.fullmatch(r"[A-Za-z_]\w*", ident, flags=re.ASCII):
@@ -855,25 +490,6 @@ def build_model(
 
 def _numel(shape: tuple[int, ...]) -> int:
     return int(np.prod(shape)) if shape else 1
-
-
-def _ranges(slots: list[tuple[int, int]]) -> list[tuple[int, int]]:
-    """(offset, size) slots of ``m->S``, sorted, merged where they touch."""
-    out: list[tuple[int, int]] = []
-    for off, size in slots:
-        if out and out[-1][0] + out[-1][1] == off:
-            out[-1] = (out[-1][0], out[-1][1] + size)
-        else:
-            out.append((off, size))
-    return out
-
-
-def _member_free(ctx: Any, path: str, run_consts: Sequence[RunConst]) -> bool:
-    """Whether block ``path`` computes the same for every batch member: no batched parameter, no run
-    constant that differs between members (setup is a pure function of the parameters)."""
-    if any(isinstance(v, Batch) for v in ctx.params[path].values()):
-        return False
-    return all(_uniform(np.asarray(rc.get(ctx.consts[rc.index])), ctx.n_batch) for rc in run_consts)
 
 
 def _check_uniform(b: CBlock, resolved: Mapping[str, Any], n: int) -> None:
