@@ -9,11 +9,14 @@ package knows no block.
 
 * :mod:`.emitter` -- the registry of per-block C emitters and what an emitter
   works with (:class:`CBlock`, :class:`Slot`, C text helpers);
-* :mod:`.model` -- the whole model: the struct, the schedule, the interface;
+* :mod:`.model` -- the whole model: the struct, the schedule (the builder);
+  :mod:`.interface` -- what a model exposes (its variables, :class:`.GeneratedModel`);
+  :mod:`.support` -- which diagrams compile, and the refusals naming the blocks that do not;
 * :mod:`.run` -- the compiled execution mode (``simulate(mode="compiled")``):
   the model with its parameters and run constants as runtime data, one
   struct per batch member, a C loop over the whole run, built with the system
-  C compiler and cached.
+  C compiler and cached; its structs are :mod:`.compiled_run`, its memo of
+  prepared runs :mod:`.memo`.
 
 >>> import shad_blocks as sb
 >>> from shad_blocks import cgen

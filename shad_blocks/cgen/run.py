@@ -6,6 +6,12 @@ wrapper around it, builds it with the system C compiler into a shared
 library, loads it with :mod:`ctypes` and runs it on the context that
 ``CompiledDiagram.create_context`` made.
 
+This module holds the loop driver (:func:`simulate_compiled`, the executor
+:class:`CExecutor`) and the settings a user may change between runs
+(:data:`THREADS`, :data:`BATCH_LOOP`), with every function that reads them;
+the structs and their ctypes calls are in :mod:`.compiled_run`, the memo in
+:mod:`.memo`, the refusals in :mod:`.support`, all importable from here too.
+
 Layout
 ------
 * **One struct per batch member.** A batched run is an array of
@@ -52,51 +58,47 @@ Layout
 * **Cache.** The library (:mod:`shad_blocks.cgen.build`) is keyed by the SHA-256 of the
   generated source, the compiler's identity and the flags; it is kept in
   memory and on disk in :func:`~shad_blocks.cgen.build.cache_dir`. The generated model of a
-  (diagram, parameters, batch size) is memoised on the plan
-  (``Plan.executor_cache["c"]``), keyed by the parameter values. A run of
-  the defaults first compares :func:`~shad_blocks.core.param_values.change_count`
-  with the count at which its entry was last found: equal, nothing was
-  assigned since (stored values are read-only), so the entry is reused
-  without reading a single value; that keeps a repeated run's cost
-  independent of the block count.
+  (diagram, parameters, batch size) is memoised on the plan (:mod:`.memo`),
+  found for a repeated run of the defaults in one comparison, whatever the
+  block count.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
-import threading
 import time
-from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from ..core import interpreter
-from ..core.block import Batch, shape_str
-from ..core.errors import DiagramError, SimulationError
+from ..core.block import shape_str
+from ..core.errors import DiagramError
 from ..core.executors import RunRequest, register_executor
-from ..core.param_values import ParamArray, change_count
-from ..core.plan import Plan, plan_of
+from ..core.plan import Plan
 from ..core.results import Results
 from .build import CFLAGS as CFLAGS  # re-exported: the build of a run, as it was imported before
-from .build import BuildInfo, Library, find_compiler, library, loaded, run_source
+from .build import BuildInfo, find_compiler, loaded
 from .build import cache_dir as cache_dir
 from .build import clear_cache as clear_cache
 from .build import host_cflags as host_cflags
-from .emitter import CodegenError, UnsupportedBlockError, emitter_for, no_emitter_reason
-from .lanes import LANES
-from .model import K_FIXED, K_TUNABLE, GeneratedModel, build_model, unsupported_message
-from .source import SOLVER_STAGES
-
-if TYPE_CHECKING:
-    from ..core.context import Context
-
-#: How the refusal of ``mode="compiled"`` names the way out.
-FALLBACK_HINT = 'or pass fallback=True (or mode="auto") to run it interpreted'
+from .build import library as library
+from .build import run_source as run_source
+from .compiled_run import CompiledRun as CompiledRun
+from .compiled_run import lane_groups
+from .emitter import CodegenError
+from .lanes import LANES as LANES
+from .memo import _Prepared, lane_variant
+from .memo import prepared as prepared
+from .model import GeneratedModel as GeneratedModel
+from .model import build_model as build_model
+from .support import FALLBACK_HINT as FALLBACK_HINT
+from .support import _unsupported_reason
+from .support import check_compilable as check_compilable
+from .support import check_compiled_solver as check_compiled_solver
+from .support import unsupported_blocks as unsupported_blocks
 
 #: Input tables are evaluated in chunks of at most this many doubles.
 _INPUT_CHUNK_DOUBLES = 1 << 22
@@ -117,399 +119,18 @@ _LANE_MIN = 4
 #: Member-ticks below which a batched run stays on one thread.
 _MIN_THREAD_WORK = 50_000
 
-#: A batched run goes through its ticks in blocks whose log and input rows take about this many bytes.
-_BLOCK_BYTES = 256 * 1024
 
-
-# -- the generated model of a run (memoised) ------------------------------------------
-def check_compilable(cd: Any) -> None:
-    """Raise :class:`UnsupportedBlockError` naming every block (path and type) without a C emitter."""
-    cd = plan_of(cd)
-    if cd.executor_cache.get("c-compilable"):  # a plan's blocks never change: checked once
-        return
-    bad = [(p, b) for p, b in cd.leaves.items() if emitter_for(b) is None]
-    if not bad:
-        cd.executor_cache["c-compilable"] = True
-    else:
-        raise UnsupportedBlockError(unsupported_message(cd, bad, 'run compiled (mode="compiled") the', FALLBACK_HINT))
-
-
-def check_compiled_solver(solver: str, cd: Plan | None = None) -> str:
-    """``solver`` if the generated C has it (a fixed-step one), else :class:`CodegenError` saying why.
-
-    A variable-step solver (``"dopri5"``) runs interpreted: ``mode="auto"`` and ``fallback=True``
-    fall back to the interpreter with this reason.
-
-    Parameters
-    ----------
-    solver : str
-        The run's solver.
-    cd : Plan, optional
-        The plan (its first continuous block is named in the message).
-    """
-    if solver in SOLVER_STAGES:
-        return solver
-    cont = [e for e in cd.entries if e.continuous] if cd is not None else []
-    who = f" (block {cont[0].path!r} ({type(cont[0].block).__name__}) has continuous states)" if cont else ""
-    raise CodegenError(
-        f"solver={solver!r} is variable-step; the generated C integrates continuous states with a fixed-step "
-        f'solver only, one of {sorted(SOLVER_STAGES)}{who}: run it interpreted (mode="interpreted" or "auto")'
-    )
-
-
-def unsupported_blocks(cd: Any) -> list[tuple[str, str]]:
-    """(path, type) of the blocks without a C emitter."""
-    cd = plan_of(cd)
-    return [(p, type(b).__name__) for p, b in cd.leaves.items() if emitter_for(b) is None]
-
-
-def _unsupported_reason(cd: Plan) -> str:
-    """What ``mode="auto"`` says when blocks have no C emitter: each, and why when it is known."""
-    parts = []
-    for p, b in cd.leaves.items():
-        if emitter_for(b) is None:
-            why = no_emitter_reason(b)
-            parts.append(f"block {p!r} ({type(b).__name__})" + (f": {why}" if why else ""))
-    return "no C emitter for " + "; ".join(parts)
-
-
-def _array_key(v: np.ndarray) -> Any:
-    if v.dtype == object:
-        return ("objects", v.shape, tuple(_value_key(x) for x in v.ravel()))
-    return ("array", v.dtype.str, v.shape, v.tobytes())
-
-
-def _float_key(v: float) -> Any:
-    return v if v != 0.0 else repr(v)  # -0.0 and 0.0 compare equal as keys: their repr keeps them apart
-
-
-def _object_key(v: Any) -> Any:
-    return ("object", id(v))  # the memo entry keeps the object alive, so its id stays its own
-
-
-def _slow_key(v: Any) -> Any:
-    if isinstance(v, Batch):
-        return ("batch", _value_key(v.values))
-    if isinstance(v, np.ndarray):
-        return _array_key(v)
-    if isinstance(v, float):
-        return ("float", repr(v))
-    if isinstance(v, (bool, int, str, type(None))):
-        return (type(v).__name__, v)
-    if isinstance(v, (list, tuple)):
-        return (type(v).__name__, tuple(_value_key(x) for x in v))
-    _KEY_OF[type(v)] = _object_key  # none of the above: its type is keyed by identity from now on
-    return _object_key(v)
-
-
-def _plain_key(v: Any) -> Any:
-    return (type(v), v)
-
-
-#: the key of a value by its exact type (what a repeated run pays per parameter: one look-up, one call)
-_KEY_OF: dict[type, Callable[[Any], Any]] = {
-    float: _float_key,
-    int: _plain_key,
-    bool: _plain_key,
-    str: _plain_key,
-    type(None): _plain_key,
-    np.ndarray: _array_key,
-    ParamArray: _array_key,
-}
-
-
-def _value_key(v: Any) -> Any:
-    """A hashable key equal for equal parameter values (objects other than numbers and arrays: by identity)."""
-    return _KEY_OF.get(type(v), _slow_key)(v)
-
-
-def _params_key(resolved: Mapping[str, Mapping[str, Any]], n_batch: int) -> tuple[Any, ...]:
-    # the plan fixes the order of the blocks and of their parameters (overrides replace values in
-    # place), so the key is built in that order, without sorting: one pass over the values
-    key_of, slow = _KEY_OF.get, _slow_key
-    return (n_batch, tuple(key_of(type(v), slow)(v) for vals in resolved.values() for v in vals.values()))
-
-
-def _defaults_key(cd: Plan) -> tuple[Any, ...]:
-    """The key of a run without parameter overrides, straight from the blocks (no resolution)."""
-    key_of, slow = _KEY_OF.get, _slow_key
-    return (
-        "defaults",
-        tuple(key_of(type(p.value), slow)(p.value) for p in cd.param_list),
-    )
-
-
-_MEMO_LOCK = threading.Lock()
-#: parameter sets whose context and generated model a compiled diagram keeps
-_MEMO_SIZE = 16
-
-
-@dataclass
-class _Prepared:
-    ctx: Context  # its parameters, batch size and run constants (never its states: C sets those)
-    gm: GeneratedModel
-    source: str
-    codegen_time_s: float
-    # filled by the first run: the library per compiler, and the structs after setup (parameters, run
-    # constants, C's constants and initial states), which a repeated run copies instead of refilling
-    libs: dict[tuple[str | None, str | None], tuple[Library, BuildInfo]] = field(default_factory=dict)
-    template: np.ndarray | None = None
-    shared: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
-    #: the same run with the lane code (:func:`for_batch_loop`), built on the first batch that runs in lanes
-    with_lanes: _Prepared | None = None
-
-
+# -- how a batch loops (the settings above, read at call time) ------------------------
 def for_batch_loop(cd: Plan, prep: _Prepared) -> _Prepared:
-    """``prep`` (of :func:`prepared`), or, for a batch that runs in lanes (:data:`BATCH_LOOP`), its variant
-    with the lane code (built once: a single run or a stepper never pays gcc's time for it)."""
+    """``prep`` (of :func:`.memo.prepared`), or, for a batch that runs in lanes (:data:`BATCH_LOOP`), its
+    variant with the lane code (:func:`.memo.lane_variant`: built once, so a single run or a stepper never
+    pays gcc's time for it)."""
     gm = prep.gm
     if _batch_loop() == "members" or gm.lane_blocker != "" or prep.ctx.n_batch < _LANE_MIN:
         return prep
     if BATCH_LOOP == "auto" and gm.lanes_per_member:
         return prep
-    if prep.with_lanes is None:
-        t0 = time.perf_counter()
-        lanes = build_model(cd, prep.ctx, runtime=True, model_identifier="sb_run", lane_code=True)
-        prep.with_lanes = _Prepared(prep.ctx, lanes, run_source(lanes), time.perf_counter() - t0)
-    return prep.with_lanes
-
-
-def prepared(cd: Any, params: Mapping[str, Any] | None, n_batch: int | None) -> tuple[_Prepared, bool]:
-    """The context and generated model of a run, memoised per (parameters, batch size); (prepared, memo hit).
-
-    The memo holds the blocks' run constants, which ``Block.setup`` computes
-    from the parameters alone: a repeated run skips the setup (discretising
-    an LTI block costs milliseconds) and the code generation. Parameter
-    values are compared by value (numbers, arrays, strings) or, for other
-    objects (a ``control.TransferFunction``), by identity: such objects are
-    taken as immutable. The defaults' entry is found without reading the
-    values while :func:`~shad_blocks.core.param_values.change_count` has not
-    moved since it was last found.
-    """
-    cd = plan_of(cd)
-    memo: OrderedDict[Any, _Prepared] = cd.executor_cache.setdefault("c", OrderedDict())
-    fast = None
-    now = change_count()  # read before any value: a change made while this runs makes the next call look again
-    if not params and n_batch is None:  # the defaults (a repeated run's cost)
-        # no parameter assigned anywhere since the defaults' entry was found: it is still theirs (stored
-        # values are read-only, so an assignment is the only way to change one): one comparison
-        last = cd.executor_cache.get("c-defaults")
-        if last is not None and last[0] == now:
-            return last[1], True
-        fast = _defaults_key(cd)  # else keyed by value, without resolving them
-        with _MEMO_LOCK:
-            hit = memo.get(fast)
-            if hit is not None:
-                memo.move_to_end(fast)
-                cd.executor_cache["c-defaults"] = (now, hit)
-                return hit, True
-    resolved, N, batched = cd.resolve(params, n_batch)
-    key = (batched, _params_key(resolved, N))
-    with _MEMO_LOCK:
-        hit = memo.get(key)
-        if hit is not None:
-            memo.move_to_end(key)
-            if fast is not None:
-                memo[fast] = hit
-                cd.executor_cache["c-defaults"] = (now, hit)
-            return hit, True
-    ctx = cd.context_from(resolved, N, batched)
-    t0 = time.perf_counter()
-    gm = build_model(cd, ctx, runtime=True, model_identifier="sb_run")
-    prep = _Prepared(ctx, gm, run_source(gm), time.perf_counter() - t0)
-    with _MEMO_LOCK:
-        memo[key] = prep
-        if fast is not None:
-            memo[fast] = prep
-            cd.executor_cache["c-defaults"] = (now, prep)
-        while len(memo) > _MEMO_SIZE:
-            memo.popitem(last=False)
-    return prep, False
-
-
-# -- running --------------------------------------------------------------------------
-def _view(
-    buf: np.ndarray, lay: dict[str, int], n: int, field_name: str, count: int, dtype: Any, item: int = 8
-) -> np.ndarray:
-    """The ``field_name`` array of every member's struct, as an (n, count) strided view."""
-    return np.ndarray((n, count), dtype=dtype, buffer=buf, offset=lay[field_name], strides=(lay["size"], item))
-
-
-def _fill_params(gm: GeneratedModel, ctx: Context, P: np.ndarray) -> None:
-    n = ctx.n_batch
-    for v in gm.variables:
-        if v.kind not in (K_TUNABLE, K_FIXED):
-            continue
-        path, _, pname = v.name.rpartition(".")
-        value = ctx.params[path][pname]
-        if isinstance(value, Batch):
-            arr = np.asarray(value.values, dtype=float).reshape(len(value), -1)
-        else:
-            arr = np.asarray(value, dtype=float).reshape(1, -1)
-        if arr.shape[1] not in (1, v.size) or arr.shape[0] not in (1, n):  # one value: broadcast (runtime_shape)
-            raise CodegenError(
-                f"parameter {v.name!r}: {arr.shape[1]} values per member for a slot of {v.size} "
-                f"(batch rows {arr.shape[0]}, N = {n})"
-            )
-        P[:, v.offset : v.offset + v.size] = arr
-
-
-def _fill_run_consts(gm: GeneratedModel, ctx: Context, K: np.ndarray, U: np.ndarray) -> None:
-    n = ctx.n_batch
-    for rc in gm.run_consts:
-        raw = np.asarray(rc.get(ctx.consts[rc.index]))
-        arr = raw.reshape(raw.shape[0], -1) if raw.ndim else raw.reshape(1, 1)
-        size = rc.slot.size
-        if arr.shape[1] != size or arr.shape[0] not in (1, n):
-            raise CodegenError(
-                f"block {rc.path!r}: run constant of {arr.shape[1]} values per member "
-                f"({arr.shape[0]} rows) for a slot of {size} (N = {n})"
-            )
-        dst = K if rc.kind == "double" else U
-        dst[:, rc.slot.offset : rc.slot.offset + size] = arr.astype(np.float64 if rc.kind == "double" else np.uint64)
-
-
-def _message(buf: np.ndarray, lay: dict[str, int], member: int) -> str:
-    start = member * lay["size"] + lay["msg"]
-    raw = bytes(buf[start : start + lay["msg_len"]])
-    return raw.split(b"\0", 1)[0].decode("utf-8", "replace")
-
-
-@dataclass
-class CompiledRun:
-    """The structs of a (batched) compiled run and the library that steps them."""
-
-    lib: Library
-    gm: GeneratedModel
-    n_batch: int
-    buf: np.ndarray
-    #: (offset, size) ranges of ``m->S`` computed once per tick for all members (:meth:`share`)
-    shared: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
-
-    @classmethod
-    def create(cls, lib: Library, gm: GeneratedModel, ctx: Context) -> CompiledRun:
-        lay, n = lib.layout, ctx.n_batch
-        if (lay["ns"], lay["nx"], lay["nxc"]) != (gm.n_signals, gm.n_states, gm.n_cstates):
-            raise CodegenError("compiled mode: the library does not fit the generated model (stale cache?)")
-        buf = np.zeros(n * lay["size"], dtype=np.uint8)
-        run = cls(lib, gm, n, buf)
-        lib.fn["sb_run_init"](buf.ctypes.data, n)
-        run.fill(ctx)
-        bad = lib.fn["sb_run_configure"](buf.ctypes.data, n)
-        if bad >= 0:
-            raise SimulationError(_member(_message(buf, lay, bad), bad, n) + " (setup, before tick 0)")
-        return run
-
-    @classmethod
-    def from_template(
-        cls, lib: Library, gm: GeneratedModel, template: np.ndarray, n_batch: int, shared: np.ndarray
-    ) -> CompiledRun:
-        """A run whose structs are a copy of ``template``, the ``buf`` of a run just created (set up, not run).
-
-        Setup is a pure function of the parameters and run constants, so the
-        copy equals a new :meth:`create` (with :meth:`share`: ``shared`` its
-        ranges); its cost does not grow with the number of parameters and
-        constants to fill.
-        """
-        return cls(lib, gm, n_batch, template.copy(), shared)
-
-    def share(self, ctx: Context) -> None:
-        """Flag in every member's ``m->sh`` the blocks that compute the same for all members (a batched run).
-
-        ``sb_run_ticks`` then computes them once per tick; a per-tick stepper must not be flagged (its
-        ``sb_outputs`` would skip them).
-        """
-        flags, ranges = self.gm.shared_flags(ctx)
-        lay = self.lib.layout
-        if ranges and lay["nsh"] == len(self.gm.shared_candidates):
-            self.view("sh", len(flags), np.uint8)[:] = flags
-            self.shared = np.array(ranges, dtype=np.int64).reshape(-1, 2)
-
-    def fill(self, ctx: Context) -> None:
-        """Write the context's parameters and the run constants Python derives into every member's struct."""
-        lay = self.lib.layout
-        _fill_params(self.gm, ctx, self.view("P", max(lay["np"], 1)))
-        K, U = self.view("K", max(lay["nk"], 1)), self.view("U", max(lay["nu"], 1), np.uint64)
-        _fill_run_consts(self.gm, ctx, K, U)
-
-    def set_solver(self, solver: str) -> None:
-        """Every member integrates its continuous states with fixed-step ``solver`` (``m->solver``)."""
-        self.view("solver", 1, np.int32)[:, 0] = SOLVER_STAGES[check_compiled_solver(solver)]
-
-    def message(self, member: int) -> str:
-        """The error message a member's struct holds."""
-        return _message(self.buf, self.lib.layout, member)
-
-    def view(self, field_name: str, count: int, dtype: Any = np.float64) -> np.ndarray:
-        return _view(self.buf, self.lib.layout, self.n_batch, field_name, count, dtype, np.dtype(dtype).itemsize)
-
-    def states(self) -> np.ndarray:
-        """Every member's state vector, shape (N, n_states) (a copy)."""
-        return self.view("X", max(self.lib.layout["nx"], 1))[:, : self.gm.n_states].copy()
-
-    def ticks(
-        self,
-        k0: int,
-        k1: int,
-        kup: int,
-        dec: int,
-        li: int,
-        inputs: Sequence[tuple[int, int, np.ndarray]],
-        logs: Sequence[tuple[int, int, np.ndarray]],
-    ) -> int:
-        """Run ticks k0..k1-1 and return the next log row.
-
-        ``inputs``: (S offset, size, table (k1-k0, B, size)); ``logs``: (S offset, size, buffer (N, rows, size)).
-        """
-        n = self.n_batch
-        in_desc = np.array([(off, size, tab.shape[1]) for off, size, tab in inputs] or [(0, 0, 1)], dtype=np.int64)
-        in_ptr = np.array([tab.ctypes.data for _, _, tab in inputs] or [0], dtype=np.uintp)
-        log_desc = np.array([(off, size, b.shape[1]) for off, size, b in logs] or [(0, 0, 0)], dtype=np.int64)
-        log_ptr = np.array([b.ctypes.data for _, _, b in logs] or [0], dtype=np.uintp)
-        # blocks of ticks whose input rows of all members take about _BLOCK_BYTES; without inputs a member
-        # runs the whole chunk at once: its struct stays in the cache and it writes its log rows in sequence
-        row = 8 * sum(size for _, size, _ in inputs)
-        blk = max(16, int(_BLOCK_BYTES / (row * n))) if n > 1 and row else k1 - k0
-        fn = self.lib.fn["sb_run_ticks"]
-        args = (
-            k0,
-            k1,
-            kup,
-            dec,
-            li,
-            len(inputs),
-            in_desc.ctypes.data,
-            in_ptr.ctypes.data,
-            len(logs),
-            log_desc.ctypes.data,
-            log_ptr.ctypes.data,
-            blk,
-            len(self.shared),
-            self.shared.ctypes.data,
-        )
-        # a batch whose members run in lanes splits at whole lane groups
-        lanes = uses_lanes(self.gm, n)
-        unit = LANES if lanes else 1
-        groups = -(-n // unit)
-        n_threads = _threads(groups, k1 - k0, n)
-        # more parts than threads: a thread on a busier core takes fewer of them
-        n_parts = 1 if n_threads == 1 else min(groups, 4 * n_threads)
-        bounds = [min(n, unit * (groups * t // n_parts)) for t in range(n_parts + 1)]
-        fails = np.full((n_parts, 2), -1, dtype=np.int64)
-
-        def part(t: int) -> int:  # ctypes releases the GIL: the parts run in parallel
-            return int(fn(self.buf.ctypes.data, bounds[t], bounds[t + 1], n, *args, int(lanes), fails[t].ctypes.data))
-
-        if n_parts == 1:
-            outs = [part(0)]
-        else:
-            with ThreadPoolExecutor(n_threads) as pool:
-                outs = list(pool.map(part, range(n_parts)))
-        if min(outs) < 0:
-            failed = [(int(f[1]), int(f[0])) for f in fails if f[0] >= 0]
-            _, member = min(failed)  # the earliest tick (then the first member) fails the run
-            raise SimulationError(_member(_message(self.buf, self.lib.layout, member), member, n))
-        return outs[0]
+    return lane_variant(cd, prep)
 
 
 def _batch_loop() -> str:
@@ -554,8 +175,9 @@ def _loop_note(gm: GeneratedModel, n_batch: int) -> str:
     return ""
 
 
-def _member(msg: str, member: int, n: int) -> str:
-    return f"{msg} [batch member {member}]" if n > 1 else msg
+def _ticks_threads(gm: GeneratedModel, n_batch: int, ticks: int) -> int:
+    """Threads for ``ticks`` ticks of a batch of ``n_batch`` members (split at whole lane groups in lanes)."""
+    return _threads(lane_groups(n_batch, uses_lanes(gm, n_batch)), ticks, n_batch)
 
 
 def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Results:
@@ -608,6 +230,8 @@ def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Resul
             0,
             [(gm.signal_offsets[j], *_input_table(cd, nm, j, providers[nm], 0, 1, N)) for nm, j in ext],
             [],
+            lanes=uses_lanes(gm, N),
+            n_threads=_ticks_threads(gm, N, 1),
         )
         first_tick_warnings(cd, crun, ctx, run.solver)
     in_elems = sum(_size(cd.signals[j].shape) for _, j in ext)
@@ -635,10 +259,11 @@ def simulate_compiled(cd: Plan, run: RunRequest, cc: str | None = None) -> Resul
         while k < k_stop:
             k1 = min(k + chunk, k_stop)
             tables = [(gm.signal_offsets[j], *_input_table(cd, name, j, providers[name], k, k1, N)) for name, j in ext]
+            lanes, n_threads = uses_lanes(gm, N), _ticks_threads(gm, N, k1 - k)
             if writer is None:
-                li = crun.ticks(k, k1, n, decimation, li, tables, logs)
+                li = crun.ticks(k, k1, n, decimation, li, tables, logs, lanes=lanes, n_threads=n_threads)
             else:
-                written = crun.ticks(k, k1, n, decimation, 0, tables, logs)
+                written = crun.ticks(k, k1, n, decimation, 0, tables, logs, lanes=lanes, n_threads=n_threads)
                 writer.write(buffers, written)
                 li += written
             if bar is not None:
