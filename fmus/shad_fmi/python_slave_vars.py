@@ -31,7 +31,7 @@ class Binding:
     kind : int
         ``K_INPUT`` (an exported input), ``K_OUTPUT`` (an exported output),
         ``K_TUNABLE`` or ``K_FIXED`` (a tunable or fixed parameter), the
-        constants of :mod:`shad_blocks.cgen.model`.
+        constants of :mod:`shad_blocks.cgen.interface` (re-exported by :mod:`shad_blocks.cgen.model`).
     key : str
         The exported input's or output's name, or ``"block path.param"`` for
         a parameter.
