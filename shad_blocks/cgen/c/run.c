@@ -127,8 +127,9 @@ static void sb_lanes_scatter(const sb_lanes *g) {
     }
 }
 
-/* One tick k of the nl members ib.. of group g, as sb_member_tick. Returns 1 when a member's code failed:
- * the group has not logged or updated the tick, and its signals and states are those of the tick's start. */
+/* One tick k of the nl members ib.. of group g, as sb_member_tick. Returns 1 when a member's code or a check
+ * failed: the group has neither logged nor updated the tick (its states are those of the tick's start, some
+ * of its outputs computed), so the tick can run again member by member. */
 static inline int sb_lanes_tick(sb_lanes *g, int64_t ib, int64_t nl, int64_t k, int64_t k0, int64_t kup,
                                  int64_t li, int64_t n_in, const int64_t *in_desc, const double *const *in_ptr,
                                  int64_t n_log, const int64_t *log_desc, double *const *log_ptr, int64_t n_sh,
