@@ -125,12 +125,7 @@ def for_batch_loop(cd: Plan, prep: _Prepared) -> _Prepared:
     """``prep`` (of :func:`.memo.prepared`), or, for a batch that runs in lanes (:data:`BATCH_LOOP`), its
     variant with the lane code (:func:`.memo.lane_variant`: built once, so a single run or a stepper never
     pays gcc's time for it)."""
-    gm = prep.gm
-    if _batch_loop() == "members" or gm.lane_blocker != "" or prep.ctx.n_batch < _LANE_MIN:
-        return prep
-    if BATCH_LOOP == "auto" and gm.lanes_per_member:
-        return prep
-    return lane_variant(cd, prep)
+    return lane_variant(cd, prep) if _wants_lanes(prep.gm, prep.ctx.n_batch) else prep
 
 
 def _batch_loop() -> str:
@@ -139,11 +134,17 @@ def _batch_loop() -> str:
     return BATCH_LOOP
 
 
+def _wants_lanes(gm: GeneratedModel, n_batch: int) -> bool:
+    """Whether :data:`BATCH_LOOP` runs a batch of ``n_batch`` members of ``gm`` in lanes (with the lane code)."""
+    loop = _batch_loop()
+    if loop == "members" or gm.lane_blocker != "" or n_batch < _LANE_MIN:
+        return False
+    return not (loop == "auto" and gm.lanes_per_member)
+
+
 def uses_lanes(gm: GeneratedModel, n_batch: int) -> bool:
     """Whether a compiled batch of ``n_batch`` members of ``gm`` runs in lanes (:data:`BATCH_LOOP`)."""
-    if _batch_loop() == "auto" and gm.lanes_per_member:
-        return False
-    return BATCH_LOOP != "members" and gm.has_lanes and n_batch >= _LANE_MIN
+    return _wants_lanes(gm, n_batch) and gm.has_lanes
 
 
 def _threads(n: int, ticks: int, members: int | None = None) -> int:
