@@ -91,6 +91,11 @@ def test_post_with_a_body_reaches_nothing(station) -> None:
     )
     assert answer.startswith(b"HTTP/1.0 405")
     assert raw_exchange(server.port, b"FROB / HTTP/1.1\r\n\r\n").startswith(b"HTTP/1.0 501")
+    # the run went on ticking: the writer's head moves in chunks, so wait for the next one rather than
+    # count on one having landed during two quick exchanges (a loaded machine holds the loop back)
+    deadline = time.monotonic() + 5.0
+    while run.run.writer.head <= head and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert run.run.writer.head > head
 
 
